@@ -5,7 +5,11 @@ Each trial simulates an eye-in-hand cell with pose-only captures (robot poses
 closed forms and rwhe's drop-in with its defaults (TSAI start, stochastic
 refinement, default noise model), and records each estimate's error in
 ``T_tool_camera`` (translation mm, rotation deg).  Prints RMS errors over the
-trials; ``python bench/compat_opencv.py [TRIALS] [CAPTURES]``.
+trials for two capture plans: ``hemisphere`` (the default plan: every view
+looks at the board centre from one distance, so the relative motions are pure
+rotations, on which OpenCV's ANDREFF breaks down) and ``jittered`` (the same
+views moved by 0.05 rad / 40 mm per axis: general motions).
+``python bench/compat_opencv.py [TRIALS] [CAPTURES]``.
 """
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ import time
 import numpy as np
 
 from rwhe.compat import opencv as rcv
-from rwhe.datasets.synthetic import simulate
+from rwhe.datasets.synthetic import default_board, hemisphere_plan, jittered_views, simulate
 from rwhe.poses import rotation_angle
 
 CV_METHODS = ("TSAI", "PARK", "HORAUD", "ANDREFF", "DANIILIDIS")
@@ -28,14 +32,23 @@ def _error(R, t, X) -> tuple[float, float]:
             math.degrees(float(rotation_angle(np.asarray(R).T @ X[:3, :3]))))
 
 
-def run(trials: int = 100, n_captures: int = 15, seed: int = 0) -> dict[str, np.ndarray]:
+PLANS = ("hemisphere", "jittered")
+
+
+def run(trials: int = 100, n_captures: int = 15, seed: int = 0, plan: str = "hemisphere") -> dict[str, np.ndarray]:
     """Per method, an array (trials, 2) of [translation error (mm), rotation error (deg)]; NaN where
     OpenCV raised."""
     import cv2
 
+    if plan not in PLANS:
+        raise ValueError(f"unknown plan {plan!r}; expected one of {', '.join(PLANS)}")
     out: dict[str, list] = {m: [] for m in CV_METHODS + ("rwhe",)}
     for k in range(trials):
-        ds, truth = simulate("eye_in_hand", n_captures=n_captures, seed=seed + k, observe="board_pose")
+        views = None
+        if plan == "jittered":
+            views = jittered_views(hemisphere_plan(default_board().center, 0.45), np.random.default_rng(seed + k))
+            views = views[np.random.default_rng(seed + k).permutation(len(views))[:n_captures]]
+        ds, truth = simulate("eye_in_hand", n_captures=n_captures, seed=seed + k, observe="board_pose", views=views)
         B = ds.tool_poses
         A = np.stack([c.board_pose for c in ds.captures])
         Rg, tg = [b[:3, :3] for b in B], [b[:3, 3:4] for b in B]
@@ -65,13 +78,15 @@ def rms(errors: dict[str, np.ndarray]) -> dict[str, tuple[float, float, int]]:
 def main(argv: list[str]) -> None:
     trials = int(argv[0]) if argv else 100
     n = int(argv[1]) if len(argv) > 1 else 15
-    t0 = time.perf_counter()
-    table = rms(run(trials, n))
-    dt = time.perf_counter() - t0
-    print(f"{trials} trials, {n} pose-only captures each, {dt:.1f} s")
-    print(f"{'method':12s} {'translation RMS (mm)':>22s} {'rotation RMS (deg)':>20s} {'failed':>7s}")
-    for m, (et, er, nf) in table.items():
-        print(f"{m:12s} {et:22.3f} {er:20.4f} {nf:7d}")
+    for plan in PLANS:
+        t0 = time.perf_counter()
+        table = rms(run(trials, n, plan=plan))
+        dt = time.perf_counter() - t0
+        print(f"plan {plan}: {trials} trials, {n} pose-only captures each, {dt:.1f} s")
+        print(f"{'method':12s} {'translation RMS (mm)':>22s} {'rotation RMS (deg)':>20s} {'failed':>7s}")
+        for m, (et, er, nf) in table.items():
+            print(f"{m:12s} {et:22.3f} {er:20.4f} {nf:7d}")
+        print()
 
 
 if __name__ == "__main__":

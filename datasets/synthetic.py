@@ -112,6 +112,22 @@ def one_axis_views(board: Board, n: int, distance_m: float = 0.45, rng=None) -> 
     return np.stack(out)
 
 
+def jittered_views(views: np.ndarray, rng, rotation_rad: float = 0.05, translation_m: float = 0.04) -> np.ndarray:
+    """``views`` (n, 4, 4) ``T_board_camera``, each moved by ``Exp([w, v])`` in
+    its camera frame (``w``, ``v`` normal, per axis ``rotation_rad`` and
+    ``translation_m``).
+
+    In the hemisphere plan every view looks at the board centre from one
+    distance, so every relative camera motion is a pure rotation about an axis
+    through that point (screw pitch zero).  Jittered views make the motions
+    general screws: the linear closed forms that solve rotation and
+    translation in one system (OpenCV's ANDREFF and LI) need that, see
+    docs/opencv.md."""
+    views = np.asarray(views, float)
+    n = len(views)
+    return views @ se3_exp(np.c_[rng.normal(size=(n, 3)) * rotation_rad, rng.normal(size=(n, 3)) * translation_m])
+
+
 def _default_unknowns(setup: Setup, rng) -> tuple[np.ndarray, np.ndarray]:
     jitter = lambda s: so3_exp(rng.normal(size=3) * s)
     if setup.moving_camera:

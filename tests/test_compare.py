@@ -34,7 +34,7 @@ def test_noise_free_rows_find_the_truth():
     ds, truth = simulate("eye_in_hand", n_captures=10, seed=1, noise_free=True)
     c = compare(ds)
     assert tuple(r.name for r in c.rows) == CLOSED + GRAPH
-    good = [r for r in c.rows if r.ok and r.name not in ("li", "andreff")]   # OpenCV 5.1's LI / ANDREFF may fail
+    good = [r for r in c.rows if r.ok and r.name not in ("li", "andreff")]   # OpenCV's LI / ANDREFF fail on pure-rotation plans
     assert len(good) >= 11
     for r in good:
         for T, T_true in ((r.X, truth.X), (r.Z, truth.Z)):

@@ -1,11 +1,13 @@
 """rwhe.compat.opencv against cv2 on the same arguments.
 
-Noise-free: every method name gives OpenCV's answer within 1e-6, except where
-OpenCV 5.1's own closed form is wrong (ANDREFF and LI translations miss the
-truth by decimetres on exact data; opencv/opencv#24871): there rwhe must equal
-the truth to 1e-9 and OpenCV's rotation to 1e-6.  Noisy: rwhe's defaults are
-at least as accurate as OpenCV's best method (bench/compat_opencv.py runs the
-100-trial version).
+Noise-free, general motions: every method name gives OpenCV's answer within
+1e-6.  Noise-free on the hemisphere plan (every view looks at the board centre
+from one distance, so every relative motion is a pure rotation): OpenCV's
+ANDREFF and LI, which solve rotation and translation in one linear system,
+lose the scale of the rotation block there and miss the translation by
+decimetres; rwhe still returns the truth (docs/opencv.md).  Noisy: rwhe's
+defaults are at least as accurate as OpenCV's best method (bench/compat_opencv.py
+runs the 100-trial version).
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ import numpy as np
 import pytest
 
 from rwhe.compat import opencv as rcv
-from rwhe.datasets.synthetic import simulate
+from rwhe.datasets.synthetic import default_board, hemisphere_plan, jittered_views, simulate
 from rwhe.errors import InputError
 from rwhe.poses import matrix_to_rotvec, se3_exp, se3_log
 from rwhe.setups import invert
@@ -29,16 +31,37 @@ import compat_opencv as bench  # noqa: E402
 AGREE = 1e-6
 
 
+def _exact(views=None, seed=3):
+    ds, truth = simulate("eye_in_hand", n_captures=12, seed=seed, observe="board_pose", noise_free=True, views=views)
+    return ds.tool_poses, np.stack([c.board_pose for c in ds.captures]), truth
+
+
 @pytest.fixture(scope="module")
 def exact():
-    ds, truth = simulate("eye_in_hand", n_captures=12, seed=3, observe="board_pose", noise_free=True)
-    B = ds.tool_poses
-    A = np.stack([c.board_pose for c in ds.captures])
-    return B, A, truth
+    """General motions: the hemisphere plan's first 12 views, jittered."""
+    views = jittered_views(hemisphere_plan(default_board().center, 0.45)[:12], np.random.default_rng(11))
+    return _exact(views)
+
+
+@pytest.fixture(scope="module")
+def exact_hemisphere():
+    return _exact()
 
 
 def _split(T):
     return [t[:3, :3] for t in T], [t[:3, 3:4] for t in T]
+
+
+def _pitches(B):
+    """|axis . translation| of every relative gripper motion inv(B_j) B_i (m)."""
+    out = []
+    for i in range(len(B)):
+        for j in range(i + 1, len(B)):
+            xi = se3_log(invert(B[j]) @ B[i])
+            w = xi[:3] / np.linalg.norm(xi[:3])
+            t = (invert(B[j]) @ B[i])[:3, 3]
+            out.append(abs(w @ t))
+    return np.array(out)
 
 
 @pytest.mark.parametrize("name", ["TSAI", "PARK", "HORAUD", "ANDREFF", "DANIILIDIS"])
@@ -50,11 +73,8 @@ def test_calibrate_hand_eye_agrees_with_opencv_on_exact_data(exact, name):
     Rc, tc = cv2.calibrateHandEye(*args, method=flag)
     assert R.shape == (3, 3) and t.shape == (3, 1) and R.dtype == np.float64
     assert np.abs(R - Rc).max() < AGREE
-    if np.abs(tc - truth.X[:3, 3:4]).max() > 1e-3:       # OpenCV's own translation is off (ANDREFF)
-        assert name == "ANDREFF"
-        assert np.abs(t - truth.X[:3, 3:4]).max() < 1e-9
-    else:
-        assert np.abs(t - tc).max() < AGREE
+    assert np.abs(t - tc).max() < AGREE
+    np.testing.assert_allclose(R, truth.X[:3, :3], atol=1e-9)
     np.testing.assert_allclose(t, truth.X[:3, 3:4], atol=1e-9)
 
 
@@ -67,12 +87,36 @@ def test_calibrate_robot_world_hand_eye_agrees_with_opencv_on_exact_data(exact, 
     ref = cv2.calibrateRobotWorldHandEye(*args, method=flag)
     assert [o.shape for o in out] == [(3, 3), (3, 1), (3, 3), (3, 1)]
     want = (invert(truth.Z)[:3, :3], invert(truth.Z)[:3, 3:4], invert(truth.X)[:3, :3], invert(truth.X)[:3, 3:4])
-    for k, (o, r, w) in enumerate(zip(out, ref, want)):
+    for o, r, w in zip(out, ref, want):
         np.testing.assert_allclose(o, w, atol=1e-9)
-        if k in (0, 2) or np.abs(r - w).max() < 1e-3:
-            assert np.abs(o - r).max() < AGREE
-        else:                                                # OpenCV's LI translations are off
-            assert name == "LI"
+        assert np.abs(o - r).max() < AGREE
+
+
+def test_zero_pitch_motions_defeat_opencvs_one_system_closed_forms_not_rwhe(exact, exact_hemisphere):
+    """On the hemisphere plan every relative motion is a pure rotation (pitch
+    below 1e-12 m), so in OpenCV's Andreff system ``lambda R t_c + (I - R_g) t
+    = t_g`` the rotation block's scale lambda is not determined, and OpenCV's
+    translation comes out wrong while its rotation is right.  Jittered views
+    have pitches of centimetres, where OpenCV is exact (test above)."""
+    B, A, truth = exact_hemisphere
+    assert _pitches(B).max() < 1e-12
+    assert _pitches(exact[0]).max() > 0.01
+    args = (*_split(B), *_split(A))
+    Rc, tc = cv2.calibrateHandEye(*args, method=cv2.CALIB_HAND_EYE_ANDREFF)
+    assert np.abs(Rc - truth.X[:3, :3]).max() < 1e-9
+    assert np.linalg.norm(tc - truth.X[:3, 3:4]) > 0.05
+    R, t = rcv.calibrateHandEye(*args, cv2.CALIB_HAND_EYE_ANDREFF)
+    np.testing.assert_allclose(R, truth.X[:3, :3], atol=1e-9)
+    np.testing.assert_allclose(t, truth.X[:3, 3:4], atol=1e-9)
+    args = (*_split(A), *_split(invert(B)))
+    ref = cv2.calibrateRobotWorldHandEye(*args, method=cv2.CALIB_ROBOT_WORLD_HAND_EYE_LI)
+    out = rcv.calibrateRobotWorldHandEye(*args, cv2.CALIB_ROBOT_WORLD_HAND_EYE_LI)
+    assert np.linalg.norm(ref[3] - invert(truth.X)[:3, 3:4]) > 0.05
+    np.testing.assert_allclose(out[3], invert(truth.X)[:3, 3:4], atol=1e-9)
+    np.testing.assert_allclose(out[1], invert(truth.Z)[:3, 3:4], atol=1e-9)
+    for name in ("TSAI", "PARK", "HORAUD", "DANIILIDIS"):        # the others solve rotation first
+        Rc, tc = cv2.calibrateHandEye(*_split(B), *_split(A), method=getattr(cv2, f"CALIB_HAND_EYE_{name}"))
+        np.testing.assert_allclose(tc, truth.X[:3, 3:4], atol=1e-9)
 
 
 def test_rotation_vectors_and_covariances(exact):
@@ -97,8 +141,9 @@ def test_rotation_vectors_and_covariances(exact):
     np.testing.assert_allclose(C12[6:, 6:], rcv._adjoint(X) @ C @ rcv._adjoint(X).T, rtol=1e-6, atol=1e-14)
 
 
-def test_noisy_data_at_least_as_accurate_as_opencvs_best():
-    table = bench.rms(bench.run(trials=25, n_captures=15, seed=0))
+@pytest.mark.parametrize("plan", bench.PLANS)
+def test_noisy_data_at_least_as_accurate_as_opencvs_best(plan):
+    table = bench.rms(bench.run(trials=25, n_captures=15, seed=0, plan=plan))
     ours = table.pop("rwhe")
     best_t = min(v[0] for v in table.values())
     best_r = min(v[1] for v in table.values())
