@@ -17,6 +17,7 @@ the one whose pose chain is most consistent with the data.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -101,12 +102,11 @@ def initialise(setup: Setup, tool_poses, board_poses, method: str = "auto", *,
         if method not in ("auto", "scara"):
             raise ValueError(f"SCARA setups initialise with their own 4-DOF closed form, not {method!r}")
         X, Z = scara_closed_form(setup, B, A)
-        e = chain_residuals(setup, X, Z, B, A)
-        score = float(np.median((np.linalg.norm(e[:, :3], axis=1) / rotation_sigma) ** 2
-                                + (np.linalg.norm(e[:, 3:], axis=1) / translation_sigma) ** 2))
-        return Initial(X, Z, "scara", score)
+        return Initial(X, Z, "scara", _score(setup, X, Z, B, A, rotation_sigma, translation_sigma))
     if method != "auto" and method not in METHODS:
         raise ValueError(f"unknown initialisation method {method!r}; expected auto or one of {', '.join(METHODS)}")
+    if method in ONE_SYSTEM:
+        return _checked_one_system(setup, B, A, method, rotation_sigma, translation_sigma)
     best = None
     for name in _candidates(method):
         if name is None:                      # end of the quick round: stop if it fitted
@@ -121,9 +121,7 @@ def initialise(setup: Setup, tool_poses, board_poses, method: str = "auto", *,
             continue
         if not (np.all(np.isfinite(X)) and np.all(np.isfinite(Z))):
             continue
-        e = chain_residuals(setup, X, Z, B, A)
-        score = float(np.median((np.linalg.norm(e[:, :3], axis=1) / rotation_sigma) ** 2
-                                + (np.linalg.norm(e[:, 3:], axis=1) / translation_sigma) ** 2))
+        score = _score(setup, X, Z, B, A, rotation_sigma, translation_sigma)
         if best is None or score < best.score:
             best = Initial(X, Z, name, score)
     if best is None:
@@ -131,7 +129,78 @@ def initialise(setup: Setup, tool_poses, board_poses, method: str = "auto", *,
     return best
 
 
-AUTO_QUICK = ("shah", "park", "tsai")   # OpenCV 5.1's LI and ANDREFF often fail (determinant null)
+ONE_SYSTEM = ("andreff", "li")   # rotation block and translation solved in one linear system
+
+
+def _score(setup, X, Z, B, A, rotation_sigma, translation_sigma) -> float:
+    e = chain_residuals(setup, X, Z, B, A)
+    return float(np.median((np.linalg.norm(e[:, :3], axis=1) / rotation_sigma) ** 2
+                           + (np.linalg.norm(e[:, 3:], axis=1) / translation_sigma) ** 2))
+
+
+def screw_pitches(tool_poses: np.ndarray, max_captures: int = 200) -> tuple[float, float]:
+    """(largest |axis . translation|, largest |translation|) over the relative tool
+    motions that rotate by more than 1 deg, metres.
+
+    The pitch is the same for the tool motion and the camera motion it
+    conjugates to.  Zero pitch everywhere (every view looking at one point from
+    one distance) leaves the scale of ANDREFF's and LI's rotation block undetermined.
+    """
+    B = np.asarray(tool_poses, float)
+    if len(B) > max_captures:
+        B = B[np.unique(np.linspace(0, len(B) - 1, max_captures).round().astype(int))]
+    i, j = np.triu_indices(len(B), 1)
+    rel = invert(B[j]) @ B[i]
+    xi = se3_log(rel)
+    angle = np.linalg.norm(xi[:, :3], axis=1)
+    keep = angle > math.radians(1.0)
+    if not keep.any():
+        return 0.0, 0.0
+    axis = xi[keep, :3] / angle[keep, None]
+    t = rel[keep, :3, 3]
+    return float(np.max(np.abs(np.sum(axis * t, axis=1)))), float(np.max(np.linalg.norm(t, axis=1)))
+
+
+def _checked_one_system(setup, B, A, method, rotation_sigma, translation_sigma) -> Initial:
+    """ANDREFF or LI, refused where its answer cannot be trusted: where OpenCV's
+    solve fails, or where its pose chain fits the captures far worse than
+    Shah's (rotation first, then translation) does."""
+    def why() -> str:
+        pitch, span = screw_pitches(B)
+        if pitch < 0.05 * span:
+            return (f"; the relative motions are nearly pure rotations (translation along their rotation axes "
+                    f"at most {1e3 * pitch:.3g} mm, against motions of up to {1e3 * span:.4g} mm), which leaves "
+                    f"{method}'s one linear system without the scale of its rotation; this happens when every view "
+                    "looks at the board centre from the same distance: vary the distance between views, or use "
+                    "--init shah, park or tsai (docs/opencv.md)")
+        return "; use --init shah, park or tsai"
+    try:
+        X, Z = closed_form(setup, B, A, method)
+    except Exception as e:                       # cv2.error "determinant(R) is null"
+        text = str(e).strip().splitlines()[-1] if str(e).strip() else type(e).__name__
+        m = re.search(r"error: \(-?\d+:[^)]*\) (.*?)(?: in function .*)?$", text)
+        raise DegenerateError(f"init {method}: OpenCV's closed form failed on this data "
+                              f"({m.group(1) if m else text}){why()}") from None
+    if not (np.all(np.isfinite(X)) and np.all(np.isfinite(Z))):
+        raise DegenerateError(f"init {method}: OpenCV's closed form gave a non-finite estimate{why()}")
+    score = _score(setup, X, Z, B, A, rotation_sigma, translation_sigma)
+    if score > AUTO_GOOD_SCORE:
+        try:
+            Xs, Zs = closed_form(setup, B, A, "shah")
+            ref = _score(setup, Xs, Zs, B, A, rotation_sigma, translation_sigma)
+        except Exception:
+            ref = math.inf
+        if score > 100.0 * ref:
+            e = chain_residuals(setup, X, Z, B, A)
+            es = chain_residuals(setup, Xs, Zs, B, A)
+            raise DegenerateError(
+                f"init {method}: its estimate does not fit the captures (median pose-chain translation error "
+                f"{1e3 * np.median(np.linalg.norm(e[:, 3:], axis=1)):.4g} mm, against "
+                f"{1e3 * np.median(np.linalg.norm(es[:, 3:], axis=1)):.3g} mm from shah){why()}")
+    return Initial(X, Z, method, score)
+
+
+AUTO_QUICK = ("shah", "park", "tsai")   # OpenCV's LI and ANDREFF fail on pure-rotation motions (docs/opencv.md)
 AUTO_GOOD_SCORE = 1e3
 
 

@@ -176,3 +176,31 @@ def test_degenerate_motion_exit_3(tmp_path, capsys):
     res = json.loads(out.read_text())
     assert res["degenerate"] is True
     assert "T_tool_camera.tz" in res["diagnosis"]["undetermined"]
+
+
+@pytest.mark.parametrize("init", ["andreff", "li"])
+def test_one_system_closed_forms_refused_on_pure_rotation_plans(tmp_path, capsys, init):
+    """The hemisphere plan's motions are pure rotations (noisy: pitch ~ mm against motions of ~1 m),
+    where OpenCV's ANDREFF answers decimetres off and LI raises: exit 3 with the cause and the fix, and
+    no result; on jittered views the same --init gives the truth."""
+    from rwhe.datasets.synthetic import default_board, hemisphere_plan, jittered_views
+    ds, truth = simulate("eye_in_hand", n_captures=20, seed=1)
+    path = tmp_path / "hemi.yaml"
+    write_dataset(ds, path)
+    out = tmp_path / "r.json"
+    out.write_text("GOOD")
+    assert main(["calibrate", str(path), "--method", "linear", "--init", init, "--out", str(out)]) == 3
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1, err
+    assert f"init {init}: " in err
+    assert "nearly pure rotations" in err and "vary the distance between views" in err
+    assert "--init shah, park or tsai" in err
+    assert out.read_text() == "GOOD"
+
+    views = jittered_views(hemisphere_plan(default_board().center, 0.45), np.random.default_rng(2))
+    ds, truth = simulate("eye_in_hand", views=views[:20], seed=1)
+    path = tmp_path / "jit.yaml"
+    write_dataset(ds, path)
+    assert main(["calibrate", str(path), "--method", "linear", "--init", init, "--out", str(out)]) == 0
+    X = np.array(json.loads(out.read_text())["poses"]["T_tool_camera"])
+    assert np.linalg.norm(X[:3, 3] - truth.X[:3, 3]) < 5 * MM
