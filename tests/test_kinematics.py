@@ -8,6 +8,12 @@ What is compared:
 - Every built-in model against an independent product-of-exponentials model
   (screw axes read off the zero configuration by hand, matrix exponential by
   scipy), 500 random configurations each, to 1e-12 m.
+- UR5e against Universal Robots' other published description of the same arm:
+  the URDF joint origins of ROS-Industrial's ``ur_description``
+  (config/ur5e/default_kinematics.yaml, xyz + roll-pitch-yaw per joint, and
+  the fixed base / flange / tool0 frames of its ur_macro.xacro), chained by a
+  URDF evaluator written here, 500 random configurations, to 1e-9 m and
+  1e-9 rad (the yaml gives pi/2 to ten digits, about 2e-10 rad).
 - The modified (Craig) convention against the standard chain regrouped.
 - A synthetic UR5e calibration from joint angles against the same from tool poses.
 """
@@ -93,6 +99,53 @@ def test_every_model_matches_an_independent_product_of_exponentials(model):
         assert np.max(np.abs(T[i, :3, 3] - P[:3, 3])) < TOL_M
         assert np.max(np.abs(T[i, :3, :3] - P[:3, :3])) < 1e-12
     np.testing.assert_allclose(kin.forward(model, np.degrees(q), unit="deg"), T, atol=1e-13)
+
+
+# ROS-Industrial ur_description, config/ur5e/default_kinematics.yaml (Universal Robots' nominal UR5e):
+# per joint origin x y z (m), roll pitch yaw (rad), joint axis z; the data as published.
+UR5E_URDF = [
+    (0, 0, 0.1625, 0, 0, 0),
+    (0, 0, 0, 1.570796327, 0, 0),
+    (-0.425, 0, 0, 0, 0, 0),
+    (-0.3922, 0, 0.1333, 0, 0, 0),
+    (0, -0.0997, -2.044881182297852e-11, 1.570796327, 0, 0),
+    (0, 0.09959999999999999, -2.042830148012698e-11, 1.570796326589793, 3.141592653589793, 3.141592653589793),
+]
+
+
+def _urdf_origin(x, y, z, roll, pitch, yaw):
+    """URDF <origin>: translation, then R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    cr, sr, cp, sp, cy, sy = (math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch),
+                              math.cos(yaw), math.sin(yaw))
+    T = np.eye(4)
+    T[:3, :3] = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]]) @ np.array(
+        [[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]]) @ np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
+    T[:3, 3] = x, y, z
+    return T
+
+
+def _urdf_base_tool0(q):
+    """T_base_tool0 of ur_macro.xacro: base_link -> base and base_link -> base_link_inertia are both
+    Rz(pi), so base = base_link_inertia; then the six joints; then wrist_3 -> flange (0, -pi/2, -pi/2)
+    and flange -> tool0 (pi/2, 0, pi/2)."""
+    h, pi = math.pi / 2, math.pi
+    T = invert(_urdf_origin(0, 0, 0, 0, 0, pi)) @ _urdf_origin(0, 0, 0, 0, 0, pi)
+    for origin, qi in zip(UR5E_URDF, q):
+        T = T @ _urdf_origin(*origin) @ _urdf_origin(0, 0, 0, 0, 0, qi)
+    return T @ _urdf_origin(0, 0, 0, 0, -h, -h) @ _urdf_origin(0, 0, 0, h, 0, h)
+
+
+def test_ur5e_matches_universal_robots_urdf_description():
+    q = np.random.default_rng(11).uniform(-math.pi, math.pi, size=(500, 6))
+    h = math.pi / 2
+    q[:4] = [[0, 0, 0, 0, 0, 0], [0, -h, 0, -h, 0, 0], [h, -h, h, -h, -h, 0], [0, -h, h, 0, h, 0]]
+    T = kin.forward("UR5e", q)
+    for i in range(len(q)):
+        R = _urdf_base_tool0(q[i])
+        assert np.max(np.abs(T[i, :3, 3] - R[:3, 3])) < 1e-9, i
+        assert rotation_angle(T[i, :3, :3].T @ R[:3, :3]) < 1e-9, i
+    # the zero configuration, as the controller shows it: (-817.2, -232.9, 62.8) mm
+    np.testing.assert_allclose(_urdf_base_tool0(np.zeros(6))[:3, 3], [-0.8172, -0.2329, 0.0628], atol=1e-9)
 
 
 def test_modified_convention_equals_the_standard_chain_regrouped():
