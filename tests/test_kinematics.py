@@ -3,8 +3,8 @@
 What is compared:
 - UR5e at the zero configuration and at the upright pose [0, -90, 0, -90, 0, 0] deg
   against the flange pose worked out by hand from Universal Robots' published DH
-  parameters (zero: position (a2 + a3, -(d4 + d6), d1 - d5), R = Rx(90 deg); the
-  controller shows this pose at zero joints: (-817.2, -232.9, 62.8) mm).
+  parameters (zero: position (a2 + a3, -(d4 + d6), d1 - d5) = (-817.2, -232.9, 62.8) mm,
+  R = Rx(90 deg)).
 - Every built-in model against an independent product-of-exponentials model
   (screw axes read off the zero configuration by hand, matrix exponential by
   scipy), 500 random configurations each, to 1e-12 m.
@@ -144,7 +144,7 @@ def test_ur5e_matches_universal_robots_urdf_description():
         R = _urdf_base_tool0(q[i])
         assert np.max(np.abs(T[i, :3, 3] - R[:3, 3])) < 1e-9, i
         assert rotation_angle(T[i, :3, :3].T @ R[:3, :3]) < 1e-9, i
-    # the zero configuration, as the controller shows it: (-817.2, -232.9, 62.8) mm
+    # the zero configuration: (a2 + a3, -(d4 + d6), d1 - d5) of the DH table
     np.testing.assert_allclose(_urdf_base_tool0(np.zeros(6))[:3, 3], [-0.8172, -0.2329, 0.0628], atol=1e-9)
 
 
