@@ -11,6 +11,7 @@ directions the data leaves undetermined.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -171,3 +172,66 @@ def diagnose(Lam12: np.ndarray, names: tuple[str, str], *, fixed: tuple[str, ...
                 target.append(k)
     weak = [k for k in weak if k not in und]
     return Diagnosis(tuple(und), tuple(weak), tuple(dirs), advice if (und or weak) else "")
+
+
+# --------------------------------------------------------------------------- systematic robot errors
+
+SYSTEMATIC_MIN_CAPTURES = 12
+SYSTEMATIC_RHO = 0.4
+
+
+def neighbour_correlation(tool_poses: np.ndarray, corrected: np.ndarray, robot_sigmas: np.ndarray) -> np.ndarray:
+    """Correlation between the robot correction of each capture and that of its
+    nearest neighbour (tool position): per base-frame component ``[wx wy wz vx
+    vy vz]``, then pooled over the six (7 values).
+
+    The correction of capture i is ``Log(inv(B_reported_i) B_corrected_i)``
+    (the robot error the stochastic solve attributes to that reading), turned
+    into the base frame and divided by the robot sigmas.  Independent robot
+    errors give correlations near 0 (within a few ``1/sqrt(n)``); errors that
+    depend smoothly on where the robot is (kinematic errors, a bent or
+    mis-modelled link) give neighbours similar corrections.
+    """
+    from .poses import se3_log
+    from .setups import invert
+
+    B = np.asarray(tool_poses, float)
+    C = np.asarray(corrected, float)
+    xi = se3_log(invert(B) @ C) / np.asarray(robot_sigmas, float)
+    R = B[:, :3, :3]
+    z = np.concatenate([np.einsum("nij,nj->ni", R, xi[:, :3]), np.einsum("nij,nj->ni", R, xi[:, 3:])], axis=1)
+    p = B[:, :3, 3]
+    d = np.linalg.norm(p[:, None] - p[None], axis=2)
+    np.fill_diagonal(d, np.inf)
+    nn = d.argmin(axis=1)
+    a = z - z.mean(axis=0)
+    b = a[nn]
+    num, den = np.sum(a * b, axis=0), np.sqrt(np.sum(a * a, axis=0) * np.sum(b * b, axis=0))
+    per = np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0)
+    pooled_den = math.sqrt(float(np.sum(a * a)) * float(np.sum(b * b)))
+    pooled = float(np.sum(num)) / pooled_den if pooled_den > 0 else 0.0
+    return np.r_[per, pooled]
+
+
+def systematic_robot_errors(tool_poses, corrected, robot_sigmas) -> str:
+    """A warning when the robot's errors look systematic, else "".
+
+    Flags when the pooled correlation of :func:`neighbour_correlation` exceeds ``SYSTEMATIC_RHO`` (and ``2 /
+    sqrt(n)``; with independent errors the median stayed below 0.24 in 240
+    synthetic solves of 25 to 88 captures): the covariance of the stochastic model assumes independent
+    errors per capture and then understates the uncertainty.
+    """
+    n = len(tool_poses)
+    if n < SYSTEMATIC_MIN_CAPTURES:
+        return ""
+    rho = neighbour_correlation(tool_poses, corrected, robot_sigmas)
+    pooled = float(rho[6])
+    if pooled <= max(SYSTEMATIC_RHO, 2.0 / math.sqrt(n)):
+        return ""
+    return ("the errors look systematic: the robot corrections of neighbouring captures correlate "
+            f"({pooled:.2f}; per component wx wy wz vx vy vz {' '.join(f'{r:.2f}' for r in rho[:6])}; independent "
+            "errors give about 0), so they depend on where the robot is (its kinematics, or the camera model), "
+            "not independent per capture as the stochastic model assumes; the reported covariance then "
+            "understates the uncertainty and the result may be biased: calibrate the robot's kinematics or "
+            "the camera, or compare with a calibration from other robot poses (docs/design.md)")
+

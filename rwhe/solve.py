@@ -38,7 +38,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .diagnose import Diagnosis, diagnose, reduced_information
+from .diagnose import Diagnosis, diagnose, reduced_information, systematic_robot_errors
 from .errors import DegenerateError, InputError
 from .factors.chain import Link, evaluate
 from .factors.posechain import _adjoint, pose_factor
@@ -780,6 +780,12 @@ def _make_result(pb: _Problem, X, Z, B_used, cov, history, *, diagnosis: Diagnos
         warnings.append(diagnosis.message())
     elif pb.advice:
         warnings.append(pb.advice)
+    if options.method == "stochastic" and not setup.scara:
+        sigmas = robot_sigmas if robot_sigmas is not None else dataset.noise.robot_sigmas()
+        keep = [i for i in range(len(B_rep)) if i not in why or len(why) > 0.2 * len(B_rep)]
+        w = systematic_robot_errors(B_rep[keep], B_used[keep], sigmas)
+        if w:
+            warnings.append(w)
     return Result(setup=setup, method=options.method, X=X, Z=Z, covariance=cov, errors=errors,
                   captures=caps, iterations=history, init_method=pb.init.method, errors_corrected=errors_corr,
                   camera_refined=camera_refined, intrinsics_sigma=intr_sigma, source=dataset.source,
