@@ -61,10 +61,19 @@ Tabb's published solve. Tabb's published X does *not* lie within 3 of our sigmas
 poses). The line above shows why: with the robot held exact, as Tabb's method does, rwhe reproduces
 Tabb's X to about a millimetre and Tabb's reprojection error; but the data rejects that model (1.5 px
 residuals against 0.07 px corner noise), and with the robot's errors modelled (estimated here at about
-0.08 deg / 2.8 mm per axis) the camera sits 40 mm elsewhere along y. Our sigma is not optimistic for the
-data: the 11-fold grouped jackknife over the captures above gives 0.4 to 1.9 times the reported
-sigmas. The camera's translation is the weakest part
-(sigma 2-5 mm): the rotations span only about 15 deg, as the dataset notes say.
+0.08 deg / 2.8 mm per axis) the camera sits 40 mm elsewhere along y. The 11-fold grouped jackknife over
+the captures above gives 0.4 to 1.9 times the reported sigmas, but a jackknife cannot see errors that all
+subsets share, and Tabb's robot errors are of that kind: the robot corrections of neighbouring captures
+correlate at 0.79 (independent errors give about 0; section "Systematic robot errors"): along base x,
+for example, the 34 poses at x = -200 mm get -2.05 mm on average (sd 1.18) and the 30 at x = -400 mm
++1.87 mm (sd 0.89). Errors that depend on where the robot is
+violate the independence the covariance assumes, so the reported sigmas understate the uncertainty here,
+and rwhe now says so in the result ("the errors look systematic"). How much they understate it depends
+on the error field, which the data do not give: an experiment with a spatially correlated robot prior
+(squared-exponential in tool position, 0.2-0.4 m, 50-97 % of the variance correlated; not shipped) moved
+ty by 5-20 mm towards Tabb's and grew its sigma to 5-7 mm, leaving Tabb's X 4.7-7 sigma away in ty and
+5-8 sigma in rz. The camera's translation is the weakest part (sigma 2-5 mm): the rotations span only
+about 15 deg, as the dataset notes say.
 """
 
 

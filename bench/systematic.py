@@ -1,0 +1,108 @@
+"""The systematic-error warning: false alarms on independent robot errors, detections on a smooth
+error field, and the public datasets.
+
+Null: seeded synthetic solves with independent robot errors (the generator's model), 12 to 88
+captures, both setups; the pooled neighbour correlation of the robot corrections
+(:func:`rwhe.diagnose.neighbour_correlation`) must stay below the threshold (0.4).
+Power: 40 captures whose readings carry a smooth error field (positions stretched by ``scale``
+about their mean, tilts up to ``tilt`` deg across the workspace: what a mis-modelled link does).
+Real: every public dataset, stochastic with estimated noise.
+
+``python bench/systematic.py [--trials 40] [--write]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from benchdoc import write_section  # noqa: E402
+from real_datasets import CASES  # noqa: E402
+from shared_data import SHARED_DATASETS  # noqa: E402
+from test_systematic import _with_error_field  # noqa: E402
+
+from rwhe.datasets.synthetic import simulate  # noqa: E402
+from rwhe.diagnose import SYSTEMATIC_RHO, neighbour_correlation  # noqa: E402
+from rwhe.solve import solve  # noqa: E402
+
+SYSTEMATIC = "the errors look systematic"
+
+
+def _pooled(ds, r) -> float:
+    C = np.stack([c.T_base_tool_corrected for c in r.captures])
+    return float(neighbour_correlation(ds.tool_poses, C, ds.noise.robot_sigmas())[6])
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--trials", type=int, default=40)
+    ap.add_argument("--write", action="store_true", help="replace the section in docs/benchmarks.md")
+    args = ap.parse_args(argv)
+    t0 = time.perf_counter()
+    rows = ["| case | solves | pooled correlation: mean | sd | max | warned |", "|---|---|---|---|---|---|"]
+    false_alarms = 0
+    for setup in ("eye_in_hand", "eye_to_hand"):
+        for n in (12, 25, 40, 88):
+            vals, warned = [], 0
+            for seed in range(args.trials):
+                ds, _ = simulate(setup, n_captures=n, seed=seed)
+                r = solve(ds)
+                vals.append(_pooled(ds, r))
+                warned += any(SYSTEMATIC in w for w in r.warnings)
+            v = np.array(vals)
+            false_alarms += warned
+            rows.append(f"| independent errors, {setup}, {n} captures | {len(v)} | {v.mean():+.3f} | {v.std():.3f} | "
+                        f"{v.max():.3f} | {warned} |")
+    for setup in ("eye_in_hand", "eye_to_hand"):
+        for scale, tilt in ((0.002, 0.05), (0.005, 0.1), (0.005, 0.0), (0.0, 0.1)):
+            vals, warned = [], 0
+            for seed in range(10):
+                ds, truth = simulate(setup, n_captures=40, seed=seed)
+                bad = _with_error_field(ds, truth, np.random.default_rng(seed), scale, tilt)
+                r = solve(bad)
+                vals.append(_pooled(bad, r))
+                warned += any(SYSTEMATIC in w for w in r.warnings)
+            v = np.array(vals)
+            rows.append(f"| error field {100 * scale:.1f} % / {tilt} deg, {setup}, 40 captures | 10 | {v.mean():+.3f} | "
+                        f"{v.std():.3f} | {v.max():.3f} | {warned} |")
+    real = ["| dataset | n | pooled correlation | warned |", "|---|---|---|---|"]
+    if SHARED_DATASETS is not None:
+        from rwhe.datasets import public
+        for label, name, kw in CASES:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                ds = public.load_public(SHARED_DATASETS / name, **kw)
+            r = solve(ds, "stochastic", estimate_noise=True)
+            w = [w for w in r.warnings if SYSTEMATIC in w]
+            est = r.noise_estimated
+            sig = np.r_[[math.radians(est["robot_rotation_deg"])] * 3, [est["robot_translation_m"]] * 3]
+            C = np.stack([c.T_base_tool_corrected for c in r.captures])
+            shown = f"{neighbour_correlation(ds.tool_poses, C, sig)[6]:.2f}"
+            if w:                                   # the warning's own number (outliers left out)
+                shown += f" ({w[0].split('correlate (')[1].split(';')[0]})"
+            real.append(f"| {label} | {len(ds)} | {shown} | {'yes' if w else 'no'} |")
+    dt = time.perf_counter() - t0
+    table = "\n".join(rows) + "\n\nPublic datasets (stochastic, noise estimated; the correlation as the warning "\
+        "computes it, with the robot sigmas estimated; in brackets the warning's own number, which leaves out the "\
+        "captures flagged as outliers; the warning also needs more than 2/sqrt(n)):\n\n" + "\n".join(real)
+    print(table)
+    print(f"\n{dt:.0f} s; false alarms: {false_alarms}")
+    if args.write:
+        head = "## Systematic robot errors"
+        write_section(head, f"{head}\n\nProduced by `python bench/systematic.py --trials {args.trials} --write` "
+                      f"({dt:.0f} s). The warning fires when the pooled correlation between each capture's robot "
+                      f"correction and its nearest neighbour's exceeds {SYSTEMATIC_RHO} (and 2/sqrt(n)); see "
+                      "docs/design.md, \"What the covariance assumes\".\n\n" + table + "\n")
+    return 0 if false_alarms == 0 else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
