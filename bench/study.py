@@ -86,7 +86,7 @@ def section(compare_s, compare_text, runs, equal, load, command) -> str:
     return f"""{HEADING}
 
 Produced by `{command}` in one run on the 2-core machine (load average {load[0]:.1f} at the start,
-{load[1]:.1f} at the end: other processes shared the cores).
+{load[1]:.1f} at the end{": other processes shared the cores" if max(load) > 2.5 else ""}).
 
 ### `rwhe compare` on Tabb (88 captures, from the images)
 
