@@ -310,7 +310,13 @@ def _robust_flags(pb: _Problem) -> list[tuple[int, str]]:
 def _solve_dropping_outliers(pb: _Problem) -> Result:
     """Find outlier captures under a robust loss, drop them, solve the rest."""
     dataset, options = pb.dataset, pb.options
+    if options.estimate_noise:
+        pb = _with_clean_noise_estimate(pb)
     flagged = _robust_flags(pb)
+    if _too_many_outliers(flagged, len(dataset.captures)):
+        result = solve(dataset, options=replace(options, outliers=None))
+        return replace(result, warnings=(_noise_model_warning(flagged, len(dataset.captures), options),)
+                       + result.warnings)
     keep = [i for i in range(len(dataset.captures)) if i not in dict(flagged)]
     if len(keep) < 3:
         raise DegenerateError(f"{len(flagged)} of {len(dataset.captures)} captures are outliers: too few remain")
@@ -319,6 +325,37 @@ def _solve_dropping_outliers(pb: _Problem) -> Result:
     dropped = tuple((dataset.captures[i].name, f"dropped: {why}") for i, why in flagged)
     warn = tuple(f"capture {n} {why}" for n, why in dropped)
     return replace(result, outliers=dropped + result.outliers, warnings=warn + result.warnings)
+
+
+def _noise_from_estimate(noise: Noise, est: dict) -> Noise:
+    """``noise`` with the sigmas of ``Result.noise_estimated``."""
+    changes = dict(robot_rotation_rad=math.radians(est["robot_rotation_deg"]),
+                   robot_translation_m=est["robot_translation_m"])
+    if "pixel_px" in est:
+        changes["pixel_px"] = est["pixel_px"]
+    if "board_rotation_deg" in est:
+        changes["board_rotation_rad"] = math.radians(est["board_rotation_deg"])
+        changes["board_translation_m"] = est["board_translation_m"]
+    return replace(noise, **changes)
+
+
+def _with_clean_noise_estimate(pb: _Problem) -> _Problem:
+    """``pb`` whose dataset noise is estimated from the data without its suspect captures.
+
+    The robust fit that names outliers judges captures by the dataset's noise; with
+    ``estimate_noise`` that must be the noise the data show, not the prior.  Gross outliers
+    inflate a plain estimate (five times over, with 10 % outliers), so: estimate on all
+    captures, name the suspects under that, estimate again without them."""
+    dataset, options = pb.dataset, pb.options
+    plain = replace(options, outliers=None)
+    est = solve(dataset, options=plain).noise_estimated
+    pb1 = replace(pb, dataset=dataset.replace(noise=_noise_from_estimate(dataset.noise, est)))
+    suspects = dict(_robust_flags(pb1))
+    keep = [i for i in range(len(dataset.captures)) if i not in suspects]
+    if suspects and len(keep) >= max(3, len(dataset.captures) // 2):
+        est = solve(dataset.replace(captures=tuple(dataset.captures[i] for i in keep)), options=plain).noise_estimated
+        pb1 = replace(pb, dataset=dataset.replace(noise=_noise_from_estimate(dataset.noise, est)))
+    return pb1
 
 
 def _confirm_flags(pb: _Problem, result: Result) -> Result:
@@ -330,8 +367,17 @@ def _confirm_flags(pb: _Problem, result: Result) -> Result:
     """
     if not result.outliers or pb.options.method == "linear":
         return result
-    flagged = dict(_robust_flags(pb))
+    if pb.options.estimate_noise:
+        pb = _with_clean_noise_estimate(pb)
+    robust = _robust_flags(pb)
     names = [c.name for c in pb.dataset.captures]
+    if _too_many_outliers(robust, len(names)):
+        caps = tuple(replace(c, outlier=False, outlier_reason=None) for c in result.captures)
+        old = {f"capture {n}:" for n, _ in result.outliers}
+        warnings = tuple(w for w in result.warnings if not any(w.startswith(o) for o in old))
+        return replace(result, captures=caps, outliers=(),
+                       warnings=(_noise_model_warning(robust, len(names), pb.options),) + warnings)
+    flagged = dict(robust)
     caps = tuple(replace(c, outlier=i in flagged, outlier_reason=flagged.get(i)) for i, c in enumerate(result.captures))
     old = {f"capture {n}:" for n, _ in result.outliers}
     warnings = tuple(w for w in result.warnings if not any(w.startswith(o) for o in old))
@@ -339,6 +385,22 @@ def _confirm_flags(pb: _Problem, result: Result) -> Result:
                      for i, w in sorted(flagged.items())) + warnings
     return replace(result, captures=caps, outliers=tuple((names[i], w) for i, w in sorted(flagged.items())),
                    warnings=warnings)
+
+
+OUTLIER_MAX_FRACTION = 0.3
+
+
+def _too_many_outliers(flagged, n: int) -> bool:
+    """More than ``OUTLIER_MAX_FRACTION`` of the captures (and more than 2) flagged: those are
+    not outliers, the noise model does not fit the data."""
+    return len(flagged) > max(2, OUTLIER_MAX_FRACTION * n)
+
+
+def _noise_model_warning(flagged, n: int, options) -> str:
+    return (f"{len(flagged)} of {n} captures disagree with the noise model by more than "
+            f"{options.outlier_threshold:g} sigma: too many to be outliers, so none is flagged or dropped; the "
+            "noise model is too tight for this data (estimate it: estimate_noise=True, --estimate-noise; or give "
+            "the robot's real accuracy), or the robot's errors are systematic")
 
 
 def flag_outliers(pb: _Problem, X, Z, B_corr, noise: Noise | None = None,
