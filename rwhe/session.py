@@ -663,7 +663,7 @@ class Session:
         """Relinearise fully (batch Levenberg-Marquardt over all the session's
         factors from the ISAM2 estimate) and return an :class:`rwhe.Result`.
         The recording, if any, gets the final estimate and is closed."""
-        from .solve import _covariance_and_diagnosis, _lm, _make_result, _Problem
+        from .solve import _confirm_flags, _covariance_and_diagnosis, _lm, _make_result, _Problem
         if self._isam is None:
             raise DegenerateError("the captures do not determine the unknowns yet: "
                                   + (self._status.missing if self._status else "no captures"))
@@ -676,6 +676,8 @@ class Session:
         pb = _Problem(self.dataset(), options, self._fixed, self._init, np.stack(self._A), [], self._advice())
         cov, diag = _covariance_and_diagnosis(graph, values, pb, False)
         res = _make_result(pb, X, Z, B, cov, history, diagnosis=diag)
+        if options.outliers == "flag":              # name the outliers by the robust fit, as the batch solve does
+            res = _confirm_flags(pb, res)
         res = replace(res, extra={"incremental": {"captures": len(self._captures),
                                                   "determined_at_capture": self._n_before}})
         if self._rec is not None:

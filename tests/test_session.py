@@ -207,3 +207,19 @@ def test_symmetric_board_images_are_relabelled_capture_by_capture():
         res = s.finish()
     assert res.errors.reprojection_rms_px == pytest.approx(batch.errors.reprojection_rms_px, rel=1e-6)
     assert np.abs(res.X - batch.X).max() < 1e-6
+
+
+def test_finish_names_the_same_outliers_as_the_batch_solve():
+    """Gross robot errors in 2 of 20 captures: the plain fit smears them onto good captures, the
+    robust fit separates them; finish() names the same set as rwhe.solve."""
+    from rwhe import Noise, solve
+    from rwhe.session import calibrate_incremental
+    noise = Noise(robot_rotation_rad=math.radians(0.05), robot_translation_m=0.0002, pixel_px=0.3)
+    for seed in (0, 1):
+        ds, truth = simulate("eye_in_hand", n_captures=20, seed=seed, noise=noise, outlier_fraction=0.1)
+        injected = {ds.captures[i].name for i in truth.outliers}
+        batch = solve(ds)
+        inc = calibrate_incremental(ds)
+        assert {n for n, _ in batch.outliers} == injected
+        assert {n for n, _ in inc.outliers} == injected
+        assert [c.outlier for c in inc.captures] == [c.outlier for c in batch.captures]
