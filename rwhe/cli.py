@@ -75,7 +75,17 @@ def cmd_calibrate(args) -> int:
     else:
         from .solve import solve
         result = solve(dataset, options=options)
+    if args.split_check and not result.degenerate:
+        from dataclasses import replace
+
+        from .consistency import split_check
+        split = split_check(dataset, options)
+        w = split.warning()
+        result = replace(result, warnings=result.warnings + ((w,) if w else ()),
+                         extra={**result.extra, "split_check": split.to_dict()})
     print(format_result(result))
+    if args.split_check and not result.degenerate:
+        print(split.format())
     if args.out and (not result.degenerate or args.force):
         result.write(args.out)
         print(f"wrote {args.out}" + (" (marked degenerate)" if result.degenerate else ""))
@@ -169,6 +179,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="replay the captures one by one through an iSAM2 Session (agrees with the batch solve)")
     c.add_argument("--stop-at", default=None, metavar="0.2mm,0.05deg",
                    help="with --incremental: report when the worst sigmas of both unknowns are below these")
+    c.add_argument("--split-check", action="store_true",
+                   help="also solve halves of the workspace (split at the median tool position along base x, y, "
+                        "z, and interleaved) and test that they agree within their sigmas (docs/design.md)")
     _add_solve_options(c)
     c.set_defaults(func=cmd_calibrate)
 

@@ -233,5 +233,5 @@ def systematic_robot_errors(tool_poses, corrected, robot_sigmas) -> str:
             "errors give about 0), so they depend on where the robot is (its kinematics, or the camera model), "
             "not independent per capture as the stochastic model assumes; the reported covariance then "
             "understates the uncertainty and the result may be biased: calibrate the robot's kinematics or "
-            "the camera, or compare with a calibration from other robot poses (docs/design.md)")
+            "the camera; --split-check (rwhe.consistency.split_check) tests it (docs/design.md)")
 
