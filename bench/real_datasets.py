@@ -66,7 +66,9 @@ the captures above gives 0.4 to 1.9 times the reported sigmas, but a jackknife c
 subsets share, and Tabb's robot errors are of that kind: the robot corrections of neighbouring captures
 correlate at 0.79 (independent errors give about 0; section "Systematic robot errors"): along base x,
 for example, the 34 poses at x = -200 mm get -2.05 mm on average (sd 1.18) and the 30 at x = -400 mm
-+1.87 mm (sd 0.89). Errors that depend on where the robot is
++1.87 mm (sd 0.89). Solved from halves of the workspace (`rwhe calibrate --split-check`), the results
+differ far beyond their sigmas: chi-square 138, 965 and 201 (12 dof, limit 36) for halves split along
+base x, y and z, while interleaved halves agree (5). Errors that depend on where the robot is
 violate the independence the covariance assumes, so the reported sigmas understate the uncertainty here,
 and rwhe now says so in the result ("the errors look systematic"). How much they understate it depends
 on the error field, which the data do not give: an experiment with a spatially correlated robot prior

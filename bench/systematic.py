@@ -7,6 +7,7 @@ captures, both setups; the pooled neighbour correlation of the robot corrections
 Power: 40 captures whose readings carry a smooth error field (positions stretched by ``scale``
 about their mean, tilts up to ``tilt`` deg across the workspace: what a mis-modelled link does).
 Real: every public dataset, stochastic with estimated noise.
+The split-half check (:func:`rwhe.consistency.split_check`) on the same three kinds of data.
 
 ``python bench/systematic.py [--trials 40] [--write]``
 """
@@ -30,8 +31,10 @@ from shared_data import SHARED_DATASETS  # noqa: E402
 from test_systematic import _with_error_field  # noqa: E402
 
 from rwhe.datasets.synthetic import simulate  # noqa: E402
+from rwhe.consistency import split_check  # noqa: E402
+from rwhe.datasets import public  # noqa: E402
 from rwhe.diagnose import SYSTEMATIC_RHO, neighbour_correlation  # noqa: E402
-from rwhe.solve import solve  # noqa: E402
+from rwhe.solve import SolveOptions, solve  # noqa: E402
 
 SYSTEMATIC = "the errors look systematic"
 
@@ -75,7 +78,6 @@ def main(argv=None) -> int:
                         f"{v.std():.3f} | {v.max():.3f} | {warned} |")
     real = ["| dataset | n | pooled correlation | warned |", "|---|---|---|---|"]
     if SHARED_DATASETS is not None:
-        from rwhe.datasets import public
         for label, name, kw in CASES:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
@@ -89,10 +91,43 @@ def main(argv=None) -> int:
             if w:                                   # the warning's own number (outliers left out)
                 shown += f" ({w[0].split('correlate (')[1].split(';')[0]})"
             real.append(f"| {label} | {len(ds)} | {shown} | {'yes' if w else 'no'} |")
+    split_rows = ["| case | datasets | chi2 of the splits: mean | max | warned |", "|---|---|---|---|---|"]
+    for setup in ("eye_in_hand", "eye_to_hand"):
+        for label, field in (("independent errors", None), ("error field 0.5 % / 0.1 deg", (0.005, 0.1)),
+                             ("error field 0.2 % / 0.05 deg", (0.002, 0.05))):
+            chis, warned = [], 0
+            trials = args.trials // 2 if field is None else 10
+            for seed in range(trials):
+                ds, truth = simulate(setup, n_captures=40, seed=seed)
+                if field is not None:
+                    ds = _with_error_field(ds, truth, np.random.default_rng(seed), *field)
+                rep = split_check(ds)
+                chis += [t.chi2 for t in rep.tests]
+                warned += bool(rep.warning())
+            false_alarms += warned if field is None else 0
+            split_rows.append(f"| {label}, {setup}, 40 captures | {trials} | {np.mean(chis):.1f} | {np.max(chis):.1f} | "
+                              f"{warned} |")
+    split_real = ["| dataset | n | chi2 base x | base y | base z | interleaved | warned |",
+                  "|---|---|---|---|---|---|---|"]
+    if SHARED_DATASETS is not None:
+        for label, name, kw in CASES:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                ds = public.load_public(SHARED_DATASETS / name, **kw)
+            rep = split_check(ds, SolveOptions(estimate_noise=True))
+            if not rep.tests:
+                continue
+            by = {t.name: t for t in rep.tests}
+            cells = [f"{by[k].chi2:.1f}" if k in by else "-" for k in ("base x", "base y", "base z", "interleaved")]
+            split_real.append(f"| {label} | {len(ds)} | " + " | ".join(cells) + f" | {'yes' if rep.warning() else 'no'} |")
     dt = time.perf_counter() - t0
     table = "\n".join(rows) + "\n\nPublic datasets (stochastic, noise estimated; the correlation as the warning "\
         "computes it, with the robot sigmas estimated; in brackets the warning's own number, which leaves out the "\
         "captures flagged as outliers; the warning also needs more than 2/sqrt(n)):\n\n" + "\n".join(real)
+    table += ("\n\nSplit-half check (`rwhe calibrate --split-check`): chi-square of the difference of two halves "
+              "against their combined covariance, 12 dof, limit 36.1; synthetic rows count datasets (4 splits "
+              "each):\n\n" + "\n".join(split_rows) + "\n\nPublic datasets with 12 or more captures "
+              "(stochastic, noise estimated):\n\n" + "\n".join(split_real))
     print(table)
     print(f"\n{dt:.0f} s; false alarms: {false_alarms}")
     if args.write:
