@@ -7,7 +7,8 @@ the workspace the captures cover. This check solves the calibration twice, once
 from each half of the captures split at the median tool position along a base
 axis, and tests the difference of the two results against their combined
 covariance: ``chi2 = d' (C1 + C2)^-1 d`` with ``d`` the 12-vector (X then Z,
-own tangent of the first half's estimate; held components left out). Under the
+own tangent of the first half's estimate; X alone for the motion-pair
+formulation; held components left out). Under the
 model ``chi2`` follows a chi-square law with one degree of freedom per free
 component; a split beyond its 0.999/3 quantile (about 36 for 12) says the halves
 disagree. An interleaved split (even and odd captures) is the control: it shares
@@ -148,9 +149,10 @@ def split_check(dataset, options=None) -> SplitReport:
         if len(results) < 2:
             continue
         a, b = results
-        d = np.r_[se3_log(invert(a.X) @ b.X), se3_log(invert(a.Z) @ b.Z)]
+        order = a.covariance_order            # (X, Z), or (X,) for the motion-pair formulation
+        d = np.concatenate([se3_log(invert(a.poses[k]) @ b.poses[k]) for k in order])
         C = a.covariance + b.covariance
-        names = [f"{pose}.{c}" for pose in dataset.setup.unknown_names for c in ("rx", "ry", "rz", "tx", "ty", "tz")]
+        names = [f"{pose}.{c}" for pose in order for c in ("rx", "ry", "rz", "tx", "ty", "tz")]
         free = [k for k, nm in enumerate(names) if nm not in set(a.fixed) | set(b.fixed)]
         d, C = d[free], C[np.ix_(free, free)]
         chi2 = float(d @ np.linalg.solve(C, d))

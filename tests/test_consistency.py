@@ -88,3 +88,16 @@ def test_tabb_halves_disagree_and_the_interleaved_control_agrees():
     rep = split_check(ds, SolveOptions(estimate_noise=True))
     by = {t.name: t for t in rep.tests}
     assert not by["base y"].consistent and by["interleaved"].consistent, rep.format()
+
+
+def test_scara_leaves_out_its_held_component_and_motion_pairs_compare_x_alone():
+    from rwhe.motion import as_motion_pairs
+    ds, _ = simulate("scara_eye_in_hand", n_captures=30, seed=1)
+    rep = split_check(ds)
+    assert len(rep.tests) == 4 and all(len(t.components) == 11 for t in rep.tests) and rep.warning() == ""
+    assert all(abs(t.limit - chi2_threshold(11)) < 1e-12 for t in rep.tests)
+    ds, _ = simulate("eye_in_hand", n_captures=30, seed=1)
+    rep = split_check(as_motion_pairs(ds))
+    assert all(t.components == tuple(f"T_tool_camera.{c}" for c in ("rx", "ry", "rz", "tx", "ty", "tz"))
+               for t in rep.tests)
+    assert rep.warning() == ""
