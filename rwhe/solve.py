@@ -371,16 +371,14 @@ def _confirm_flags(pb: _Problem, result: Result) -> Result:
         pb = _with_clean_noise_estimate(pb)
     robust = _robust_flags(pb)
     names = [c.name for c in pb.dataset.captures]
+    old = {f"capture {n}:" for n, _ in result.outliers}
+    warnings = tuple(w for w in result.warnings if not any(w.startswith(o) for o in old))
     if _too_many_outliers(robust, len(names)):
         caps = tuple(replace(c, outlier=False, outlier_reason=None) for c in result.captures)
-        old = {f"capture {n}:" for n, _ in result.outliers}
-        warnings = tuple(w for w in result.warnings if not any(w.startswith(o) for o in old))
         return replace(result, captures=caps, outliers=(),
                        warnings=(_noise_model_warning(robust, len(names), pb.options),) + warnings)
     flagged = dict(robust)
     caps = tuple(replace(c, outlier=i in flagged, outlier_reason=flagged.get(i)) for i, c in enumerate(result.captures))
-    old = {f"capture {n}:" for n, _ in result.outliers}
-    warnings = tuple(w for w in result.warnings if not any(w.startswith(o) for o in old))
     warnings = tuple(f"capture {names[i]}: {w}; rerun with outliers='drop' (--outliers drop) to solve without it"
                      for i, w in sorted(flagged.items())) + warnings
     return replace(result, captures=caps, outliers=tuple((names[i], w) for i, w in sorted(flagged.items())),
