@@ -229,9 +229,8 @@ def systematic_robot_errors(tool_poses, corrected, robot_sigmas) -> str:
     if pooled <= max(SYSTEMATIC_RHO, 2.0 / math.sqrt(n)):
         return ""
     return ("the errors look systematic: the robot corrections of neighbouring captures correlate "
-            f"({pooled:.2f}; per component wx wy wz vx vy vz {' '.join(f'{r:.2f}' for r in rho[:6])}; independent "
-            "errors give about 0), so they depend on where the robot is (its kinematics, or the camera model), "
-            "not independent per capture as the stochastic model assumes; the reported covariance then "
-            "understates the uncertainty and the result may be biased: calibrate the robot's kinematics or "
-            "the camera; --split-check (rwhe.consistency.split_check) tests it (docs/design.md)")
+            f"({pooled:.2f}; wx wy wz vx vy vz {' '.join(f'{r:.2f}' for r in rho[:6])}; independent errors give "
+            "about 0): they depend on where the robot is (its kinematics, or the camera model), so the covariance, "
+            "which assumes independent errors, understates the uncertainty and the result may be biased; "
+            "--split-check measures it (docs/design.md)")
 

@@ -70,7 +70,7 @@ def test_a_smooth_robot_error_field_warns(seed):
     w = [w for w in r.warnings if SYSTEMATIC in w]
     assert len(w) == 1
     assert "understates the uncertainty" in w[0]
-    shown = float(re.search(r"correlate \((-?[0-9.]+); per component", w[0]).group(1))
+    shown = float(re.search(r"correlate \((-?[0-9.]+); wx wy wz", w[0]).group(1))
     assert shown > 0.4          # over the captures not flagged as outliers, so it may differ from rho[6]
     assert SYSTEMATIC in "\n".join(r.to_dict()["warnings"])
 
