@@ -200,10 +200,7 @@ def neighbour_correlation(tool_poses: np.ndarray, corrected: np.ndarray, robot_s
     xi = se3_log(invert(B) @ C) / np.asarray(robot_sigmas, float)
     R = B[:, :3, :3]
     z = np.concatenate([np.einsum("nij,nj->ni", R, xi[:, :3]), np.einsum("nij,nj->ni", R, xi[:, 3:])], axis=1)
-    p = B[:, :3, 3]
-    d = np.linalg.norm(p[:, None] - p[None], axis=2)
-    np.fill_diagonal(d, np.inf)
-    nn = d.argmin(axis=1)
+    nn = _nearest_neighbours(B[:, :3, 3])
     a = z - z.mean(axis=0)
     b = a[nn]
     num, den = np.sum(a * b, axis=0), np.sqrt(np.sum(a * a, axis=0) * np.sum(b * b, axis=0))
@@ -211,6 +208,18 @@ def neighbour_correlation(tool_poses: np.ndarray, corrected: np.ndarray, robot_s
     pooled_den = math.sqrt(float(np.sum(a * a)) * float(np.sum(b * b)))
     pooled = float(np.sum(num)) / pooled_den if pooled_den > 0 else 0.0
     return np.r_[per, pooled]
+
+
+def _nearest_neighbours(p: np.ndarray, block: int = 512) -> np.ndarray:
+    """Index of each point's nearest other point, in blocks of rows (memory O(block n), not O(n^2))."""
+    n = len(p)
+    sq = np.sum(p * p, axis=1)
+    out = np.empty(n, dtype=int)
+    for s in range(0, n, block):
+        d2 = sq[s:s + block, None] + sq[None, :] - 2.0 * p[s:s + block] @ p.T
+        d2[np.arange(len(d2)), np.arange(s, s + len(d2))] = np.inf
+        out[s:s + block] = d2.argmin(axis=1)
+    return out
 
 
 def systematic_robot_errors(tool_poses, corrected, robot_sigmas) -> str:
