@@ -28,9 +28,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from benchdoc import write_section  # noqa: E402
 from real_datasets import CASES  # noqa: E402
 from shared_data import SHARED_DATASETS  # noqa: E402
-from test_systematic import _with_error_field  # noqa: E402
 
-from rwhe.datasets.synthetic import simulate  # noqa: E402
+from rwhe.datasets.synthetic import simulate, with_error_field  # noqa: E402
 from rwhe.consistency import split_check  # noqa: E402
 from rwhe.datasets import public  # noqa: E402
 from rwhe.diagnose import SYSTEMATIC_RHO, neighbour_correlation  # noqa: E402
@@ -69,7 +68,7 @@ def main(argv=None) -> int:
             vals, warned = [], 0
             for seed in range(10):
                 ds, truth = simulate(setup, n_captures=40, seed=seed)
-                bad = _with_error_field(ds, truth, np.random.default_rng(seed), scale, tilt)
+                bad = with_error_field(ds, truth, np.random.default_rng(seed), scale, tilt)
                 r = solve(bad)
                 vals.append(_pooled(bad, r))
                 warned += any(SYSTEMATIC in w for w in r.warnings)
@@ -100,7 +99,7 @@ def main(argv=None) -> int:
             for seed in range(trials):
                 ds, truth = simulate(setup, n_captures=40, seed=seed)
                 if field is not None:
-                    ds = _with_error_field(ds, truth, np.random.default_rng(seed), *field)
+                    ds = with_error_field(ds, truth, np.random.default_rng(seed), *field)
                 rep = split_check(ds)
                 chis += [t.chi2 for t in rep.tests]
                 warned += bool(rep.warning())

@@ -128,6 +128,31 @@ def jittered_views(views: np.ndarray, rng, rotation_rad: float = 0.05, translati
     return views @ se3_exp(np.c_[rng.normal(size=(n, 3)) * rotation_rad, rng.normal(size=(n, 3)) * translation_m])
 
 
+def with_error_field(dataset: Dataset, truth: "Truth", rng, scale: float = 0.005, tilt_deg: float = 0.1) -> Dataset:
+    """``dataset`` whose robot readings also carry a systematic error: a smooth
+    function of the tool position, as a mis-modelled link gives.
+
+    Positions are stretched by ``I + scale * M`` about their mean (``M`` normal,
+    3x3), orientations tilted by ``tilt_deg * W (p - mean) / span`` degrees (``W``
+    normal, 3x3; ``span`` the largest offset from the mean), on top of the
+    generator's independent noise.  Neighbouring poses then share their errors,
+    which the stochastic model does not assume (rwhe.diagnose, rwhe.consistency)."""
+    from dataclasses import replace
+
+    p = truth.tool_poses[:, :3, 3]
+    c = p.mean(axis=0)
+    M = rng.normal(size=(3, 3))
+    W = rng.normal(size=(3, 3))
+    span = np.abs(p - c).max()
+    caps = []
+    for i, cap in enumerate(dataset.captures):
+        T = cap.tool_pose.copy()
+        T[:3, 3] += scale * M @ (p[i] - c)
+        T[:3, :3] = so3_exp(math.radians(tilt_deg) * W @ (p[i] - c) / span) @ T[:3, :3]
+        caps.append(replace(cap, tool_pose=T))
+    return dataset.replace(captures=tuple(caps))
+
+
 def _default_unknowns(setup: Setup, rng) -> tuple[np.ndarray, np.ndarray]:
     jitter = lambda s: so3_exp(rng.normal(size=3) * s)
     if setup.moving_camera:

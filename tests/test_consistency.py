@@ -17,11 +17,10 @@ import pytest
 from rwhe.cli import main
 from rwhe.consistency import chi2_threshold, split_check
 from rwhe.datasets.format import write_dataset
-from rwhe.datasets.synthetic import simulate
+from rwhe.datasets.synthetic import simulate, with_error_field
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from shared_data import SHARED_DATASETS, SKIP_REASON  # noqa: E402
-from test_systematic import _with_error_field  # noqa: E402
 
 
 def test_chi2_threshold_matches_the_exact_quantiles():
@@ -47,7 +46,7 @@ def test_independent_errors_pass(setup):
 @pytest.mark.parametrize("setup", ["eye_in_hand", "eye_to_hand"])
 def test_a_smooth_error_field_makes_the_halves_disagree(setup):
     ds, truth = simulate(setup, n_captures=40, seed=4)
-    rep = split_check(_with_error_field(ds, truth, np.random.default_rng(4)))
+    rep = split_check(with_error_field(ds, truth, np.random.default_rng(4)))
     assert any(not t.consistent for t in rep.spatial), rep.format()
     w = rep.warning()
     assert w.startswith("the halves of the workspace disagree beyond their sigmas when split at the median base ")
@@ -65,7 +64,7 @@ def test_too_few_captures_are_skipped_with_the_reason():
 def test_cli_split_check_prints_the_table_and_writes_it(tmp_path, capsys):
     ds, truth = simulate("eye_in_hand", n_captures=40, seed=4)
     path = tmp_path / "field.yaml"
-    write_dataset(_with_error_field(ds, truth, np.random.default_rng(4)), path)
+    write_dataset(with_error_field(ds, truth, np.random.default_rng(4)), path)
     out = tmp_path / "r.json"
     assert main(["calibrate", str(path), "--split-check", "--out", str(out)]) == 0
     text = capsys.readouterr().out

@@ -9,16 +9,13 @@ field; Tabb's dataset is the real case (docs/benchmarks.md).
 
 from __future__ import annotations
 
-import math
 import re
-from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from rwhe.datasets.synthetic import simulate
+from rwhe.datasets.synthetic import simulate, with_error_field
 from rwhe.diagnose import neighbour_correlation, systematic_robot_errors
-from rwhe.poses import so3_exp
 from rwhe.solve import solve
 from shared_data import SHARED_DATASETS, SKIP_REASON
 
@@ -39,31 +36,12 @@ def test_independent_robot_errors_do_not_warn(setup, seed):
     assert not any(SYSTEMATIC in w for w in r.warnings), r.warnings
 
 
-def _with_error_field(ds, truth, rng, scale=0.005, tilt_deg=0.1):
-    """Readings = true poses moved by a smooth function of the tool position: positions
-    stretched by (I + scale * M) about their mean, orientations tilted in proportion to the
-    offset from the mean (what a mis-modelled link does), plus the generator's own noise."""
-    B = truth.tool_poses
-    p = B[:, :3, 3]
-    c = p.mean(axis=0)
-    M = rng.normal(size=(3, 3))
-    W = rng.normal(size=(3, 3))
-    span = np.abs(p - c).max()
-    caps = []
-    for i, cap in enumerate(ds.captures):
-        T = cap.tool_pose.copy()
-        T[:3, 3] += scale * M @ (p[i] - c)
-        T[:3, :3] = so3_exp(math.radians(tilt_deg) * W @ (p[i] - c) / span) @ T[:3, :3]
-        caps.append(replace(cap, tool_pose=T))
-    return ds.replace(captures=caps)
-
-
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_a_smooth_robot_error_field_warns(seed):
     """Positions stretched by 0.5 % and tilts up to 0.1 deg across the workspace (eye-in-hand:
     detected in 10 of 10 seeds; eye-to-hand 8 of 10, bench/systematic.py)."""
     ds, truth = simulate("eye_in_hand", n_captures=40, seed=seed)
-    bad = _with_error_field(ds, truth, np.random.default_rng(seed))
+    bad = with_error_field(ds, truth, np.random.default_rng(seed))
     r = solve(bad)
     rho = neighbour_correlation(*_corrections(bad, r), bad.noise.robot_sigmas())
     assert rho[6] > 0.4, rho
@@ -77,7 +55,7 @@ def test_a_smooth_robot_error_field_warns(seed):
 
 def test_too_few_captures_say_nothing():
     ds, truth = simulate("eye_in_hand", n_captures=11, seed=5)
-    bad = _with_error_field(ds, truth, np.random.default_rng(5))
+    bad = with_error_field(ds, truth, np.random.default_rng(5))
     r = solve(bad)
     assert systematic_robot_errors(*_corrections(bad, r), bad.noise.robot_sigmas()) == ""
 
