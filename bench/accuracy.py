@@ -83,7 +83,10 @@ def tables(summaries: list[crb.Summary]) -> str:
             msgs.setdefault(m, text)
     if msgs:
         lines += ["", "Why closed forms failed (most common message): "
-                  + "; ".join(f"{m}: `{t}`" for m, t in msgs.items()) + "."]
+                  + "; ".join(f"{m}: `{t}`" for m, t in msgs.items()) + "."
+                  + (" The hemisphere plan's relative motions are pure rotations (every view looks at the board "
+                     "centre from one distance), which leaves the scale of ANDREFF's and LI's one linear system "
+                     "undetermined (docs/opencv.md)." if {"andreff", "li"} & set(msgs) else "")]
     return "\n".join(lines)
 
 
