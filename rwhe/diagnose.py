@@ -225,10 +225,11 @@ def _nearest_neighbours(p: np.ndarray, block: int = 512) -> np.ndarray:
 def systematic_robot_errors(tool_poses, corrected, robot_sigmas) -> str:
     """A warning when the robot's errors look systematic, else "".
 
-    Flags when the pooled correlation of :func:`neighbour_correlation` exceeds ``SYSTEMATIC_RHO`` (and ``2 /
-    sqrt(n)``; with independent errors the median stayed below 0.24 in 240
-    synthetic solves of 25 to 88 captures): the covariance of the stochastic model assumes independent
-    errors per capture and then understates the uncertainty.
+    Flags when the pooled correlation of :func:`neighbour_correlation` exceeds
+    ``SYSTEMATIC_RHO`` (and ``2 / sqrt(n)``; with independent errors it stayed
+    below 0.24 in 320 synthetic solves of 12 to 88 captures, bench/systematic.py):
+    the covariance of the stochastic model assumes independent errors per
+    capture and then understates the uncertainty.
     """
     n = len(tool_poses)
     if n < SYSTEMATIC_MIN_CAPTURES:
