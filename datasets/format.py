@@ -51,7 +51,7 @@ import numpy as np
 import yaml
 
 from rwhe import poses
-from rwhe.fileio import write_atomic
+from rwhe.fileio import read_text, write_atomic
 from rwhe.errors import InputError
 from rwhe.problem import Board, Camera, Capture, Corners, Dataset, Noise
 from rwhe.setups import Setup
@@ -217,22 +217,7 @@ def read_dataset(path: str | os.PathLike, *, detect: bool = True) -> Dataset:
         from .public import load_public  # ImportError propagates as it is
         return load_public(p, detect=detect)
     file = str(p)
-    try:
-        size = p.stat().st_size
-        if size > MAX_BYTES:
-            raise InputError(f"the file is {size} bytes; at most {MAX_BYTES} are read", file=file)
-        with open(p, "rb") as f:
-            raw = f.read(MAX_BYTES + 1)
-    except FileNotFoundError:
-        raise InputError("no such file", file=file) from None
-    except OSError as e:
-        raise InputError(f"cannot read: {e.strerror or e}", file=file) from None
-    if len(raw) > MAX_BYTES:
-        raise InputError(f"the file is larger than {MAX_BYTES} bytes", file=file)
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as e:
-        raise InputError(f"not UTF-8 text (byte {e.start})", file=file) from None
+    text = read_text(p, MAX_BYTES)
     doc = _load_yaml(text, file)
     return parse_dataset(doc, source=file, base_dir=p.resolve().parent, detect=detect)
 

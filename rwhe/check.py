@@ -214,19 +214,9 @@ class _Raw:
 
 def _read_doc(path: Path) -> Any:
     from .datasets.format import MAX_BYTES, _load_yaml  # the reader's bounded, safe loader
+    from .fileio import read_text
 
-    file = str(path)
-    try:
-        if path.stat().st_size > MAX_BYTES:
-            raise InputError(f"the file is larger than {MAX_BYTES} bytes", file=file)
-        text = path.read_bytes().decode("utf-8-sig")
-    except FileNotFoundError:
-        raise InputError("no such file", file=file) from None
-    except OSError as e:
-        raise InputError(f"cannot read: {e.strerror or e}", file=file) from None
-    except UnicodeDecodeError as e:
-        raise InputError(f"not UTF-8 text (byte {e.start})", file=file) from None
-    return _load_yaml(text, file)
+    return _load_yaml(read_text(path, MAX_BYTES), str(path))
 
 
 def _raw_from_doc(doc: dict, ds: Dataset) -> _Raw:

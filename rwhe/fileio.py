@@ -44,3 +44,37 @@ def write_atomic(path: str | os.PathLike, text: str) -> None:
             os.close(dfd)
     except OSError:
         pass
+
+
+def read_text(path: str | os.PathLike, max_bytes: int, what: str | None = None) -> str:
+    """The UTF-8 text of a file (a byte-order mark dropped), at most ``max_bytes`` read.
+
+    Every failure is one :class:`rwhe.errors.InputError` naming the file: missing,
+    a folder, unreadable, too large (also if it grows while being read), not UTF-8.
+    ``what`` names the kind of file in messages ("markers" gives "the markers file ...").
+    """
+    from .errors import InputError
+
+    p = Path(path)
+    file = str(path)
+    kind = f"{what} file" if what else "file"
+    if p.is_dir():
+        raise InputError(f"is a folder, expected a {kind}", file=file)
+    try:
+        size = p.stat().st_size
+        if size > max_bytes:
+            raise InputError(f"the {kind} is {size} bytes; at most {max_bytes} are read", file=file)
+        with open(p, "rb") as f:
+            raw = f.read(max_bytes + 1)
+    except FileNotFoundError:
+        raise InputError("no such file", file=file) from None
+    except IsADirectoryError:
+        raise InputError(f"is a folder, expected a {kind}", file=file) from None
+    except OSError as e:
+        raise InputError(f"cannot read: {e.strerror or e}", file=file) from None
+    if len(raw) > max_bytes:
+        raise InputError(f"the {kind} is larger than {max_bytes} bytes", file=file)
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        raise InputError(f"not UTF-8 text (byte {e.start})", file=file) from None

@@ -174,20 +174,10 @@ def _load_document(path: str | os.PathLike, what: str) -> tuple[Any, str]:
     """A JSON or YAML file as plain data (safe loader); InputError naming the file."""
     import yaml
 
+    from .fileio import read_text
+
     file = str(path)
-    p = Path(path)
-    try:
-        if p.stat().st_size > MAX_BYTES:
-            raise InputError(f"the {what} file is larger than {MAX_BYTES} bytes", file=file)
-        text = p.read_bytes().decode("utf-8-sig")
-    except FileNotFoundError:
-        raise InputError("no such file", file=file) from None
-    except IsADirectoryError:
-        raise InputError(f"is a folder, expected a {what} file", file=file) from None
-    except OSError as e:
-        raise InputError(f"cannot read: {e.strerror or e}", file=file) from None
-    except UnicodeDecodeError as e:
-        raise InputError(f"not UTF-8 text (byte {e.start})", file=file) from None
+    text = read_text(path, MAX_BYTES, what)
     try:
         return yaml.safe_load(text), file
     except yaml.YAMLError as e:

@@ -543,3 +543,21 @@ def test_docs_example_parses(tmp_path):
     np.testing.assert_allclose(ds.captures[0].tool_pose[:3, :3], np.diag([1, -1, -1]), atol=1e-15)  # Rx(180 deg)
     assert ds.captures[0].name == "home" and ds.captures[1].name == "1"
     assert ds.noise.robot_translation_m == pytest.approx(5e-4)
+
+
+def test_read_text_one_error_per_failure(tmp_path):
+    """rwhe.fileio.read_text, shared by the dataset, check and markers readers."""
+    from rwhe.fileio import read_text
+    ok = tmp_path / "ok.yaml"
+    ok.write_bytes(b"\xef\xbb\xbfa: 1\n")
+    assert read_text(ok, 100) == "a: 1\n"
+    cases = [(tmp_path / "missing.yaml", 100, None, r"no such file"),
+             (tmp_path, 100, "markers", r"is a folder, expected a markers file"),
+             (ok, 3, "markers", r"the markers file is 8 bytes; at most 3 are read")]
+    bad = tmp_path / "bad.yaml"
+    bad.write_bytes(b"a: \xff\n")
+    cases.append((bad, 100, None, r"not UTF-8 text \(byte 3\)"))
+    for path, limit, what, message in cases:
+        with pytest.raises(InputError, match=message) as e:
+            read_text(path, limit, what)
+        assert str(path) in str(e.value)
