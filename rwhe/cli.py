@@ -1,10 +1,17 @@
 """The ``rwhe`` command line.
 
 Exit status: 0 success; 2 bad input (one message naming file, capture and
-field; nothing is written); 3 the data cannot determine the unknowns (a
-diagnosis on stderr says which components and what motion is missing;
-nothing is written unless ``--force``, which writes the result marked
-``"degenerate": true``); 1 anything unexpected.
+field; nothing is written), including output paths that cannot be written
+or are an input (checked before any work); 3 the data cannot determine the
+unknowns (a diagnosis on stderr says which components and what motion is
+missing; nothing is written unless ``--force``, which writes the result
+marked ``"degenerate": true``); 1 anything unexpected (one line saying what
+was being done; ``--debug`` prints the traceback); 130 interrupted (Ctrl-C);
+141 the reader of stdout went away (``rwhe ... | head``).
+
+Warnings print as one line each, ``rwhe: warning: ...``; long steps
+(detection, noise estimation, split check, study) print progress on stderr
+once they have run a second (``--quiet``: none).
 """
 
 from __future__ import annotations
@@ -60,15 +67,19 @@ def _parse_fix(items):
 
 
 def cmd_calibrate(args) -> int:
+    from . import progress
     from .datasets import load
     from .report import format_result
 
     options = _options(args)
+    progress.stage(f"loading {args.dataset}")
     dataset = load(args.dataset)
     if not args.no_check:
         from .check import calibrate_warnings
+        progress.stage("checking conventions")
         for w in calibrate_warnings(args.dataset, dataset):
             print(f"rwhe: warning: {w}", file=sys.stderr)
+    progress.stage("solving")
     if args.incremental:
         from .session import calibrate_incremental
         result = calibrate_incremental(dataset, options, rrd=args.rrd, spawn=args.spawn, stop_at=args.stop_at)
@@ -79,14 +90,28 @@ def cmd_calibrate(args) -> int:
         from dataclasses import replace
 
         from .consistency import split_check
+        progress.stage("split check")
         split = split_check(dataset, options)
         w = split.warning()
         result = replace(result, warnings=result.warnings + ((w,) if w else ()),
                          extra={**result.extra, "split_check": split.to_dict()})
+    progress.stage("reporting")
     print(format_result(result))
     if args.split_check and not result.degenerate:
         print(split.format())
+    stop = result.extra.get("incremental", {}).get("stop_at")
+    if stop is not None:
+        n = result.extra["incremental"].get("captures", len(dataset.captures))
+        target = f"{1000 * stop['translation_m']:g} mm, {math.degrees(stop['rotation_rad']):g} deg"
+        if stop["met_at_capture"] is not None:
+            print(f"stop-at {target}: met after capture {stop['met_at_capture']} of {n}")
+        else:
+            worst = (f" (worst sigmas at the end: {1000 * stop['worst_translation_sigma_m']:.3g} mm, "
+                     f"{math.degrees(stop['worst_rotation_sigma_rad']):.3g} deg)"
+                     if "worst_translation_sigma_m" in stop else "")
+            print(f"stop-at {target}: not met with all {n} captures{worst}")
     if args.out and (not result.degenerate or args.force):
+        progress.stage(f"writing {args.out}")
         result.write(args.out)
         print(f"wrote {args.out}" + (" (marked degenerate)" if result.degenerate else ""))
     elif args.out:
@@ -94,6 +119,7 @@ def cmd_calibrate(args) -> int:
               "marked degenerate)")
     if not args.incremental and (args.rrd or args.spawn):
         from .viz import record_result
+        progress.stage(f"recording {args.rrd}" if args.rrd else "streaming to the viewer")
         record_result(result, dataset, args.rrd, spawn=args.spawn)
     if args.rrd:
         print(f"wrote {args.rrd}")
@@ -136,7 +162,8 @@ def cmd_simulate(args) -> int:
     write_atomic(truth_path, dumps_result({
         "format": "rwhe-truth/1", "setup": ds.setup.value,
         "poses": {names[0]: truth.X.tolist(), names[1]: truth.Z.tolist()},
-        "tool_poses_true": truth.tool_poses.tolist(), "outliers": list(truth.outliers)}))
+        "tool_poses_true": truth.tool_poses.tolist(), "outliers": list(truth.outliers)},
+        yaml_out=truth_path.suffix in (".yaml", ".yml")))
     print(f"wrote {args.out} ({len(ds)} captures) and {truth_path}")
     return 0
 
@@ -147,19 +174,25 @@ def cmd_demo(args) -> int:
     from .report import format_result
     from .solve import solve
 
+    from . import progress
+
     path = demo_dataset_path()
     print("demo: Tabb & Ahmad Yousef dataset 1 (88 captures, MIT), eye-in-hand, chessboard images;\n"
           "      stochastic method, robot and pixel noise estimated from the data")
+    progress.stage("loading the demo dataset")
     dataset = load(path)
+    progress.stage("solving")
     result = solve(dataset, "stochastic", estimate_noise=True)
     print(format_result(result))
     out = Path(args.out)
+    progress.stage(f"writing {out}")
     result.write(out)
     print(f"wrote {out}")
     if not args.no_rrd:
         from .viz import record_result
+        progress.stage(f"recording {args.rrd}")
         record_result(result, dataset, args.rrd)
-        print(f"wrote {args.rrd} (open it with: rerun {args.rrd})")
+        print(f"wrote {args.rrd} (open it with: rwhe view {args.rrd}, or rwhe view {args.rrd} --web)")
     return 0
 
 
@@ -212,6 +245,7 @@ def build_parser() -> argparse.ArgumentParser:
     for module in COMMAND_MODULES:
         import importlib
         importlib.import_module(f"rwhe.{module}").register(sub)
+    _add_common_options(p, sub)
     return p
 
 
@@ -220,19 +254,266 @@ COMMAND_MODULES = ("scara_cmd", "markers", "viz", "exchange", "boards", "detect_
                    "compare", "study", "locate", "check")
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+# What each subcommand writes (attribute, option, kind) and reads: checked before any work.
+OUTPUTS = {
+    "calibrate": (("out", "--out", "file"), ("rrd", "--rrd", "file")),
+    "simulate": (("out", "--out", "file"), ("truth", "--truth", "file")),
+    "demo": (("out", "--out", "file"), ("rrd", "--rrd", "file")),
+    "scara-z": (("out", "--out", "file"),),
+    "study": (("out", "--out", "folder"), ("rrd", "--rrd", "file")),
+    "board": (("out", "--out", "file"), ("svg", "--svg", "file")),
+    "detect": (("json", "--json", "file"),),
+    "locate": (("out", "--out", "file"),),
+    "locate-object": (("out", "--out", "file"),),
+    "plan": (("out", "--out", "file"),),
+    "intrinsics": (("out", "--out", "file"), ("json", "--json", "file")),
+    "compare": (("json", "--json", "file"),),
+    "convert": (("output", "output", "any"),),
+}
+INPUTS = ("dataset", "result", "measurement", "markers", "hand_eye", "image", "images", "board", "board_file",
+          "camera", "input", "validate")
+
+
+def _output_paths(args) -> list:
+    outs = []
+    for attr, option, kind in OUTPUTS.get(args.command, ()):
+        path = getattr(args, attr, None)
+        if args.command == "demo" and attr == "rrd" and args.no_rrd:
+            path = None
+        if args.command == "simulate" and attr == "truth" and path is None:
+            path = str(Path(args.out).with_suffix(".truth.json"))
+        if isinstance(path, str):
+            outs.append((path, option, kind))
+    return outs
+
+
+def _input_paths(args) -> list:
+    ins = []
+    for attr in INPUTS:
+        v = getattr(args, attr, None)
+        for x in (v if isinstance(v, list) else [v]):
+            if isinstance(x, str) and x:
+                ins.append(x)
+                if Path(x).is_dir():        # a dataset folder: its dataset.yaml is read too
+                    ins.append(str(Path(x) / "dataset.yaml"))
+    return ins
+
+
+def has_display() -> bool:
+    """Whether a native window can open: always on macOS and Windows, else DISPLAY or WAYLAND_DISPLAY."""
+    import os
+    return sys.platform in ("darwin", "win32") or bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def check_before_work(args) -> None:
+    """Every refusal that needs no work, before any: output paths, --spawn's display, --stop-at alone."""
+    from .fileio import check_output_paths
+    if args.command == "calibrate" and args.stop_at is not None and not args.incremental:
+        raise InputError("only means something with --incremental (it reports the capture at which the worst "
+                         "sigmas fall below the target)", field="--stop-at")
+    if args.command == "calibrate" and args.stop_at is not None:
+        from .session import parse_stop_at
+        parse_stop_at(args.stop_at)
+    if getattr(args, "spawn", False) is True and not has_display():
+        raise InputError("no display to open the viewer on (DISPLAY and WAYLAND_DISPLAY are unset); write a "
+                         "recording with --rrd FILE and serve it with: rwhe view FILE --web", field="--spawn")
+    check_output_paths(_output_paths(args), _input_paths(args))
+
+
+PROGRESS_DELAY_S = 1.0      # a step shows progress only once it has run this long
+PROGRESS_EVERY_S = 5.0      # plain (not a terminal) lines at most this often
+
+
+class _Progress:
+    """The command line's progress hook: a bar on a terminal, plain lines otherwise, on stderr.
+
+    A task shows nothing until it has run ``PROGRESS_DELAY_S``; quick runs print no progress at all."""
+
+    def __init__(self, stream):
+        import time
+        self.stream, self.clock = stream, time.monotonic
+        try:
+            self.tty = stream.isatty()
+        except (AttributeError, ValueError):
+            self.tty = False
+        self.tasks: dict = {}           # task -> [start, time of the last plain line]
+        self.open = None                # the task whose bar is on the terminal's current line
+
+    def __call__(self, task, done, total):
+        now = self.clock()
+        if done == 0 or task not in self.tasks:
+            self.tasks[task] = [now, None]
+        t = self.tasks[task]
+        if now - t[0] < PROGRESS_DELAY_S:
+            return
+        finished = total is not None and done >= total
+        count = f"{done}/{total}" if total is not None else f"{done}"
+        tail = f" done in {now - t[0]:.1f} s" if finished else ""
+        if self.tty:
+            if self.open not in (None, task):
+                self.end_line()
+            bar = ""
+            if total:
+                k = int(20 * min(done, total) / total)
+                bar = "[" + "#" * k + "." * (20 - k) + "] "
+            self.stream.write(f"\rrwhe: {task}: {bar}{count}{tail}\x1b[K")
+            self.open = None if finished else task
+            if finished:
+                self.stream.write("\n")
+        elif finished or t[1] is None or now - t[1] >= PROGRESS_EVERY_S:
+            self.stream.write(f"rwhe: {task}: {count}{tail}\n")
+            t[1] = now
+        self.stream.flush()
+
+    def end_line(self):
+        if self.open is not None:
+            self.stream.write("\n")
+            self.stream.flush()
+            self.open = None
+
+
+_shown_warnings: set = set()
+
+
+def _showwarning(message, category, filename, lineno, file=None, line=None):
+    """One line per warning, ``rwhe: warning: ...``, each text once (RuntimeWarnings, e.g. numpy's, named as such)."""
+    text = str(message)
+    if issubclass(category, RuntimeWarning):
+        text = f"numerical problem: {text}"
+    if text in _shown_warnings:
+        return
+    _shown_warnings.add(text)
     try:
-        return args.func(args)
+        print(f"rwhe: warning: {text}", file=sys.stderr if file is None else file)
+    except (OSError, ValueError):
+        pass
+
+
+def _stderr_copy():
+    """Point sys.stderr at a copy of descriptor 2, so that muting C libraries' output there
+    (rwhe.fileio.quiet_c_stderr) never swallows our own lines; returns an undo."""
+    import io
+    import os
+    old = sys.stderr
+    try:
+        if old is not sys.__stderr__ or old.fileno() != 2:
+            return lambda: None
+        new = io.TextIOWrapper(io.FileIO(os.dup(2), "w"), encoding=old.encoding, errors="backslashreplace",
+                               line_buffering=True)
+    except (AttributeError, OSError, ValueError):
+        return lambda: None
+    old.flush()
+    sys.stderr = new
+
+    def undo():
+        sys.stderr = old
+        try:
+            new.close()
+        except OSError:
+            pass
+    return undo
+
+
+def _silence_stdout() -> None:
+    """After a closed pipe: send the rest of stdout to /dev/null, so the exit flush does not fail again."""
+    import os
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (AttributeError, OSError, ValueError):
+        pass
+
+
+def _add_common_options(parser: argparse.ArgumentParser, sub) -> None:
+    """--debug and --quiet before or after the subcommand, --version on rwhe itself."""
+    from . import __version__
+    parser.add_argument("--version", action="version", version=f"rwhe {__version__}")
+    parser.add_argument("--debug", action="store_true", help="print the traceback of an unexpected error")
+    parser.add_argument("--quiet", action="store_true", help="no progress lines")
+    done = set()
+    for sp in sub.choices.values():
+        if id(sp) in done:
+            continue
+        done.add(id(sp))
+        sp.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                        help="print the traceback of an unexpected error")
+        sp.add_argument("--quiet", action="store_true", default=argparse.SUPPRESS, help="no progress lines")
+
+
+EXIT_INTERRUPTED = 130      # 128 + SIGINT, as a shell reports it
+EXIT_PIPE = 141             # 128 + SIGPIPE: the reader of our output went away
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the command line: the exit status (see the module docstring); never a bare traceback."""
+    import warnings
+
+    from . import progress
+    debug = argv is not None and "--debug" in argv or argv is None and "--debug" in sys.argv[1:]
+    undo_stderr = _stderr_copy()
+    old_hook = progress.set_hook(None)
+    old_show = warnings.showwarning
+    printer = None
+    progress.stage(None)
+    try:
+        args = build_parser().parse_args(argv)
+        debug = getattr(args, "debug", False)
+        if not debug:
+            warnings.showwarning = _showwarning
+        if not getattr(args, "quiet", False):
+            printer = _Progress(sys.stderr)
+            progress.set_hook(printer)
+        check_before_work(args)
+        progress.stage(f"running rwhe {args.command}")
+        code = args.func(args)
+        sys.stdout.flush()
+        return code
     except InputError as e:
+        _end(printer)
         print(f"rwhe: error: {e}", file=sys.stderr)
         return EXIT_INPUT
     except DegenerateError as e:
+        _end(printer)
         print(f"rwhe: cannot calibrate: {e}", file=sys.stderr)
         return EXIT_DEGENERATE
     except RwheError as e:
+        _end(printer)
         print(f"rwhe: error: {e}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:
+        _end(printer)
+        print("rwhe: interrupted" + (f" while {progress.current()}" if progress.current() else ""), file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        _silence_stdout()
+        return EXIT_PIPE
+    except Exception as e:
+        _end(printer)
+        if debug:
+            import traceback
+            traceback.print_exc()
+        doing = progress.current() or "starting"
+        if isinstance(e, OSError) and e.strerror:
+            what = f"{e.strerror}" + (f": {e.filename}" if e.filename else "")
+            print(f"rwhe: error while {doing}: {what}", file=sys.stderr)
+        else:
+            print(f"rwhe: internal error while {doing}: {type(e).__name__}: {e}"
+                  + ("" if debug else " (run again with --debug for the traceback)"), file=sys.stderr)
+        return 1
+    finally:
+        _end(printer)
+        progress.set_hook(old_hook)
+        warnings.showwarning = old_show
+        undo_stderr()
+
+
+def _end(printer) -> None:
+    if printer is not None:
+        try:
+            printer.end_line()
+        except (OSError, ValueError):
+            pass
 
 
 if __name__ == "__main__":

@@ -27,6 +27,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .errors import RwheError
+from .progress import track
 
 QUANTILE_Z = 3.40          # upper normal quantile of p = 0.001 / 3 (three spatial splits)
 MIN_HALF = 6               # captures per half
@@ -131,7 +132,8 @@ def split_check(dataset, options=None) -> SplitReport:
     tests, skipped = [], []
     if len(dataset.captures) < 2 * MIN_HALF:
         return SplitReport((), (f"{len(dataset.captures)} captures: a split needs {MIN_HALF} per half",))
-    for name, mask in _halves(dataset):
+    halves = list(_halves(dataset))
+    for name, mask in track(halves, len(halves), "split check (halves)"):
         results = []
         for m in (mask, ~mask):
             sub = dataset.replace(captures=tuple(c for c, keep in zip(dataset.captures, m) if keep))

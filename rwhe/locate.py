@@ -271,7 +271,7 @@ def cmd_locate(args) -> int:
             "format": "rwhe-locate/1", "setup": cal.setup.value, "result": str(args.result),
             "T_base_object": T.tolist(), "covariance": {"tangent": TANGENT, "matrix": cov.tolist()},
             "origin_in_base": p.tolist(), "origin_covariance_base": P.tolist(),
-            "T_base_tool": None if tool is None else tool.tolist()}))
+            "T_base_tool": None if tool is None else tool.tolist()}, yaml_out=str(args.out).endswith((".yaml", ".yml"))))
         print(f"wrote {args.out}")
     return 0
 
@@ -303,7 +303,7 @@ def register(subparsers) -> None:
     p.add_argument("--robot-noise", default=None,
                    help="sigma of the tool pose reading, e.g. 0.05deg,0.5mm (default: the result's estimate, "
                         "else rwhe's defaults)")
-    p.add_argument("--out", help="write T_base_object and its covariance as JSON")
+    p.add_argument("--out", help="write T_base_object and its covariance as JSON (YAML where the name ends in .yaml)")
     p.set_defaults(func=cmd_locate)
 
 

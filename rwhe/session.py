@@ -693,12 +693,18 @@ def calibrate_incremental(dataset: Dataset, options=None, *, rrd: str | None = N
     return ``finish()``'s :class:`rwhe.Result` (``rwhe calibrate --incremental``).
 
     ``options``: a :class:`rwhe.solve.SolveOptions` (its init, robust, fix,
-    max_iterations and min_error are used; only the stochastic model is
-    incremental) or a :class:`SessionOptions`.  ``on_status(status)`` is
-    called after each capture.  Images must be detected already (corners or
-    board poses), as :func:`rwhe.solve` needs.
+    max_iterations, min_error and outliers are used; only the stochastic
+    model is incremental) or a :class:`SessionOptions`.  With
+    ``outliers="drop"`` the batch solve's robust test names the outlier
+    captures first and the replay leaves them out (the result lists them as
+    dropped, as the batch solve does).  ``on_status(status)`` is called after
+    each capture.  With ``stop_at``, ``result.extra["incremental"]`` says at
+    which capture the target was first met (``stop_at_met_at_capture``,
+    1-based; None: not met) and the worst sigmas at the end.  Images must be
+    detected already (corners or board poses), as :func:`rwhe.solve` needs.
     """
-    from .solve import SolveOptions, validate
+    from .solve import SolveOptions, solve, validate
+    dropped: tuple = ()
     if options is None or isinstance(options, SolveOptions):
         so = options or SolveOptions()
         validate(dataset, so)
@@ -706,6 +712,12 @@ def calibrate_incremental(dataset: Dataset, options=None, *, rrd: str | None = N
             raise InputError("--incremental solves the stochastic model with fixed intrinsics and noise: "
                              "method, refine_intrinsics, estimate_noise and start are not available",
                              file=dataset.source, field="incremental")
+        if so.outliers == "drop":
+            batch = solve(dataset, options=so)
+            dropped = tuple((n, why) for n, why in batch.outliers if why.startswith("dropped"))
+            names = {n for n, _ in dropped}
+            if names:
+                dataset = dataset.replace(captures=tuple(c for c in dataset.captures if c.name not in names))
         sopts = SessionOptions(init=so.init, robust=so.robust, robust_threshold=so.robust_threshold, fix=so.fix,
                                max_iterations=so.max_iterations, min_error=so.min_error)
     else:
@@ -713,9 +725,29 @@ def calibrate_incremental(dataset: Dataset, options=None, *, rrd: str | None = N
     sopts = replace(sopts, rrd=rrd or sopts.rrd, spawn=spawn or sopts.spawn,
                     stop_at=stop_at if stop_at is not None else sopts.stop_at)
     session = Session.from_dataset_header(dataset, options=sopts)
-    for c in dataset.captures:
-        st = session.add_capture(c.tool_pose, corners=c.corners, board_pose=c.board_pose if c.corners is None else None,
-                                 name=c.name)
-        if on_status is not None:
-            on_status(st)
-    return session.finish()
+    met_at = None
+    try:
+        for k, c in enumerate(dataset.captures, 1):
+            st = session.add_capture(c.tool_pose, corners=c.corners,
+                                     board_pose=c.board_pose if c.corners is None else None, name=c.name)
+            if st.done and met_at is None:
+                met_at = k
+            if on_status is not None:
+                on_status(st)
+        result = session.finish()
+    except BaseException:      # Ctrl-C or an error: no partial recording under the name
+        if session._rec is not None:
+            session._rec.abort()
+        raise
+    inc = dict(result.extra.get("incremental", {}))
+    if sopts.stop_at is not None:
+        inc["stop_at"] = {"translation_m": sopts.stop_at[0], "rotation_rad": sopts.stop_at[1],
+                          "met_at_capture": met_at}
+        if result.covariance is not None:
+            t, r = worst_sigmas(result.covariance)
+            inc["stop_at"].update(worst_translation_sigma_m=t, worst_rotation_sigma_rad=r)
+    if dropped:
+        inc["dropped"] = [n for n, _ in dropped]
+        result = replace(result, outliers=dropped + result.outliers,
+                         warnings=tuple(f"capture {n} {why}" for n, why in dropped) + result.warnings)
+    return replace(result, extra={**result.extra, "incremental": inc})

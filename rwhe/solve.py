@@ -47,6 +47,7 @@ from .factors.reprojection import corner_residuals_px, reprojection_factor, repr
 from .init import Initial, initialise, motion_advice
 from .poses import check_transform, rotation_angle
 from .problem import Camera, Dataset, Noise
+from .progress import track
 from .result import CaptureResult, Errors, Result
 from .setups import Setup, invert
 
@@ -735,7 +736,7 @@ def _solve_stochastic(pb: _Problem) -> Result:
     graph, groups = _stochastic_graph(pb, noise, robot_sigmas)
     values, history = _lm(graph, values, options)
     if options.estimate_noise:
-        for _ in range(options.noise_rounds):
+        for _ in track(range(options.noise_rounds), options.noise_rounds, "estimating the noise (rounds, at most)"):
             gk = [kx, kz] + ([kk] if options.refine_intrinsics else [])
             factors = _variance_factors(graph, values, groups, gk, [6, 6] + ([9] if options.refine_intrinsics else []))
             rounds.append(factors)

@@ -612,8 +612,16 @@ def write_recording(result: StudyResult, path: Path) -> None:
     ``captures`` timeline (deg, mm)."""
     import rerun as rr
 
-    rec = rr.RecordingStream("rwhe-study")
-    rec.set_sinks(rr.FileSink(str(path)))
+    from .fileio import replacing
+    with replacing(path) as tmp:        # never a truncated recording under the name
+        rec = rr.RecordingStream("rwhe-study")
+        rec.set_sinks(rr.FileSink(tmp))
+        _log_series(rr, rec, result)
+        rec.flush()
+        rec.disconnect()
+
+
+def _log_series(rr, rec, result) -> None:
     _, series = _series(result, "captures")
     for s, (label, rows) in enumerate(series.items()):
         name = label.replace(" ", "_").replace(",", "").replace(".", "p") or "all"
@@ -627,7 +635,6 @@ def write_recording(result: StudyResult, path: Path) -> None:
                     v = r[f"{b}_{col}_{u}"]
                     if math.isfinite(v):
                         rec.log(f"study/{b}/{name}/{kind}", rr.Scalars(v))
-    rec.flush()
 
 
 def write_study(result: StudyResult, folder, *, plots: bool = True, rrd=None) -> list[Path]:
@@ -703,8 +710,6 @@ def spec_from_args(args: argparse.Namespace) -> StudySpec:
 
 
 def run(args: argparse.Namespace) -> int:
-    import sys
-
     spec = spec_from_args(args)
     if args.workers != 0 or args.scheduler:
         _import_distributed()
@@ -716,12 +721,9 @@ def run(args: argparse.Namespace) -> int:
     total = len(spec.tasks())
     print(f"rwhe study: {len(spec.grid())} grid points x {spec.trials} trials = {total} trials")
 
-    def progress(done, n):
-        print(f"\r  {done}/{n} trials", end="", file=sys.stderr, flush=True)
-
+    from .progress import step
     result = run_study(spec, workers=args.workers, scheduler=args.scheduler, chunk_size=args.chunk_size,
-                       progress=progress)
-    print(file=sys.stderr)
+                       progress=lambda done, n: step("study trials", done, n))
     paths = write_study(result, args.out, plots=not args.no_plots, rrd=args.rrd)
     print(summary_markdown(result))
     print("wrote " + ", ".join(str(p) for p in paths))

@@ -32,6 +32,8 @@ import cv2
 import numpy as np
 
 from .errors import InputError, RwheError
+from .fileio import quiet_c_stderr
+from .progress import track
 from .problem import Board, Camera, Capture, Corners, Dataset
 
 
@@ -172,7 +174,8 @@ def read_image(path: str | os.PathLike) -> np.ndarray:
         data = np.fromfile(path, dtype=np.uint8)
     except OSError as e:
         raise InputError(f"image could not be read ({e.strerror or e})", file=path, field="image") from None
-    img = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE) if data.size else None
+    with quiet_c_stderr():      # libpng prints its own "libpng error: ..." line; the InputError below says it
+        img = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE) if data.size else None
     if img is None:
         raise InputError("image could not be decoded", file=path, field="image")
     return img
@@ -538,8 +541,12 @@ def detect_captures(dataset: Dataset, *, min_corners: int = 6, resolve: bool = T
     todo = [i for i, c in enumerate(dataset.captures) if c.image is not None and c.corners is None
             and c.board_pose is None]
     paths = [_image_path(dataset.captures[i], dataset) for i in todo]
-    with ThreadPoolExecutor(max_workers=workers or min(8, os.cpu_count() or 1)) as pool:
-        found = list(pool.map(lambda p: detect(p, board, camera=dataset.camera, min_corners=min_corners), paths))
+    pool = ThreadPoolExecutor(max_workers=workers or min(8, os.cpu_count() or 1))
+    try:
+        found = list(track(pool.map(lambda p: detect(p, board, camera=dataset.camera, min_corners=min_corners),
+                                    paths), len(paths), "detecting the board"))
+    finally:     # Ctrl-C: do not wait for the images not started yet
+        pool.shutdown(wait=True, cancel_futures=True)
     reports: list[DetectionReport | None] = [None] * len(dataset.captures)
     for i, rep in zip(todo, found):
         reports[i] = rep

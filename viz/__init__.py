@@ -23,12 +23,21 @@ def cmd_view(args) -> int:
 
     from rwhe.errors import InputError
 
+    from rwhe.cli import has_display
+
     if not os.path.isfile(args.file):
         raise InputError("no such recording", file=args.file, field="file")
+    if not args.web and not has_display():
+        raise InputError("no display to open the native viewer on (DISPLAY and WAYLAND_DISPLAY are unset); "
+                         f"serve the web viewer instead: rwhe view {args.file} --web", file=args.file, field="view")
     cmd = [sys.executable, "-m", "rerun", args.file]
     if args.web:
         cmd.insert(3, "--web-viewer")
-    return subprocess.call(cmd)
+    code = subprocess.call(cmd)
+    if code != 0 and not args.web:
+        print(f"rwhe: the viewer exited with status {code}; without a working display, serve the web viewer "
+              f"instead: rwhe view {args.file} --web", file=sys.stderr)
+    return code
 
 
 def register(subparsers) -> None:

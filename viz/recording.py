@@ -37,6 +37,7 @@ import os
 import numpy as np
 
 from rwhe.factors.chain import evaluate
+from rwhe.fileio import commit, temp_beside
 from rwhe.factors.projection import project
 from rwhe.poses import matrix_to_quat
 from rwhe.result import COMPONENTS
@@ -102,9 +103,14 @@ class Recorder:
         if spawn:
             self.rec.spawn(connect=False)
             sinks.append(rr.GrpcSink())
-        if path is not None:
-            sinks.append(rr.FileSink(os.fspath(path)))
-        self.rec.set_sinks(*sinks, default_blueprint=bp)
+        self.path, self._tmp = (None, None) if path is None else (os.fspath(path), temp_beside(path))
+        if path is not None:     # written beside the target and renamed at close(): never a truncated recording
+            sinks.append(rr.FileSink(self._tmp))
+        try:
+            self.rec.set_sinks(*sinks, default_blueprint=bp)
+        except BaseException:
+            self.abort()
+            raise
         self._bars: list[float] = []
         self._scale: float | None = None
         self._static()
@@ -231,9 +237,28 @@ class Recorder:
             self.log_warning(w)
 
     def close(self) -> None:
-        """Flush and close the sinks (the file gets its footer)."""
-        self.rec.flush()
-        self.rec.disconnect()
+        """Flush and close the sinks (the file gets its footer), then put the file in place."""
+        try:
+            self.rec.flush()
+            self.rec.disconnect()
+            if self._tmp is not None:
+                commit(self._tmp, self.path)
+                self._tmp = None
+        finally:
+            self.abort()
+
+    def abort(self) -> None:
+        """Stop recording and remove the unfinished file (an earlier recording at ``path`` stays)."""
+        if self._tmp is not None:
+            try:
+                self.rec.disconnect()
+            except Exception:       # pragma: no cover - already disconnected
+                pass
+            try:
+                os.unlink(self._tmp)
+            except OSError:
+                pass
+            self._tmp = None
 
 
 def _prefix_covariances(result, dataset) -> list:
@@ -284,6 +309,15 @@ def record_result(result, dataset, path=None, *, spawn: bool = False) -> None:
     last capture.
     """
     rec = Recorder(result.setup, dataset.camera, dataset.board, path=path, spawn=spawn)
+    try:
+        _record_steps(rec, result, dataset)
+    except BaseException:       # Ctrl-C or an error: no partial recording under the name
+        rec.abort()
+        raise
+    rec.close()
+
+
+def _record_steps(rec, result, dataset) -> None:
     covs = _prefix_covariances(result, dataset)
     sq, cnt = 0.0, 0
     for i, (cap, cr) in enumerate(zip(dataset.captures, result.captures)):
@@ -297,4 +331,3 @@ def record_result(result, dataset, path=None, *, spawn: bool = False) -> None:
         if cr.outlier:
             rec.log_warning(f"capture {cap.name}: outlier ({cr.outlier_reason or 'large residual'})")
     rec.log_final(result, dataset)
-    rec.close()
