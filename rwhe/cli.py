@@ -456,6 +456,7 @@ def main(argv: list[str] | None = None) -> int:
     old_show = warnings.showwarning
     printer = None
     progress.stage(None)
+    _shown_warnings.clear()
     try:
         args = build_parser().parse_args(argv)
         debug = getattr(args, "debug", False)
@@ -482,14 +483,14 @@ def main(argv: list[str] | None = None) -> int:
         print(f"rwhe: error: {e}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
-        _end(printer)
-        print("rwhe: interrupted" + (f" while {progress.current()}" if progress.current() else ""), file=sys.stderr)
-        return EXIT_INTERRUPTED
+        return _interrupted(printer)
     except BrokenPipeError:
         _silence_stdout()
         return EXIT_PIPE
     except Exception as e:
         _end(printer)
+        if _caused_by_interrupt(e):       # Ctrl-C inside an extension's import comes back as ImportError
+            return _interrupted(printer)
         if debug:
             import traceback
             traceback.print_exc()
@@ -506,6 +507,23 @@ def main(argv: list[str] | None = None) -> int:
         progress.set_hook(old_hook)
         warnings.showwarning = old_show
         undo_stderr()
+
+
+def _interrupted(printer) -> int:
+    from . import progress
+    _end(printer)
+    print("rwhe: interrupted" + (f" while {progress.current()}" if progress.current() else ""), file=sys.stderr)
+    return EXIT_INTERRUPTED
+
+
+def _caused_by_interrupt(e: BaseException) -> bool:
+    seen = set()
+    while e is not None and id(e) not in seen:
+        if isinstance(e, KeyboardInterrupt):
+            return True
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return False
 
 
 def _end(printer) -> None:

@@ -105,7 +105,9 @@ class SessionOptions:
     (rad / m) and ``relinearize_skip`` are ISAM2's.  ``min_corners``: fewer
     detected (or, for :meth:`Session.suggest`, predicted visible) corners
     than this and a capture is not used.  ``rrd`` writes a Rerun recording of
-    the session to that path; ``spawn`` opens a viewer and streams to it.
+    the session to that path (it is written to a temporary file beside it and
+    appears under its name at :meth:`Session.finish`, so an interrupted session
+    never leaves a truncated recording); ``spawn`` opens a viewer and streams to it.
     """
 
     init: str = "auto"

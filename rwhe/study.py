@@ -718,10 +718,10 @@ def run(args: argparse.Namespace) -> int:
             import matplotlib  # noqa: F401
         except ImportError:
             raise InputError(INSTALL_HINT + " (or pass --no-plots)", field="matplotlib") from None
-    total = len(spec.tasks())
-    print(f"rwhe study: {len(spec.grid())} grid points x {spec.trials} trials = {total} trials")
-
     from .progress import step
+    total = len(spec.tasks())
+    step("study trials", 0, total)
+    print(f"rwhe study: {len(spec.grid())} grid points x {spec.trials} trials = {total} trials")
     result = run_study(spec, workers=args.workers, scheduler=args.scheduler, chunk_size=args.chunk_size,
                        progress=lambda done, n: step("study trials", done, n))
     paths = write_study(result, args.out, plots=not args.no_plots, rrd=args.rrd)

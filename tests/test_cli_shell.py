@@ -198,18 +198,20 @@ def _umask():
 def test_ctrl_c_is_one_line_and_exit_130(tmp_path):
     p = subprocess.Popen(RWHE + ["study", "--workers", "0", "--trials", "400", "--captures", "8", "--plans",
                                  "random", "--no-plots", "--out", str(tmp_path / "study")],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
+                         env={**os.environ, "PYTHONUNBUFFERED": "1"})
     try:
-        first = p.stderr.readline()          # the first progress line: the study is running
-        assert first.startswith("rwhe: study trials: "), first
+        first = p.stdout.readline()          # the study's header: the trials are about to run
+        assert first.startswith("rwhe study: "), first
+        time.sleep(0.3)
         p.send_signal(signal.SIGINT)
-        rest = p.stderr.read()
+        err = p.stderr.read()
         code = p.wait(timeout=60)
     finally:
         if p.poll() is None:
             p.kill()
-    lines = [ln for ln in rest.splitlines() if not ln.startswith("rwhe: study trials: ")]
-    assert code == 130 and lines == ["rwhe: interrupted while study trials"], (code, rest)
+    lines = [ln for ln in err.splitlines() if not ln.startswith("rwhe: study trials: ")]
+    assert code == 130 and lines == ["rwhe: interrupted while study trials"], (code, err)
     assert not (tmp_path / "study").exists()
 
 
