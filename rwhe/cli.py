@@ -375,18 +375,16 @@ class _Progress:
 _shown_warnings: set = set()
 
 
-def _showwarning(message, category, filename, lineno, file=None, line=None):
-    """One line per warning, ``rwhe: warning: ...``, each text once (RuntimeWarnings, e.g. numpy's, named as such)."""
+def _formatwarning(message, category, filename, lineno, line=None) -> str:
+    """One line per warning, ``rwhe: warning: ...``, each text once (RuntimeWarnings, e.g. numpy's,
+    named as such).  A format hook, not a showwarning one, so that ``warnings.catch_warnings`` still records."""
     text = str(message)
     if issubclass(category, RuntimeWarning):
         text = f"numerical problem: {text}"
     if text in _shown_warnings:
-        return
+        return ""
     _shown_warnings.add(text)
-    try:
-        print(f"rwhe: warning: {text}", file=sys.stderr if file is None else file)
-    except (OSError, ValueError):
-        pass
+    return f"rwhe: warning: {text}\n"
 
 
 def _stderr_copy():
@@ -453,7 +451,7 @@ def main(argv: list[str] | None = None) -> int:
     debug = argv is not None and "--debug" in argv or argv is None and "--debug" in sys.argv[1:]
     undo_stderr = _stderr_copy()
     old_hook = progress.set_hook(None)
-    old_show = warnings.showwarning
+    old_format = warnings.formatwarning
     printer = None
     progress.stage(None)
     _shown_warnings.clear()
@@ -461,7 +459,7 @@ def main(argv: list[str] | None = None) -> int:
         args = build_parser().parse_args(argv)
         debug = getattr(args, "debug", False)
         if not debug:
-            warnings.showwarning = _showwarning
+            warnings.formatwarning = _formatwarning
         if not getattr(args, "quiet", False):
             printer = _Progress(sys.stderr)
             progress.set_hook(printer)
@@ -505,7 +503,7 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         _end(printer)
         progress.set_hook(old_hook)
-        warnings.showwarning = old_show
+        warnings.formatwarning = old_format
         undo_stderr()
 
 

@@ -22,24 +22,13 @@ def write_atomic(path: str | os.PathLike, text: str) -> None:
     The new file gets the permissions of a plain ``open(path, "w")``.
     """
     path = Path(path)
-    folder = path.resolve().parent
-    folder.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
+    with replacing(path) as tmp:
+        with os.fdopen(os.open(tmp, os.O_WRONLY | os.O_TRUNC), "w", encoding="utf-8", newline="\n") as f:
             f.write(text)
             f.flush()
             os.fsync(f.fileno())
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
     try:  # make the rename durable too, where the platform allows it
-        dfd = os.open(folder, os.O_RDONLY)
+        dfd = os.open(path.resolve().parent, os.O_RDONLY)
         try:
             os.fsync(dfd)
         finally:

@@ -305,20 +305,27 @@ def _image_dataset(tmp_path, n_bad=1, corrupt_png=False):
     return path
 
 
-def test_warnings_are_one_clean_line(tmp_path, capsys, monkeypatch):
+def test_warnings_are_one_clean_line(tmp_path):
     path = _image_dataset(tmp_path)
-    real = SOLVE.solve
-
-    def noisy(*a, **k):
-        np.log(np.zeros(1))
-        np.log(np.zeros(1))
-        return real(*a, **k)
-    monkeypatch.setattr(SOLVE, "solve", noisy)
-    assert main(["calibrate", str(path), "--no-check"]) == 0
-    err = _err(capsys).splitlines()
-    assert err == [f"rwhe: warning: {tmp_path / 'grey0.png'}: capture 8: dropped: image is 32x24 but the camera's "
-                   "image_size is 1280x960",
-                   "rwhe: warning: numerical problem: divide by zero encountered in log"], err
+    script = f"""
+import importlib, sys
+import numpy as np
+S = importlib.import_module("rwhe.solve")
+real = S.solve
+def noisy(*a, **k):
+    np.log(np.zeros(1))
+    np.log(np.zeros(1))
+    return real(*a, **k)
+S.solve = noisy
+from rwhe.cli import main
+sys.exit(main(["calibrate", {str(path)!r}, "--no-check"]))
+"""
+    p = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert p.stderr.splitlines() == [
+        f"rwhe: warning: {tmp_path / 'grey0.png'}: capture 8: dropped: image is 32x24 but the camera's "
+        "image_size is 1280x960",
+        "rwhe: warning: numerical problem: divide by zero encountered in log"], p.stderr
 
 
 def test_no_libpng_lines(tmp_path):
