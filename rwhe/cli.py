@@ -171,10 +171,9 @@ def cmd_simulate(args) -> int:
 def cmd_demo(args) -> int:
     from .datasets.demo import demo_dataset_path
     from .datasets import load
+    from . import progress
     from .report import format_result
     from .solve import solve
-
-    from . import progress
 
     path = demo_dataset_path()
     print("demo: Tabb & Ahmad Yousef dataset 1 (88 captures, MIT), eye-in-hand, chessboard images;\n"

@@ -420,3 +420,18 @@ def test_demo_points_at_rwhe_view(tmp_path, capsys, monkeypatch):
     assert main(["demo"]) == 0
     assert "wrote demo.rrd (open it with: rwhe view demo.rrd, or rwhe view demo.rrd --web)\n" \
         in capsys.readouterr().out
+
+
+def test_every_output_option_is_checked():
+    """Each subcommand's file-writing options are in the table check_before_work reads."""
+    import argparse
+    parser = cli.build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    missing = []
+    for name, p in sub.choices.items():
+        for a in p._actions:
+            if a.dest in ("out", "rrd", "svg", "json", "truth", "output") and not isinstance(
+                    a, (argparse._StoreTrueAction, argparse._StoreFalseAction)):
+                if a.dest not in [attr for attr, _, _ in cli.OUTPUTS.get(name, ())]:
+                    missing.append(f"{name} {a.dest}")
+    assert missing == []
