@@ -40,6 +40,7 @@ single-process run trial for trial.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import hashlib
 import io
@@ -435,8 +436,9 @@ def run_study(spec: StudySpec, *, workers: int | None = None, scheduler: str | N
             else:
                 import os
                 n = workers or os.cpu_count() or 1
-                cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                                   dashboard_address=None)
+                with _workers_ignore_ctrl_c():
+                    cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                                       dashboard_address=None)
                 own.append(cluster)
                 client = distributed.Client(cluster)
                 where = "local"
@@ -450,6 +452,22 @@ def run_study(spec: StudySpec, *, workers: int | None = None, scheduler: str | N
     finally:
         for o in own:
             o.close()
+
+
+@contextlib.contextmanager
+def _workers_ignore_ctrl_c():
+    """Start worker processes with SIGINT ignored (inherited): a Ctrl-C at the terminal reaches the
+    whole process group, and each worker would print its own traceback; this process stops them."""
+    import signal
+    import threading
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
 
 
 def _run_on(client, spec, tasks, args, chunk_size, progress, n_workers, where, t0) -> StudyResult:
