@@ -435,3 +435,24 @@ def test_every_output_option_is_checked():
                 if a.dest not in [attr for attr, _, _ in cli.OUTPUTS.get(name, ())]:
                     missing.append(f"{name} {a.dest}")
     assert missing == []
+
+
+@pytest.mark.slow
+def test_ctrl_c_at_the_terminal_with_dask_workers(tmp_path):
+    """A terminal's Ctrl-C reaches the whole process group: the workers must not print tracebacks."""
+    pytest.importorskip("distributed")
+    p = subprocess.Popen(RWHE + ["study", "--workers", "1", "--trials", "400", "--captures", "8", "--plans", "random",
+                                 "--no-plots", "--out", str(tmp_path / "study")],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
+                         start_new_session=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    try:
+        assert p.stdout.readline().startswith("rwhe study: ")
+        time.sleep(8)                         # the cluster is up and running trials
+        os.killpg(p.pid, signal.SIGINT)
+        err = p.stderr.read()
+        code = p.wait(timeout=60)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+    assert code == 130 and "Traceback" not in err, err
+    assert err.splitlines()[-1] == "rwhe: interrupted while study trials", err
