@@ -17,7 +17,10 @@ from rwhe.problem import Camera
 from rwhe.result import CaptureResult, Errors, Result, load_result
 from rwhe.setups import Setup, invert
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "datasets"
+from shared_data import SHARED_DATASETS, SKIP_REASON
+
+DATA = SHARED_DATASETS if SHARED_DATASETS is not None else Path("/nonexistent/shared/datasets")
+needs_shared = pytest.mark.skipif(SHARED_DATASETS is None, reason=SKIP_REASON)
 VISP = DATA / "ur5e_visp_jih189"
 CAMODOCAL = DATA / "camodocal_example_poses"
 ETHZ = DATA / "ethz_robot_arm_real"
@@ -221,6 +224,7 @@ def test_opencv_reads_the_calibration_sample_layout(tmp_path):
     assert ex.implied_setup() is Setup.EYE_IN_HAND
 
 
+@needs_shared
 def test_opencv_reads_camodocal_files():
     ex = E.read_opencv(CAMODOCAL / "CalibratedTransform.yml")
     published = [[-0.980706, 0.184082, 0.065804, 0.007846], [0.049926, -0.089601, 0.994726, 0.083532],
@@ -255,6 +259,7 @@ def test_visp_pose_round_trip(tmp_path):
     assert max(np.max(np.abs(back[i + 1] - T)) for i, T in enumerate(Ts)) < TOL
 
 
+@needs_shared
 def test_visp_reads_the_ur5e_files():
     fPe = E.read_visp_poses(VISP, "fPe")
     assert len(fPe) == 8
@@ -297,6 +302,7 @@ def test_visp_errors(tmp_path):
     assert e.value.field == "camera.model.px"
 
 
+@needs_shared
 def test_aslam_camera_reads_the_ethz_file():
     cam = E.read_aslam_camera(ETHZ / "sr300_color.yaml")
     assert cam.K[0, 0] == 610.90567088 and cam.image_size == (640, 480)
@@ -357,6 +363,11 @@ def test_convert_single_poses_tool_poses_and_cameras(tmp_path, capsys):
     _convert(tmp_path / "r.json", tmp_path / "poses.txt")                        # corrected tool poses
     tools = np.array([c.T_base_tool_corrected for c in res.captures])
     assert np.max(np.abs(E.read_thesis_poses(tmp_path / "poses.txt") - tools)) < TOL
+    assert "wrote" in capsys.readouterr().out
+
+
+@needs_shared
+def test_convert_visp_camera_and_folder(tmp_path, capsys):
     _convert(VISP / "camera.xml", tmp_path / "cam.yaml", "--to", "camera")
     _same_camera(E.read_camera_yaml(tmp_path / "cam.yaml"), E.read_visp_camera(VISP / "camera.xml"))
     _convert(tmp_path / "cam.yaml", tmp_path / "campar.dat", "--to", "halcon_campar")
@@ -384,5 +395,17 @@ def test_convert_errors(tmp_path):
     _result(camera=False).write(tmp_path / "nocam.json")
     with pytest.raises(InputError, match="needs camera intrinsics and the source has none; give --camera FILE"):
         E.convert(tmp_path / "nocam.json", tmp_path / "t.json", to="thesis_json")
+
+
+@needs_shared
+def test_convert_takes_the_camera_from_another_file(tmp_path):
+    _result(camera=False).write(tmp_path / "nocam.json")
     E.convert(tmp_path / "nocam.json", tmp_path / "t.json", to="thesis_json", camera=str(VISP / "camera.xml"))
     assert E.read_thesis_json(tmp_path / "t.json").camera.K[0, 0] == 2751.97286
+
+
+def test_no_test_module_reads_the_shared_datasets_past_shared_data():
+    """A plain clone (no ../shared) must skip, not fail: every test finds the data through shared_data."""
+    here = Path(__file__).resolve().parent
+    direct = [p.name for p in here.glob("test_*.py") if '"shared" / "datasets"' in p.read_text()]
+    assert direct == []
