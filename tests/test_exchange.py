@@ -407,5 +407,6 @@ def test_convert_takes_the_camera_from_another_file(tmp_path):
 def test_no_test_module_reads_the_shared_datasets_past_shared_data():
     """A plain clone (no ../shared) must skip, not fail: every test finds the data through shared_data."""
     here = Path(__file__).resolve().parent
-    direct = [p.name for p in here.glob("test_*.py") if '"shared" / "datasets"' in p.read_text()]
+    needle = '"shared"' + ' / "datasets"'
+    direct = [p.name for p in here.glob("test_*.py") if needle in p.read_text()]
     assert direct == []
