@@ -11,9 +11,7 @@ mm).  ``rwhe board`` is the command line (:func:`register`).
 
 from __future__ import annotations
 
-import os
 import struct
-import tempfile
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,6 +22,8 @@ from .errors import InputError
 from .problem import Board
 
 MM = 1e-3
+DEFAULT_DICTIONARY = "DICT_5X5_100"          # rwhe board's dictionary for charuco and aruco_grid without --dictionary
+MIN_FEATURE_PX = 3.0                         # the smallest square or dot printed, pixels
 
 
 @dataclass(frozen=True, eq=False)
@@ -63,6 +63,27 @@ def describe(board: Board) -> str:
     return " | ".join(parts)
 
 
+def _check_printable(board: Board, dpi: float) -> None:
+    """Refuse a board whose squares or dots come out smaller than MIN_FEATURE_PX at ``dpi``
+    (a length slip such as 0.025mm for 25mm), and one with more markers than its dictionary holds."""
+    from .render import circle_radius
+    ppm = dpi / 0.0254
+    features = {"chessboard": ("square", board.square), "charuco": ("square", board.square),
+                "circles": ("dot diameter", 2 * circle_radius(board) if board.spacing else None)}
+    what, size = features.get(board.type, (None, None))
+    if size is not None and size * ppm < MIN_FEATURE_PX:
+        field = "--spacing" if board.type == "circles" else "--square"
+        raise InputError(f"{what} {size / MM:.4g} mm is {size * ppm:.2g} px at {dpi:g} dpi; a printed feature needs "
+                         f"at least {MIN_FEATURE_PX:g} px (check the unit, or raise --dpi)", field=field)
+    if board.type in ("charuco", "aruco_grid"):
+        from .vision import opencv_board
+        have = opencv_board(board).getDictionary().bytesList.shape[0]
+        need = board.cols * board.rows // 2 if board.type == "charuco" else board.cols * board.rows
+        if need > have:
+            raise InputError(f"the board needs {need} markers and {board.dictionary} holds {have}; give a larger "
+                             "dictionary (e.g. DICT_5X5_250 or DICT_5X5_1000)", field="--dictionary")
+
+
 def _margin_m(board: Board, margin_mm: float | None) -> float:
     if margin_mm is not None:
         if not margin_mm > 0:
@@ -79,6 +100,7 @@ def printable_board(board: Board, dpi: float = 300, *, margin_mm: float | None =
     from .render import draw_board
     if not (dpi > 0 and np.isfinite(dpi)):
         raise InputError(f"must be positive, got {dpi}", field="--dpi")
+    _check_printable(board, dpi)
     ppm = dpi / 0.0254
     margin = int(round(_margin_m(board, margin_mm) * ppm))
     try:
@@ -165,49 +187,47 @@ _GEOMETRY = ("cols", "rows", "square", "marker", "separation", "spacing", "dicti
 def cmd_board(args) -> int:
     from .fileio import write_atomic
     from .intrinsics import board_from_fields
-    fields = {k: str(getattr(args, k)) for k in _GEOMETRY if getattr(args, k) is not None}
+    fields = {k: getattr(args, k) for k in _GEOMETRY if getattr(args, k) is not None}   # lengths in metres
+    fields = {k: v if isinstance(v, float) else str(v) for k, v in fields.items()}
+    if args.type in ("charuco", "aruco_grid") and "dictionary" not in fields:
+        fields["dictionary"] = DEFAULT_DICTIONARY
     if args.legacy:
         fields["legacy"] = "true"
     if args.asymmetric:
         fields["asymmetric"] = "true"
     board = board_from_fields(args.type, fields, where="--{}")
-    pr = printable_board(board, args.dpi, margin_mm=args.margin)
+    margin_mm = None if args.margin is None else args.margin / MM
+    pr = printable_board(board, args.dpi, margin_mm=margin_mm)
     data = png_bytes(pr.image, pr.dpi)
     out = Path(args.out)
-    out.resolve().parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.resolve().parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, out)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_atomic(out, data)                                    # a normal file's mode (the umask), like the SVG
     h, w = pr.image.shape
     print(f"wrote {out}: {w}x{h} px at {pr.dpi:g} dpi = {w * 25.4 / pr.dpi:.1f} x {h * 25.4 / pr.dpi:.1f} mm")
     print(pr.label)
     if args.svg:
-        write_atomic(args.svg, board_svg(board, margin_mm=args.margin))
+        write_atomic(args.svg, board_svg(board, margin_mm=margin_mm))
         print(f"wrote {args.svg}")
     return 0
 
 
 def register(subparsers) -> None:
     """Add ``rwhe board``."""
+    from .units import length_arg
     p = subparsers.add_parser("board", help="write a printable calibration board (PNG, and SVG)")
     p.add_argument("--type", required=True, choices=["chessboard", "charuco", "aruco_grid", "circles"])
     p.add_argument("--cols", type=int, help="chessboard: inner corners; charuco: squares; aruco_grid: markers; "
                    "circles: centres per row")
     p.add_argument("--rows", type=int)
-    p.add_argument("--square", help="square side (chessboard, charuco), mm or with a unit: 25, 25mm, 0.025m")
-    p.add_argument("--marker", help="marker side (charuco, aruco_grid), mm")
-    p.add_argument("--separation", help="gap between markers (aruco_grid), mm")
-    p.add_argument("--spacing", help="centre distance (circles), mm")
-    p.add_argument("--dictionary", help="ArUco dictionary, e.g. DICT_5X5_100")
+    p.add_argument("--square", type=length_arg(), help="square side (chessboard, charuco), with its unit: 25mm, 0.025m")
+    p.add_argument("--marker", type=length_arg(), help="marker side (charuco, aruco_grid), with its unit: 18mm")
+    p.add_argument("--separation", type=length_arg(), help="gap between markers (aruco_grid), with its unit: 10mm")
+    p.add_argument("--spacing", type=length_arg(), help="centre distance (circles), with its unit: 20mm")
+    p.add_argument("--dictionary", help=f"ArUco dictionary (charuco, aruco_grid); default {DEFAULT_DICTIONARY}")
     p.add_argument("--legacy", action="store_true", help="charuco: OpenCV's pre-4.6 layout")
     p.add_argument("--asymmetric", action="store_true", help="circles: asymmetric grid")
-    p.add_argument("--dpi", type=float, default=300.0)
-    p.add_argument("--margin", type=float, default=None, help="white margin, mm (default max(10 mm, one square))")
+    p.add_argument("--dpi", type=float, default=300.0, help="print resolution, dots per inch (default 300)")
+    p.add_argument("--margin", type=length_arg(), default=None,
+                   help="white margin with its unit, e.g. 15mm (default max(10 mm, one square))")
     p.add_argument("--out", required=True, help="PNG file")
     p.add_argument("--svg", help="also write an SVG (exact, lengths in mm)")
     p.set_defaults(func=cmd_board)

@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 
 from .errors import DegenerateError, InputError, RwheError
+from .units import fix_arg, pixel_arg, sigma_pair_arg, stop_at_arg
 
 EXIT_INPUT = 2
 EXIT_DEGENERATE = 3
@@ -35,9 +36,9 @@ def _add_solve_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--outliers", choices=["flag", "drop", "off"], default="flag",
                    help="whole captures inconsistent with the rest: flag them (default), drop them and "
                         "solve again, or skip the test")
-    p.add_argument("--fix", action="append", default=[], metavar="NAME[=VALUE]",
-                   help="hold a pose component, e.g. T_tool_camera.tz=0.12 (metres) or board.rx "
-                        "(radians from the start); repeatable")
+    p.add_argument("--fix", action="append", default=[], metavar="NAME[=VALUE]", type=fix_arg(),
+                   help="hold a pose component, at a value with its unit (T_tool_camera.tz=0.12m, =120mm, "
+                        "board.rx=2deg) or at its start (board.rx); repeatable")
 
 
 def _options(args):
@@ -49,14 +50,8 @@ def _options(args):
 
 
 def _parse_fix(items):
-    out = []
-    for item in items:
-        name, eq, value = item.partition("=")
-        try:
-            out.append((name.strip(), float(value) if eq else None))
-        except ValueError:
-            raise InputError(f"expected NAME or NAME=NUMBER, got {item!r}", field="--fix") from None
-    return tuple(out)
+    """The ``--fix`` items, already (name, metres or radians or None) through rwhe.units.fix_arg."""
+    return tuple(items)
 
 
 def cmd_calibrate(args) -> int:
@@ -103,20 +98,6 @@ def cmd_calibrate(args) -> int:
     return 0
 
 
-def _parse_noise(text: str, what: str) -> tuple[float, float]:
-    """'0.05deg,0.2mm' -> (rad, m)."""
-    try:
-        a, b = (s.strip() for s in text.split(","))
-        rot = float(a.removesuffix("deg")) if a.endswith("deg") else math.degrees(float(a.removesuffix("rad")))
-        if b.endswith("mm"):
-            trans = float(b[:-2]) / 1000.0
-        else:
-            trans = float(b.removesuffix("m"))
-    except ValueError:
-        raise InputError(f"expected ROTATION,TRANSLATION like 0.05deg,0.2mm, got {text!r}", field=what) from None
-    return math.radians(rot), trans
-
-
 def cmd_simulate(args) -> int:
     from .datasets.format import write_dataset
     from .datasets.synthetic import simulate
@@ -124,7 +105,7 @@ def cmd_simulate(args) -> int:
     from .fileio import write_atomic
     from .result import dumps_result
 
-    rot, trans = _parse_noise(args.robot_noise, "--robot-noise")
+    rot, trans = args.robot_noise
     noise = Noise(robot_rotation_rad=rot, robot_translation_m=trans, pixel_px=args.pixel_noise)
     ds, truth = simulate(args.setup, n_captures=args.captures, seed=args.seed, noise=noise,
                          observe=args.observe, outlier_fraction=args.outliers, noise_free=args.noise_free)
@@ -163,8 +144,15 @@ def cmd_demo(args) -> int:
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with its errors as one line (no usage block): ``rwhe board: error: argument --square: ...``."""
+
+    def error(self, message):
+        self.exit(EXIT_INPUT, f"{self.prog}: error: {message}\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="rwhe", description="Robot-world and hand-eye calibration")
+    p = _Parser(prog="rwhe", description="Robot-world and hand-eye calibration")
     sub = p.add_subparsers(dest="command", required=True)
 
     c = sub.add_parser("calibrate", help="solve a dataset")
@@ -177,7 +165,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="write the result file even when the data leaves components undetermined")
     c.add_argument("--incremental", action="store_true",
                    help="replay the captures one by one through an iSAM2 Session (agrees with the batch solve)")
-    c.add_argument("--stop-at", default=None, metavar="0.2mm,0.05deg",
+    c.add_argument("--stop-at", default=None, metavar="0.2mm,0.05deg", type=stop_at_arg(),
                    help="with --incremental: report when the worst sigmas of both unknowns are below these")
     c.add_argument("--split-check", action="store_true",
                    help="also solve halves of the workspace (split at the median tool position along base x, y, "
@@ -190,8 +178,9 @@ def build_parser() -> argparse.ArgumentParser:
                    choices=["eye_in_hand", "eye_to_hand", "scara_eye_in_hand", "scara_eye_to_hand"])
     s.add_argument("--captures", type=int, default=None, help="default: the 25-view hemisphere plan (SCARA 20)")
     s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--robot-noise", default="0.05deg,0.2mm", help="rotation,translation sigma per axis")
-    s.add_argument("--pixel-noise", type=float, default=0.3, help="corner sigma per coordinate, px")
+    s.add_argument("--robot-noise", default="0.05deg,0.2mm", type=sigma_pair_arg(),
+                   help="rotation,translation sigma per axis, with units (default 0.05deg,0.2mm)")
+    s.add_argument("--pixel-noise", type=pixel_arg(), default=0.3, help="corner sigma per coordinate, px")
     s.add_argument("--observe", choices=["corners", "board_pose"], default="corners")
     s.add_argument("--outliers", type=float, default=0.0, help="fraction of captures with gross robot errors")
     s.add_argument("--noise-free", action="store_true")

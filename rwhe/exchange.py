@@ -1223,6 +1223,7 @@ def convert(src, dst, *, to: str | None = None, from_: str | None = None, pose: 
 
 def register(subparsers) -> None:
     """Add ``rwhe convert INPUT OUTPUT [--to F] [--from F] [--pose T_a_b] [--setup S] [--camera FILE]``."""
+    from .units import length_arg
     p = subparsers.add_parser(
         "convert", help="convert a result or camera file to or from HALCON, OpenCV, ViSP and thesis formats",
         description="Formats: " + ", ".join(FORMATS) + ". The input format is read from the content, the "
@@ -1237,7 +1238,8 @@ def register(subparsers) -> None:
     p.add_argument("--setup", choices=[s.value for s in Setup], help="setup where the input does not say")
     p.add_argument("--camera", help="a file whose camera intrinsics fill in where the input has none")
     p.add_argument("--halcon-code", type=int, default=0, help="HALCON pose type to write (0, 2, 4, 8, 10, 12)")
-    p.add_argument("--halcon-sx", type=float, default=1e-6, help="HALCON cell width Sx in m (default 1e-6)")
+    p.add_argument("--halcon-sx", type=length_arg(), default="1um",
+                   help="HALCON cell width Sx with its unit (default 1um)")
     p.set_defaults(func=run)
 
 

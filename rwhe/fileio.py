@@ -13,8 +13,9 @@ def _umask() -> int:
     return mask
 
 
-def write_atomic(path: str | os.PathLike, text: str) -> None:
-    """Write ``text`` to ``path``: temporary file beside it, fsync, rename, fsync the folder.
+def write_atomic(path: str | os.PathLike, text: str | bytes) -> None:
+    """Write ``text`` (UTF-8 text, or bytes as they are) to ``path``: temporary file beside it,
+    fsync, rename, fsync the folder.
 
     A crash leaves either the old file or the new one, never a partial one.
     The new file gets the permissions of a plain ``open(path, "w")``.
@@ -23,8 +24,9 @@ def write_atomic(path: str | os.PathLike, text: str) -> None:
     folder = path.resolve().parent
     folder.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
+    binary = isinstance(text, (bytes, bytearray))
     try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
+        with (os.fdopen(fd, "wb") if binary else os.fdopen(fd, "w", encoding="utf-8", newline="\n")) as f:
             f.write(text)
             f.flush()
             os.fsync(f.fileno())

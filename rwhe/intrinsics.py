@@ -246,25 +246,22 @@ _BOARD_FIELDS = {"chessboard": ("cols", "rows", "square"),
                  "circles": ("cols", "rows", "spacing", "asymmetric")}
 
 
-def _length(text: str, field: str) -> float:
-    """'25mm' / '0.025m' / '25' (millimetres) -> metres."""
-    t = text.strip().lower()
-    scale = 1e-3
-    if t.endswith("mm"):
-        t = t[:-2]
-    elif t.endswith("m"):
-        t, scale = t[:-1], 1.0
+def _length(text, field: str) -> float:
+    """'25mm' / '0.025m' (rwhe.units: the unit is required) -> metres; a float is taken as metres already."""
+    from .units import UnitError, parse_quantity
+    if isinstance(text, float):
+        if not (text > 0 and math.isfinite(text)):
+            raise InputError(f"must be positive, got {text!r} m", field=field)
+        return text
     try:
-        v = float(t) * scale
-    except ValueError:
-        v = float("nan")
-    if not (v > 0 and math.isfinite(v)):
-        raise InputError(f"expected a positive length such as 25mm, 0.025m or 25 (mm), got {text!r}", field=field)
-    return v
+        return parse_quantity(text, "length", positive=True)
+    except UnitError as e:
+        raise InputError(str(e), field=field) from None
 
 
 def board_from_fields(btype: str, fields: dict[str, str], where: str = "--board {}") -> Board:
-    """A :class:`Board` from text fields (cols, rows, square, ...); lengths as :func:`_length` reads them.
+    """A :class:`Board` from text fields (cols, rows, square, ...); lengths as :func:`_length` reads them
+    (text with its unit, or a float in metres).
 
     ``where`` names the field of an error: a template filled with the
     geometry key (``"--board {}"`` gives ``--board square``; ``"--{}"`` gives
@@ -300,7 +297,7 @@ def board_from_fields(btype: str, fields: dict[str, str], where: str = "--board 
 
 def parse_board_spec(spec: str) -> Board:
     """``TYPE:key=value,...``, e.g. ``charuco:cols=12,rows=9,square=60mm,marker=45mm,dictionary=DICT_5X5_100``.
-    Lengths take ``mm`` or ``m``; a bare number is millimetres."""
+    Lengths carry their unit (``mm``, ``m`` or ``um``: :mod:`rwhe.units`); a bare number is refused."""
     btype, _, rest = spec.partition(":")
     fields = {}
     for item in filter(None, (p.strip() for p in rest.split(","))):

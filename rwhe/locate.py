@@ -223,14 +223,13 @@ def _pose_arg(text: str, args, flag: str) -> np.ndarray:
 
 
 def cmd_locate(args) -> int:
-    from .cli import _parse_noise
     from .fileio import write_atomic
     from .result import TANGENT, dumps_result
 
     cal = Calibration.load(args.result)
     robot_cov = None
     if args.robot_noise is not None:
-        r, t = _parse_noise(args.robot_noise, "--robot-noise")
+        r, t = args.robot_noise
         robot_cov = np.diag(np.r_[np.full(3, r), np.full(3, t)] ** 2)
     tool = _pose_arg(args.tool_pose, args, "--tool-pose") if args.tool_pose else None
     if cal.setup.moving_camera and tool is None:
@@ -253,7 +252,7 @@ def cmd_locate(args) -> int:
         observed = f"{rep.n_corners} corners in {args.image}"
     else:
         T_co = _pose_arg(args.object_pose, args, "--object-pose")
-        r, t = _parse_noise(args.object_noise, "--object-noise")
+        r, t = args.object_noise
         T, cov = cal.locate(tool, T_camera_object=T_co, object_cov=np.diag(np.r_[np.full(3, r), np.full(3, t)] ** 2),
                             robot_cov=robot_cov)
         observed = "the given object pose"
@@ -279,6 +278,7 @@ def cmd_locate(args) -> int:
 def register(subparsers) -> None:
     """Add ``rwhe locate-object``."""
     from .poses import POSE_FORMATS
+    from .units import pixel_arg, sigma_pair_arg
 
     p = subparsers.add_parser(
         "locate-object", help="locate an object in the robot base with its uncertainty",
@@ -297,10 +297,11 @@ def register(subparsers) -> None:
                                    "e.g. '{type: chessboard, cols: 6, rows: 5, square: 0.03}', or a dataset file")
     p.add_argument("--camera", help="intrinsics: a file or inline mapping {image_size, K, dist}, or a dataset file "
                                     "(default: the result's refined camera)")
-    p.add_argument("--pixel-noise", type=float, default=0.5, help="corner sigma per coordinate, px")
+    p.add_argument("--pixel-noise", type=pixel_arg(), default=0.5, help="corner sigma per coordinate, px")
     p.add_argument("--object-pose", help="T_camera_object in --pose-format, in place of --image")
-    p.add_argument("--object-noise", default="0.1deg,1mm", help="sigma of --object-pose, rotation,translation")
-    p.add_argument("--robot-noise", default=None,
+    p.add_argument("--object-noise", default="0.1deg,1mm", type=sigma_pair_arg(),
+                   help="sigma of --object-pose, rotation,translation with units (default 0.1deg,1mm)")
+    p.add_argument("--robot-noise", default=None, type=sigma_pair_arg(),
                    help="sigma of the tool pose reading, e.g. 0.05deg,0.5mm (default: the result's estimate, "
                         "else rwhe's defaults)")
     p.add_argument("--out", help="write T_base_object and its covariance as JSON")

@@ -818,21 +818,13 @@ def cmd_locate(args) -> int:
     return 0
 
 
-def _length_m(text: str, option: str) -> float:
-    m = re.fullmatch(r"\s*([0-9]*\.?[0-9]+(?:[eE][-+]?[0-9]+)?)\s*(mm|m)?\s*", str(text))
-    v = float(m.group(1)) * (1e-3 if m.group(2) == "mm" else 1.0) if m else float("nan")
-    if not (v > 0 and math.isfinite(v)):
-        raise InputError(f"expected a positive length such as 0.05 or 50mm, got {text!r}", field=option)
-    return v
-
-
 def cmd_markers(args) -> int:
     import json
 
     if (args.camera is None) != (args.size is None):
         raise InputError("marker poses need both --camera and --size", field="--size" if args.camera else "--camera")
     camera = read_camera_file(args.camera) if args.camera else None
-    side = _length_m(args.size, "--size") if args.size is not None else None
+    side = args.size
     _dictionary(args.dictionary, field="--dictionary")
     ids, uv = detect_markers(args.image, args.dictionary, camera=camera)
     if ids.size == 0:
@@ -867,11 +859,12 @@ def register_locate(subparsers) -> None:
 
 
 def register_markers(subparsers) -> None:
+    from .units import length_arg
     p = subparsers.add_parser("markers", help="entry check: the ArUco ids in an image (exit 1 when none)")
     p.add_argument("image")
     p.add_argument("--dictionary", default="DICT_4X4_50", help="OpenCV dictionary name; default DICT_4X4_50")
     p.add_argument("--camera", help="intrinsics (the dataset's camera: form) for marker poses")
-    p.add_argument("--size", help="marker side length for poses, metres (or e.g. 50mm)")
+    p.add_argument("--size", type=length_arg(), help="marker side length for poses, with its unit: 50mm or 0.05m")
     p.add_argument("--json", action="store_true", help="print JSON: id, corners, T_camera_marker")
     p.set_defaults(func=cmd_markers)
 

@@ -17,6 +17,7 @@ rough unknowns:
 
 from __future__ import annotations
 
+import math
 import sys
 from pathlib import Path
 
@@ -48,7 +49,7 @@ def plan_tool_poses(setup: Setup | str, board: Board, *, T_base_board=None, T_to
         raise InputError("need at least one ring with at least one view", field="--per-ring")
     for e in elevations_deg:
         if not 0 < e <= 90:
-            raise InputError(f"elevations must be in (0, 90] deg, got {e}", field="--elevations")
+            raise InputError(f"elevations must be in (0, 90] deg, got {e:.6g}", field="--elevations")
     views = hemisphere_plan(board.center, distance_m, elevations_deg=tuple(elevations_deg), per_ring=per_ring,
                             overhead=overhead, roll_deg=roll_deg)       # T_board_camera
     if setup.moving_camera:
@@ -114,16 +115,13 @@ def cmd_plan(args) -> int:
     if "xyz_euler" in (args.format, args.input_format) and not args.euler_order:
         raise InputError("pose format xyz_euler needs --euler-order (e.g. ZYX)", field="--euler-order")
     board = parse_board_spec(args.board)
-    try:
-        elevations = [float(v) for v in args.elevations.split(",")]
-    except ValueError:
-        raise InputError(f"expected degrees separated by commas, got {args.elevations!r}", field="--elevations") from None
+    elevations = [math.degrees(v) for v in args.elevations]
     kw = dict(T_base_board=_pose_arg(args.board_pose, args, "--board-pose"),
               T_tool_camera=_pose_arg(args.hand_eye, args, "--hand-eye"),
               T_base_camera=_pose_arg(args.camera_pose, args, "--camera-pose"),
               T_tool_board=_pose_arg(args.board_on_tool, args, "--board-on-tool"))
     poses, views = plan_tool_poses(args.setup, board, distance_m=args.distance, elevations_deg=elevations,
-                                   per_ring=args.per_ring, roll_deg=args.roll, overhead=not args.no_overhead, **kw)
+                                   per_ring=args.per_ring, roll_deg=math.degrees(args.roll), overhead=not args.no_overhead, **kw)
     if args.camera:
         try:
             text = Path(args.camera).read_text()
@@ -162,6 +160,7 @@ def cmd_plan(args) -> int:
 
 def register(subparsers) -> None:
     """Add ``rwhe plan``."""
+    from .units import angle_arg, angle_list_arg, length_arg
     p = subparsers.add_parser("plan", help="write tool poses for a calibration run (hemisphere plan)")
     p.add_argument("--setup", default="eye_in_hand", choices=["eye_in_hand", "eye_to_hand"])
     p.add_argument("--board", required=True, help="TYPE:geometry as for rwhe intrinsics, e.g. "
@@ -171,10 +170,13 @@ def register(subparsers) -> None:
     p.add_argument("--camera-pose", help="eye_to_hand: rough T_base_camera")
     p.add_argument("--board-on-tool", help="eye_to_hand: rough T_tool_board")
     p.add_argument("--camera", help="camera YAML (camera: block): warn about views that miss part of the board")
-    p.add_argument("--distance", type=float, default=0.45, help="camera to board centre, metres")
-    p.add_argument("--elevations", default="30,55,75", help="ring elevations, deg")
+    p.add_argument("--distance", type=length_arg(), default="0.45m",
+                   help="camera to board centre, with its unit (default 0.45m)")
+    p.add_argument("--elevations", type=angle_list_arg(), default="30deg,55deg,75deg",
+                   help="ring elevations, comma-separated, each with its unit (default 30deg,55deg,75deg)")
     p.add_argument("--per-ring", type=int, default=8)
-    p.add_argument("--roll", type=float, default=20.0, help="roll about the optical axis, +- deg")
+    p.add_argument("--roll", type=angle_arg(), default="20deg",
+                   help="roll about the optical axis, +-, with its unit (default 20deg)")
     p.add_argument("--no-overhead", action="store_true")
     p.add_argument("--format", default="xyz_quat_wxyz",
                    choices=["matrix", "xyz_quat_wxyz", "xyz_quat_xyzw", "xyz_rotvec", "xyz_euler"])

@@ -8,6 +8,7 @@ import numpy as np
 
 
 def register(subparsers) -> None:
+    from .units import sigma_pair_arg
     p = subparsers.add_parser(
         "scara-z", help="fix the SCARA z ambiguity from a touch measurement",
         description="The measurement file (YAML/JSON) holds board_pose (T_camera_board of the extra view), "
@@ -17,8 +18,10 @@ def register(subparsers) -> None:
     p.add_argument("result", help="rwhe-result/1 file of a SCARA calibration")
     p.add_argument("measurement", help="YAML/JSON file with the poses above")
     p.add_argument("--out", required=True, help="corrected result file")
-    p.add_argument("--board-sigma", default="0.1deg,0.5mm", help="sigma of the extra view's board pose")
-    p.add_argument("--robot-sigma", default="0.02deg,0.2mm", help="sigma of each robot reading")
+    p.add_argument("--board-sigma", default="0.1deg,0.5mm", type=sigma_pair_arg(),
+                   help="sigma of the extra view's board pose, rotation,translation with units (default 0.1deg,0.5mm)")
+    p.add_argument("--robot-sigma", default="0.02deg,0.2mm", type=sigma_pair_arg(),
+                   help="sigma of each robot reading, rotation,translation with units (default 0.02deg,0.2mm)")
     p.set_defaults(func=run)
 
 
@@ -52,14 +55,13 @@ def _read_measurement(path: str) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
-    from .cli import _parse_noise
     from .result import load_result
     from .scara import z_correction
 
     result = load_result(args.result)
     m = _read_measurement(args.measurement)
-    br, bt = _parse_noise(args.board_sigma, "--board-sigma")
-    rr, rt = _parse_noise(args.robot_sigma, "--robot-sigma")
+    br, bt = args.board_sigma
+    rr, rt = args.robot_sigma
     cov = lambda r, t: np.diag(np.r_[np.full(3, r), np.full(3, t)] ** 2)
     corrected, d, sigma = z_correction(result, board_pose=m["board_pose"], touch_tool_pose=m["touch_tool_pose"],
                                        view_tool_pose=m.get("view_tool_pose"), board_pose_cov=cov(br, bt),

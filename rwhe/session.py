@@ -39,7 +39,6 @@ from __future__ import annotations
 
 import math
 import os
-import re
 import warnings
 from dataclasses import dataclass, replace
 
@@ -59,36 +58,19 @@ RELABEL_REFERENCES = 20    # settled captures a new symmetric-board view is rela
 
 
 def parse_stop_at(text: "str | tuple[float, float] | None") -> tuple[float, float] | None:
-    """``"0.2mm,0.05deg"`` -> (translation m, rotation rad); either order; units
-    m, mm, um for lengths and deg, rad, mrad for angles.  A tuple passes through
-    as (m, rad)."""
+    """``"0.2mm,0.05deg"`` -> (translation m, rotation rad); either order; the units of
+    :mod:`rwhe.units` (m, mm, um; deg, rad, mrad).  A tuple passes through as (m, rad)."""
     if text is None:
         return None
     if not isinstance(text, str):
         t, r = (float(v) for v in text)
         return t, r
-    lengths = {"m": 1.0, "mm": 1e-3, "um": 1e-6}
-    angles = {"deg": math.pi / 180.0, "rad": 1.0, "mrad": 1e-3}
-    trans = rot = None
-    for part in text.split(","):
-        m = re.fullmatch(r"\s*([0-9.eE+-]+)\s*([a-z]+)\s*", part)
-        if not m:
-            break
-        try:
-            v = float(m.group(1))
-        except ValueError:
-            break
-        unit = m.group(2)
-        if unit in lengths and trans is None and v > 0:
-            trans = v * lengths[unit]
-        elif unit in angles and rot is None and v > 0:
-            rot = v * angles[unit]
-        else:
-            break
-    else:
-        if trans is not None and rot is not None:
-            return trans, rot
-    raise InputError(f"expected TRANSLATION,ROTATION like 0.2mm,0.05deg, got {text!r}", field="stop_at")
+    from .units import UnitError, parse_sigma_pair
+    try:
+        rot, trans = parse_sigma_pair(text)
+    except UnitError:
+        raise InputError(f"expected TRANSLATION,ROTATION like 0.2mm,0.05deg, got {text!r}", field="stop_at") from None
+    return trans, rot
 
 
 @dataclass(frozen=True)

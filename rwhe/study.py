@@ -659,6 +659,7 @@ def _numbers(text: str, cast, what: str) -> tuple:
 
 def register(subparsers) -> None:
     """Add ``rwhe study``."""
+    from .units import length_arg, pixel_list_arg, sigma_pair_arg
     p = subparsers.add_parser(
         "study", help="Monte Carlo accuracy study on Dask: error and sigma against the Cramer-Rao bound",
         description="Sweeps captures, corner noise, robot noise and capture plan; many seeded trials per "
@@ -666,13 +667,14 @@ def register(subparsers) -> None:
                     "summary.md and PNG plots. Needs the study extra: pip install -e \".[study]\".")
     p.add_argument("--setup", default="eye_in_hand", choices=list(SETUPS))
     p.add_argument("--captures", default="5,10,20", help="numbers of captures, comma-separated")
-    p.add_argument("--pixel-noise", default="0.3", help="corner sigmas per coordinate (px), comma-separated")
-    p.add_argument("--robot-noise", action="append", default=None, metavar="0.05deg,0.2mm",
+    p.add_argument("--pixel-noise", default="0.3", type=pixel_list_arg(),
+                   help="corner sigmas per coordinate (px), comma-separated")
+    p.add_argument("--robot-noise", action="append", default=None, metavar="0.05deg,0.2mm", type=sigma_pair_arg(),
                    help="robot sigmas per axis, rotation,translation; repeat to sweep (default 0.05deg,0.2mm)")
     p.add_argument("--plans", default="hemisphere,random", help="capture plans: hemisphere, random")
     p.add_argument("--trials", type=int, default=20, help="trials per grid point")
     p.add_argument("--board", default="5x4", help="chessboard inner corners COLSxROWS (default 5x4)")
-    p.add_argument("--square", type=float, default=0.04, help="chessboard square (m)")
+    p.add_argument("--square", type=length_arg(), default="40mm", help="chessboard square with its unit (default 40mm)")
     p.add_argument("--method", default="stochastic", choices=["linear", "nonlinear", "stochastic"])
     p.add_argument("--seed", type=int, default=0, help="study seed; trial seeds are hashed from it")
     p.add_argument("--workers", type=int, default=None,
@@ -686,18 +688,15 @@ def register(subparsers) -> None:
 
 
 def spec_from_args(args: argparse.Namespace) -> StudySpec:
-    from .cli import _parse_noise
-
     try:
         cols, rows = (int(v) for v in args.board.lower().split("x"))
     except ValueError:
         raise InputError(f"expected COLSxROWS like 5x4, got {args.board!r}", field="--board") from None
     robot = []
-    for text in args.robot_noise or ["0.05deg,0.2mm"]:
-        rot, trans = _parse_noise(text, "--robot-noise")
+    for rot, trans in args.robot_noise or [(math.radians(0.05), 0.2e-3)]:
         robot.append((math.degrees(rot), trans * 1000.0))
     return StudySpec(setup=args.setup, captures=_numbers(args.captures, int, "--captures"),
-                     pixel_px=_numbers(args.pixel_noise, float, "--pixel-noise"), robot_noise=tuple(robot),
+                     pixel_px=tuple(args.pixel_noise), robot_noise=tuple(robot),
                      plans=tuple(p.strip() for p in args.plans.split(",") if p.strip()), trials=args.trials,
                      board=(cols, rows, args.square), method=args.method, seed=args.seed)
 

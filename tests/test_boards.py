@@ -40,7 +40,7 @@ def png_dpi(data: bytes) -> float:
 
 def test_charuco_print_round_trip(tmp_path, capsys):
     png, svg = tmp_path / "board.png", tmp_path / "board.svg"
-    assert run(["board", "--type", "charuco", "--cols", "9", "--rows", "7", "--square", "30", "--marker", "22",
+    assert run(["board", "--type", "charuco", "--cols", "9", "--rows", "7", "--square", "30mm", "--marker", "22mm",
                 "--dictionary", "DICT_5X5_100", "--dpi", "200", "--out", str(png), "--svg", str(svg)]) == 0
     out = capsys.readouterr().out
     assert "charuco 9x7 squares | square 30 mm | marker 22 mm | DICT_5X5_100 | 200 dpi" in out
@@ -72,9 +72,9 @@ def test_charuco_print_round_trip(tmp_path, capsys):
 
 @pytest.mark.parametrize("argv, n", [
     (["--type", "chessboard", "--cols", "9", "--rows", "6", "--square", "25mm"], 54),
-    (["--type", "aruco_grid", "--cols", "4", "--rows", "3", "--marker", "40", "--separation", "10",
+    (["--type", "aruco_grid", "--cols", "4", "--rows", "3", "--marker", "40mm", "--separation", "10mm",
       "--dictionary", "DICT_4X4_50"], 48),
-    (["--type", "circles", "--cols", "4", "--rows", "11", "--spacing", "20", "--asymmetric"], 44),
+    (["--type", "circles", "--cols", "4", "--rows", "11", "--spacing", "20mm", "--asymmetric"], 44),
     (["--type", "circles", "--cols", "7", "--rows", "5", "--spacing", "0.03m", "--dpi", "60"], 35),  # blobs < 5000 px
 ])
 def test_other_boards_detect_frontally(argv, n, tmp_path):
@@ -95,7 +95,7 @@ def test_describe_and_bad_input():
     b = V.make_board("circles", cols=4, rows=11, spacing=0.02, asymmetric=True)
     assert describe(b) == "circles 4x11 asymmetric | spacing 20 mm | diameter 8 mm"
     with pytest.raises(InputError, match=r"^--marker: marker 0.03 must be smaller than square 0.02$"):
-        run(["board", "--type", "charuco", "--cols", "5", "--rows", "4", "--square", "20", "--marker", "30",
+        run(["board", "--type", "charuco", "--cols", "5", "--rows", "4", "--square", "20mm", "--marker", "30mm",
              "--dictionary", "DICT_4X4_50", "--out", "/nonexistent/x.png"])
     with pytest.raises(InputError, match="cannot show 6 bits"):
         printable_board(V.make_board("aruco_grid", cols=2, rows=2, marker=0.001, separation=0.001,

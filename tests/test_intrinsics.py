@@ -94,8 +94,11 @@ def test_initial_camera_from_a_datasets_corners():
 @pytest.mark.parametrize("spec, message", [
     ("hexagons:cols=3", "--board: unknown board type 'hexagons'; expected one of chessboard, charuco, aruco_grid, "
                         "circles"),
-    ("chessboard:cols=9,rows=6,square=-2mm", "--board square: expected a positive length such as 25mm, 0.025m or "
-                                             "25 (mm), got '-2mm'"),
+    ("chessboard:cols=9,rows=6,square=-2mm", "--board square: must be positive, got '-2mm'"),
+    ("chessboard:cols=9,rows=6,square=25", "--board square: '25' has no unit: give the length in mm, m or um, "
+                                           "e.g. 25mm or 0.025m"),
+    ("chessboard:cols=9,rows=6,square=25in", "--board square: '25in': 'in' is not a unit of length; use mm, m or "
+                                             "um, e.g. 25mm or 0.025m"),
     ("chessboard:cols=9,rows=6,squares=25", "--board: unknown field 'squares' for a chessboard board; expected "
                                             "cols, rows, square"),
     ("chessboard:cols=9,rows6", "--board: expected key=value, got 'rows6'"),
@@ -107,5 +110,5 @@ def test_board_spec_errors(spec, message):
 
 
 def test_board_spec_units():
-    b = parse_board_spec("aruco_grid:cols=4,rows=3,marker=0.04m,separation=10,dictionary=DICT_4X4_50")
+    b = parse_board_spec("aruco_grid:cols=4,rows=3,marker=0.04m,separation=10mm,dictionary=DICT_4X4_50")
     assert b.marker == pytest.approx(0.04) and b.separation == pytest.approx(0.01) and len(b.ids) == 48

@@ -373,7 +373,7 @@ def test_cli_markers(tmp_path, capsys):
     assert run(["markers", str(tmp_path / "blank.png")]) == 1
     assert capsys.readouterr().out == ""
     with pytest.raises(InputError, match="need both --camera and --size"):
-        run(["markers", str(tmp_path / "m.png"), "--size", "0.05"])
+        run(["markers", str(tmp_path / "m.png"), "--size", "0.05m"])
     with pytest.raises(InputError, match="unknown ArUco dictionary"):
         run(["markers", str(tmp_path / "m.png"), "--dictionary", "DICT_FOO"])
 

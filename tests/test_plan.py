@@ -55,7 +55,7 @@ def test_plan_command_writes_poses_in_the_asked_format(tmp_path):
     args = ap.parse_args(["plan", "--setup", "eye_in_hand", "--board", "chessboard:cols=11,rows=8,square=20mm",
                           "--board-pose", fmt(T_BASE_BOARD), "--hand-eye", fmt(T_TOOL_CAMERA),
                           "--input-format", "xyz_rotvec", "--format", "xyz_euler", "--euler-order", "ZYX",
-                          "--units", "mm,deg", "--per-ring", "6", "--elevations", "40,70", "--out", str(out)])
+                          "--units", "mm,deg", "--per-ring", "6", "--elevations", "40deg,70deg", "--out", str(out)])
     assert args.func(args) == 0
     doc = yaml.safe_load(out.read_text())
     assert doc["robot"] == {"pose_format": "xyz_euler", "euler_order": "ZYX"} and len(doc["tool_poses"]) == 13
