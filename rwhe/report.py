@@ -73,8 +73,9 @@ def format_result(result: Result) -> str:
         if name in sig:
             lines.append(sig[name])
     lines += _held_lines(result)
-    if result.noise_estimated is not None:
-        lines.append(_noise_line(result.noise_estimated))
+    est = getattr(result, "noise_estimated", None)            # a motion-pair result has none
+    if est is not None:
+        lines.append(_noise_line(est))
     e = result.errors
     lines.append(f"pose-chain error (reported tool poses): translation rms {e.translation_rms * 1e3:.3f} mm, "
                  f"max {e.translation_max * 1e3:.3f} mm; rotation rms {e.rotation_rms_deg:.4f} deg, "
