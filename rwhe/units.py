@@ -104,11 +104,12 @@ def angle_list_arg(*, positive: bool = False):
     return _converter("angles", _list("angle", positive))
 
 
-def parse_sigma_pair(text: str) -> tuple[float, float]:
-    """``"0.05deg,0.2mm"`` (either order; each with its unit) -> (rotation rad, translation m), both positive."""
+def parse_sigma_pair(text: str, *, form: str = "ROTATION,TRANSLATION such as 0.05deg,0.2mm") -> tuple[float, float]:
+    """``"0.05deg,0.2mm"`` (either order; each with its unit) -> (rotation rad, translation m), both positive.
+    ``form`` is how messages describe the expected text."""
     items = _items(text)
     if len(items) != 2:
-        raise UnitError(f"expected ROTATION,TRANSLATION such as 0.05deg,0.2mm, got {text!r}")
+        raise UnitError(f"expected {form}, got {text!r}")
     rot = trans = None
     for item in items:
         m = _NUMBER_UNIT.fullmatch(item)
@@ -118,7 +119,8 @@ def parse_sigma_pair(text: str) -> tuple[float, float]:
         elif unit in LENGTH and trans is None:
             trans = parse_quantity(item, "length", positive=True)
         else:
-            raise UnitError(f"expected ROTATION,TRANSLATION with their units such as 0.05deg,0.2mm "
+            head, _, example = form.partition(" such as ")
+            raise UnitError(f"expected {head} with their units such as {example} "
                             f"(angles in {_kind_units('angle')}, lengths in {_kind_units('length')}), got {text!r}")
     return rot, trans
 
@@ -131,7 +133,7 @@ def sigma_pair_arg():
 def stop_at_arg():
     """argparse type: ``TRANSLATION,ROTATION`` targets with units (either order) -> (m, rad)."""
     def parse(text):
-        rot, trans = parse_sigma_pair(text)
+        rot, trans = parse_sigma_pair(text, form="TRANSLATION,ROTATION such as 0.2mm,0.05deg")
         return trans, rot
     return _converter("targets", parse)
 

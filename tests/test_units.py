@@ -76,7 +76,9 @@ BARE = [
     (["calibrate", "d.yaml", "--fix", "board.rx=2"],
      "rwhe calibrate: error: argument --fix: board.rx: '2' has no unit: give the angle in deg, rad or mrad, "
      "e.g. 0.05deg or 1e-3rad"),
-    (["calibrate", "d.yaml", "--incremental", "--stop-at", "0.2,0.05"], None),
+    (["calibrate", "d.yaml", "--incremental", "--stop-at", "0.2,0.05"],
+     "rwhe calibrate: error: argument --stop-at: expected TRANSLATION,ROTATION with their units such as "
+     "0.2mm,0.05deg (angles in deg, rad or mrad, lengths in mm, m or um), got '0.2,0.05'"),
     (["board", "--type", "charuco", "--cols", "5", "--rows", "4", "--square", "30mm", "--marker", "22",
       "--out", "b.png"], "rwhe board: error: argument --marker: '22' " + NO_UNIT_LENGTH),
     (["board", "--type", "aruco_grid", "--cols", "5", "--rows", "4", "--marker", "30mm", "--separation", "5",
