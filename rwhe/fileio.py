@@ -15,15 +15,18 @@ def _umask() -> int:
     return mask
 
 
-def write_atomic(path: str | os.PathLike, text: str) -> None:
-    """Write ``text`` to ``path``: temporary file beside it, fsync, rename, fsync the folder.
+def write_atomic(path: str | os.PathLike, text: str | bytes) -> None:
+    """Write ``text`` (UTF-8 text, or bytes as they are) to ``path``: temporary file beside it,
+    fsync, rename, fsync the folder.
 
     A crash leaves either the old file or the new one, never a partial one.
     The new file gets the permissions of a plain ``open(path, "w")``.
     """
     path = Path(path)
+    binary = isinstance(text, (bytes, bytearray))
     with replacing(path) as tmp:
-        with os.fdopen(os.open(tmp, os.O_WRONLY | os.O_TRUNC), "w", encoding="utf-8", newline="\n") as f:
+        fd = os.open(tmp, os.O_WRONLY | os.O_TRUNC)
+        with (os.fdopen(fd, "wb") if binary else os.fdopen(fd, "w", encoding="utf-8", newline="\n")) as f:
             f.write(text)
             f.flush()
             os.fsync(f.fileno())
