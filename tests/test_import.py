@@ -13,7 +13,7 @@ def _loaded_after(code: str) -> list[str]:
 
 
 def test_import_rwhe_is_light():
-    assert _loaded_after("import rwhe, rwhe.datasets, rwhe.poses, rwhe.result") == []
+    assert _loaded_after("import rwhe, rwhe.datasets, rwhe.poses, rwhe.result, rwhe.validation") == []
 
 
 def test_cli_parser_is_light():

@@ -94,29 +94,39 @@ def test_noise_free_prediction_equals_the_true_board_pose(setup):
 
 
 def _nees_trials(trials, setup="eye_in_hand", n_train=24, n_new=6):
-    vals = []
+    """Mean NEES/dof of the prediction at new readings against the truth, and of the
+    calibration part alone: the prediction at the true tool poses with no robot noise,
+    against the covariance of X and Z carried through the chain (the robot noise
+    dominates the first, so without the second the 12x12 propagation would go untested)."""
+    full, calib = [], []
+    no_robot = rwhe.Noise(robot_rotation_rad=1e-12, robot_translation_m=1e-12)
     for t in range(trials):
         ds, truth = simulate(setup, n_captures=n_train + n_new, seed=1000 + t)
         m = len(ds.captures) - n_new
         res = rwhe.solve(ds.replace(captures=ds.captures[:m]))
-        p = predict(res, np.stack([c.tool_pose for c in ds.captures[m:]]), noise=ds.noise)
         true = camera_board(ds.setup, truth.tool_poses[m:], truth.X, truth.Z)
-        for T, P, Tt in zip(p.T_camera_board, p.covariance, true):
-            e = se3_log(invert(T) @ Tt)
-            vals.append(e @ np.linalg.solve(P, e) / 6.0)
-    return float(np.mean(vals))
+        for out, p in ((full, predict(res, np.stack([c.tool_pose for c in ds.captures[m:]]), noise=ds.noise)),
+                       (calib, predict(res, truth.tool_poses[m:], noise=no_robot))):
+            for T, P, Tt in zip(p.T_camera_board, p.covariance, true):
+                e = se3_log(invert(T) @ Tt)
+                out.append(e @ np.linalg.solve(P, e) / 6.0)
+    return float(np.mean(full)), float(np.mean(calib))
 
 
 def test_predicted_covariance_matches_the_scatter_quick():
     # 30 trials x 6 new poses; counted as 30 independent chi2(6)/6 draws the
     # mean has sd 0.105, so [0.7, 1.4] is about 3 sd either side of 1.
-    assert 0.7 <= _nees_trials(30) <= 1.4
+    full, calib = _nees_trials(30)
+    assert 0.7 <= full <= 1.4
+    assert 0.7 <= calib <= 1.4
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("setup", ["eye_in_hand", "eye_to_hand"])
 def test_predicted_covariance_matches_the_scatter(setup):
-    assert 0.8 <= _nees_trials(200, setup) <= 1.25
+    full, calib = _nees_trials(200, setup)
+    assert 0.8 <= full <= 1.25
+    assert 0.8 <= calib <= 1.25
 
 
 def test_prediction_needs_the_noise_the_result_used():
