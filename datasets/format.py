@@ -53,7 +53,7 @@ import yaml
 from rwhe import poses
 from rwhe.fileio import read_text, write_atomic
 from rwhe.errors import InputError
-from rwhe.problem import Board, Camera, Capture, Corners, Dataset, Noise
+from rwhe.problem import MAX_PIXELS, Board, Camera, Capture, Corners, Dataset, Noise
 from rwhe.setups import Setup
 
 FORMAT = "rwhe-dataset/1"
@@ -66,6 +66,14 @@ ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0}
 # Corners may lie this far outside the image area [-0.5, w - 0.5] x [-0.5, h - 0.5]
 # (pixel origin at the centre of the top-left pixel) before they are refused.
 UV_MARGIN_PX = 0.5
+# Bounds on what a number may mean, past which the linear algebra overflows or
+# underflows (a translation of 1e300 m, a pixel sigma of 1e-300): the file is refused,
+# the field named.  Lengths in metres after the unit conversion.
+MAX_LENGTH_M = 1e4                    # any translation, board length, DH length: 10 km
+MAX_JOINT_RAD = 20 * math.pi          # a revolute joint: ten turns
+SIGMA_BOUNDS = {"translation": (1e-7, 10.0),        # m: 0.1 um .. 10 m
+                "rotation": (1e-7, math.pi),        # rad: 2e-5 deg .. 180 deg
+                "pixel": (1e-4, 1e3)}               # px
 
 _TOP_KEYS = ("format", "setup", "formulation", "pairs", "units", "camera", "board", "robot", "noise",
              "kinematics", "captures", "description")
@@ -474,7 +482,7 @@ class _Ctx:
             raise self.error(f"expected [width, height], got {_kind(raw)}"
                              + (f" of length {len(raw)}" if isinstance(raw, list) else ""),
                              field="camera.image_size")
-        return tuple(self.integer(v, "camera.image_size", minimum=1) for v in raw)
+        return tuple(self.integer(v, "camera.image_size", minimum=1, maximum=int(MAX_PIXELS)) for v in raw)
 
     def read_board(self, b: Any) -> Board:
         self.mapping(b, "board")
@@ -497,6 +505,7 @@ class _Ctx:
                 geo[k] = self.integer(v, f, minimum=1, maximum=MAX_GRID)
             elif k in _BOARD_LENGTHS:
                 geo[k] = self.number(v, f, positive=True) * self.length
+                self.length_bound(geo[k], f)
             elif k == "dictionary":
                 if not isinstance(v, str):
                     raise self.error(f"expected a dictionary name such as DICT_4X4_50, got "
@@ -534,6 +543,7 @@ class _Ctx:
             if i in out:
                 raise self.error(f"duplicate point id {i}", field="board.points")
             out[i] = self.array(xyz, (3,), f"board.points.{i}") * self.length
+            self.length_bound(float(np.max(np.abs(out[i]))), f"board.points.{i}", what="coordinate")
         return out
 
     def read_noise(self, n: Any) -> Noise:
@@ -554,15 +564,28 @@ class _Ctx:
                 if kw[f"{prefix}_rotation_rad"] > math.pi:
                     raise self.error(f"a rotation sigma above 180 deg is meaningless, got {sub['rotation']!r}",
                                      field=f"noise.{key}.rotation")
+                self.sigma_bound(kw[f"{prefix}_rotation_rad"], "rotation", f"noise.{key}.rotation")
             if sub.get("translation") is not None:
                 kw[f"{prefix}_translation_m"] = self.number(
                     sub["translation"], f"noise.{key}.translation", positive=True) * self.length
+                self.sigma_bound(kw[f"{prefix}_translation_m"], "translation", f"noise.{key}.translation")
         if n.get("pixel") is not None:
             kw["pixel_px"] = self.number(n["pixel"], "noise.pixel", positive=True)
+            self.sigma_bound(kw["pixel_px"], "pixel", "noise.pixel")
         try:
             return Noise(**kw)
         except InputError as e:  # a sigma that underflows to 0 after unit conversion
             raise e.located(file=self.source) from None
+
+    def sigma_bound(self, si: float, kind: str, field: str) -> None:
+        """Refuse a sigma (SI) outside SIGMA_BOUNDS[kind], stated in the file's unit."""
+        lo, hi = SIGMA_BOUNDS[kind]
+        if lo <= si <= hi:
+            return
+        scale, unit = {"translation": (self.length, self.length_unit), "rotation": (self.angle, self.angle_unit),
+                       "pixel": (1.0, "px")}[kind]
+        raise self.error(f"a sigma of {si / scale:.6g} {unit} is outside {lo / scale:.6g} .. {hi / scale:.6g} {unit}",
+                         field=field)
 
     def observation(self, c: dict, i: int) -> str:
         if c.get("tool_pose") is not None and c.get("joints") is not None:
@@ -588,9 +611,19 @@ class _Ctx:
                 T = poses.to_matrix(a, self.pose_format, euler_order=self.euler_order,
                                     length_unit=self.length_unit, angle_unit=self.angle_unit,
                                     field=field)
-                return poses.check_transform(T, field=field, capture=capture, file=self.source)
+                T = poses.check_transform(T, field=field, capture=capture, file=self.source)
         except InputError as e:
             raise e.located(file=self.source, capture=capture, field=field) from None
+        self.length_bound(float(np.max(np.abs(T[:3, 3]))), field, capture, "translation")
+        return T
+
+    def length_bound(self, metres: float, field: str, capture: int | None = None,
+                     what: str = "length") -> None:
+        """Refuse a length (m) beyond MAX_LENGTH_M, stated in the file's unit."""
+        if metres > MAX_LENGTH_M:
+            raise self.error(f"a {what} of {metres / self.length:.6g} {self.length_unit} is beyond "
+                             f"{MAX_LENGTH_M / self.length:g} {self.length_unit} ({MAX_LENGTH_M / 1000:g} km)",
+                             capture=capture, field=field)
 
     def read_kinematics(self, k: Any) -> None:
         """The ``kinematics`` section: a built-in ``model`` or a ``dh`` table.
@@ -646,6 +679,8 @@ class _Ctx:
             if jtype not in kin.JOINT_TYPES:
                 raise self.error(f"unknown joint type {jtype!r}; expected revolute or prismatic",
                                  field=f"{f}.type")
+            for key in ("a", "d"):
+                self.length_bound(abs(self.number(row[key], f"{f}.{key}")) * self.length, f"{f}.{key}")
             joints.append(kin.Joint(a=self.number(row["a"], f"{f}.a") * self.length,
                                     alpha=self.number(row["alpha"], f"{f}.alpha") * self.angle,
                                     d=self.number(row["d"], f"{f}.d") * self.length,
@@ -663,6 +698,14 @@ class _Ctx:
         q = q.copy()
         prismatic = np.array([j.type == "prismatic" for j in kin.joints])
         q[prismatic] *= self.length
+        if np.any(prismatic):
+            self.length_bound(float(np.max(np.abs(q[prismatic]))), "joints", i, "joint value")
+        from rwhe.kinematics import JOINT_UNITS
+        turns = np.abs(q[~prismatic]) * JOINT_UNITS[self.joint_unit]
+        if turns.size and turns.max() > MAX_JOINT_RAD:
+            k = int(np.flatnonzero(~prismatic)[np.argmax(turns)])
+            raise self.error(f"joint {k} at {q[k]:.6g} {self.joint_unit} is beyond ten turns", capture=i,
+                             field="joints")
         return kin.forward(q, self.joint_unit)
 
     def read_capture(self, c: dict, i: int, kind: str, camera: Camera | None,
@@ -716,6 +759,8 @@ class _Ctx:
             raise self.error(f"corner id {int(ids[~on][0])} is not on the board", capture=i,
                              field="corners.ids")
         size = camera.image_size if camera is not None else self.image_size
+        if size is None:
+            size = (int(MAX_PIXELS), int(MAX_PIXELS))       # no image size: bound the numbers at least
         if size is not None:
             w, h = size
             lo, hi = -0.5 - UV_MARGIN_PX, np.array([w, h]) - 0.5 + UV_MARGIN_PX

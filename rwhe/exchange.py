@@ -673,6 +673,7 @@ def _node_value(node):
     if node.isString():
         return node.string()
     if node.isMap():
+        _check_matrix_node(node)
         m = node.mat()
         if m is not None:
             return np.asarray(m, dtype=float)
@@ -682,12 +683,40 @@ def _node_value(node):
     return None if node.type() == cv2.FILE_NODE_NONE else node.string()
 
 
+def _check_matrix_node(node) -> None:
+    """An ``opencv-matrix`` map whose ``data`` holds rows x cols x channels elements
+    (cv2 asserts on a mismatch); raises ValueError with the counts."""
+    keys = set(node.keys())
+    if not {"rows", "cols", "data"} <= keys:
+        return
+    rows, cols, data = node.getNode("rows"), node.getNode("cols"), node.getNode("data")
+    if not (rows.isInt() and cols.isInt()):
+        raise ValueError("rows and cols must be integers")
+    r, c = int(rows.real()), int(cols.real())
+    dt = node.getNode("dt").string() if "dt" in keys else ""
+    m = re.match(r"^([0-9]*)", dt)
+    channels = int(m.group(1)) if m and m.group(1) else 1
+    have = data.size() if data.isSeq() else 1
+    if r < 0 or c < 0 or have != r * c * channels:
+        raise ValueError(f"rows {r} x cols {c}" + (f" x {channels} channels" if channels > 1 else "")
+                         + f" needs {r * c * channels} values in data, got {have}")
+
+
 def read_opencv_nodes(path) -> dict[str, Any]:
     """Every top-level node of an OpenCV FileStorage YAML/XML: matrices as arrays, numbers, strings, maps."""
+    import cv2
+
     fs = _fs_open(path)
     try:
         root = fs.root()
-        return {k: _node_value(root.getNode(k)) for k in root.keys()}
+        out = {}
+        for k in root.keys():
+            try:
+                out[k] = _node_value(root.getNode(k))
+            except (ValueError, cv2.error) as e:
+                msg = str(e).strip().splitlines()[-1] if str(e).strip() else type(e).__name__
+                raise InputError(f"malformed matrix: {msg[:160]}", file=str(path), field=k) from None
+        return out
     finally:
         fs.release()
 

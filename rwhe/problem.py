@@ -14,6 +14,9 @@ import numpy as np
 from .errors import InputError
 from .setups import Setup
 
+MAX_PIXELS = 1e7        # focal lengths, principal point, image sides (px)
+MAX_DIST = 1e6          # distortion coefficients
+
 
 @dataclass(frozen=True, eq=False)
 class Camera:
@@ -35,6 +38,13 @@ class Camera:
             raise InputError(f"K must be 3x3, got shape {K.shape}", field="camera.K")
         if not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
             raise InputError("K must be finite with fx, fy > 0", field="camera.K")
+        if np.max(np.abs(K[2] - (0.0, 0.0, 1.0))) > 1e-9 or K[1, 0] != 0:
+            raise InputError(f"K must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]], got rows 2-3 "
+                             f"{K[1].tolist()}, {K[2].tolist()}", field="camera.K")
+        if max(K[0, 0], K[1, 1], abs(K[0, 1]), abs(K[0, 2]), abs(K[1, 2])) > MAX_PIXELS:
+            raise InputError(f"K holds a value beyond {MAX_PIXELS:g} px: {K[:2].tolist()}", field="camera.K")
+        if np.max(np.abs(d), initial=0.0) > MAX_DIST:
+            raise InputError(f"dist holds a value beyond {MAX_DIST:g}: {d.tolist()}", field="camera.dist")
         if d.size not in (0, 4, 5, 8, 12, 14) or not np.all(np.isfinite(d)):
             raise InputError(f"dist must hold 4, 5, 8, 12 or 14 finite values, got {d.size}",
                              field="camera.dist")
@@ -42,9 +52,9 @@ class Camera:
         object.__setattr__(self, "dist", d)
         if self.image_size is not None:
             w, h = (int(v) for v in self.image_size)
-            if w <= 0 or h <= 0:
-                raise InputError(f"image_size must be positive, got {self.image_size}",
-                                 field="camera.image_size")
+            if w <= 0 or h <= 0 or max(w, h) > MAX_PIXELS:
+                raise InputError(f"image_size must be positive and at most {MAX_PIXELS:g}, got "
+                                 f"{self.image_size}", field="camera.image_size")
             object.__setattr__(self, "image_size", (w, h))
 
     @property

@@ -44,7 +44,7 @@ from .factors.chain import Link, evaluate
 from .factors.posechain import _adjoint, pose_factor
 from .factors.priors import COMPONENTS, FIX_SIGMA, component_factor
 from .factors.reprojection import corner_residuals_px, reprojection_factor, reprojection_residual
-from .init import Initial, initialise, motion_advice
+from .init import METHODS as INIT_CLOSED_FORMS, Initial, initialise, motion_advice
 from .poses import check_transform, rotation_angle
 from .problem import Camera, Dataset, Noise
 from .progress import track
@@ -52,6 +52,7 @@ from .result import CaptureResult, Errors, Result
 from .setups import Setup, invert
 
 METHODS = ("linear", "nonlinear", "stochastic")
+INIT_METHODS = ("auto",) + INIT_CLOSED_FORMS + ("scara",)
 
 
 @dataclass(frozen=True)
@@ -110,6 +111,9 @@ class SolveOptions:
             raise InputError("min_error must be >= 0", field="min_error")
         if self.robust not in (None, "huber", "cauchy"):
             raise InputError(f"unknown robust loss {self.robust!r}; expected huber or cauchy", field="robust")
+        if self.init not in INIT_METHODS:
+            raise InputError(f"unknown initialisation method {self.init!r}; expected one of "
+                             f"{', '.join(INIT_METHODS)}", field="init")
         if self.outliers not in (None, "flag", "drop"):
             raise InputError(f"unknown outlier mode {self.outliers!r}; expected flag or drop", field="outliers")
         fix = self.fix.items() if isinstance(self.fix, dict) else self.fix
@@ -141,9 +145,9 @@ def parse_fixed(setup: Setup, fix) -> list[Fixed]:
     for name, value in fix:
         head, _, comp = name.rpartition(".")
         if head not in alias or comp not in COMPONENTS:
-            raise InputError(f"cannot fix {name!r}: expected <unknown>.<component> with unknown one of "
-                             f"{setup.camera_name}, {setup.board_name}, camera, board and component one of "
-                             f"{', '.join(COMPONENTS)}", field="fix")
+            raise InputError(f"cannot fix {name!r}: expected POSE.COMPONENT (e.g. {setup.camera_name}.tz) with "
+                             f"POSE one of {setup.camera_name}, {setup.board_name}, camera, board and COMPONENT "
+                             f"one of {', '.join(COMPONENTS)}", field="fix")
         u = alias[head]
         full = f"{setup.camera_name if u == 'X' else setup.board_name}.{comp}"
         if any(f.name == full for f in out):
@@ -275,6 +279,8 @@ def solve(dataset: Dataset, method: str | None = None, *, options: SolveOptions 
                               translation_sigma=dataset.noise.robot_translation_m)
         except DegenerateError as e:
             raise DegenerateError(f"{e}. {advice}" if advice else str(e)) from None
+        except ValueError as e:                     # a closed form the setup cannot use (SCARA)
+            raise InputError(str(e), field="init") from None
         X0 = start.get(setup.camera_name, init.X)
         Z0 = start.get(setup.board_name, init.Z)
         init = Initial(X0, Z0, init.method + ("+start" if start else ""), init.score)

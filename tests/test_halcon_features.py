@@ -284,8 +284,8 @@ def test_unsupported_options_fail_clearly():
     assert "T_base_board.tz is SCARA's unobservable component" in _message(lambda: solve(sc, fix={"board.tz": 0.1}))
     ds, _ = simulate("eye_in_hand", n_captures=6, seed=0)
     msg = _message(lambda: solve(ds, fix={"T_base_camera.tz": 0.1}))
-    assert "cannot fix 'T_base_camera.tz': expected <unknown>.<component> with unknown one of " \
-           "T_tool_camera, T_base_board, camera, board" in msg
+    assert msg == "fix: cannot fix 'T_base_camera.tz': expected POSE.COMPONENT (e.g. T_tool_camera.tz) with POSE " \
+           "one of T_tool_camera, T_base_board, camera, board and COMPONENT one of rx, ry, rz, tx, ty, tz"
     assert "cannot fix 'camera.qz'" in _message(lambda: solve(ds, fix={"camera.qz": 0.0}))
     assert "T_tool_camera.tz is fixed twice" in _message(lambda: solve(ds, fix=[("camera.tz", 0.1), ("X.tz", 0.1)]))
     assert "refine_intrinsics needs the stochastic method" in \
