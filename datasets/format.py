@@ -53,7 +53,7 @@ import yaml
 from rwhe import poses
 from rwhe.fileio import read_text, write_atomic
 from rwhe.errors import InputError
-from rwhe.problem import MAX_PIXELS, Board, Camera, Capture, Corners, Dataset, Noise
+from rwhe.problem import MAX_PIXELS, SIGMA_BOUNDS, Board, Camera, Capture, Corners, Dataset, Noise
 from rwhe.setups import Setup
 
 FORMAT = "rwhe-dataset/1"
@@ -71,9 +71,6 @@ UV_MARGIN_PX = 0.5
 # the field named.  Lengths in metres after the unit conversion.
 MAX_LENGTH_M = 1e4                    # any translation, board length, DH length: 10 km
 MAX_JOINT_RAD = 20 * math.pi          # a revolute joint: ten turns
-SIGMA_BOUNDS = {"translation": (1e-7, 10.0),        # m: 0.1 um .. 10 m
-                "rotation": (1e-7, math.pi),        # rad: 2e-5 deg .. 180 deg
-                "pixel": (1e-4, 1e3)}               # px
 
 _TOP_KEYS = ("format", "setup", "formulation", "pairs", "units", "camera", "board", "robot", "noise",
              "kinematics", "captures", "description")
@@ -363,7 +360,8 @@ class _Ctx:
     def get(self, m: dict, key: str, field: str | None = None,
             capture: int | None = None) -> Any:
         if m.get(key) is None:
-            raise self.error(f"missing key {key!r}", capture=capture, field=field or key)
+            what = f"{key!r} is empty (null)" if key in m else f"missing key {key!r}"
+            raise self.error(what, capture=capture, field=field or key)
         return m[key]
 
     def mapping(self, v: Any, field: str, capture: int | None = None) -> None:
@@ -732,6 +730,8 @@ class _Ctx:
             raise self.error(f"expected an image path, got {_kind(v)}", capture=i, field="image")
         p = Path(v).expanduser()
         p = p if p.is_absolute() else self.base_dir / p
+        if p.exists() and not p.is_file():      # a FIFO would block the read below for ever
+            raise self.error(f"{str(p)!r} is not a regular file", capture=i, field="image")
         try:
             with open(p, "rb") as f:
                 f.read(1)

@@ -131,6 +131,8 @@ def cmd_simulate(args) -> int:
     from .fileio import write_atomic
     from .result import dumps_result
 
+    if args.captures is not None and args.captures < 3:      # the reader and every solve need 3
+        raise InputError(f"at least 3 captures are needed, got {args.captures}", field="--captures")
     rot, trans = args.robot_noise
     noise = Noise(robot_rotation_rad=rot, robot_translation_m=trans, pixel_px=args.pixel_noise)
     ds, truth = simulate(args.setup, n_captures=args.captures, seed=args.seed, noise=noise,

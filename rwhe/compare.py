@@ -101,6 +101,7 @@ class Comparison:
     reference_Z: np.ndarray | None
     seconds: float = 0.0
     notes: tuple[str, ...] = field(default_factory=tuple)
+    diagnosis: str | None = None                # the stochastic solve's, where the data leave unknowns undetermined
 
     def row(self, name: str) -> Row:
         for r in self.rows:
@@ -242,6 +243,7 @@ def compare(dataset: Dataset, *, reference: str = "stochastic", reference_poses:
     B = dataset.tool_poses
     rows: list[Row] = []
     notes = []
+    diagnosis = None
     closed = ("scara",) if setup.scara else CLOSED_FORMS
     variants = [(n, kw) for n, kw in GRAPH_VARIANTS
                 if not ("refine_intrinsics" in kw and (setup.scara or not dataset.has_corners))]
@@ -277,6 +279,9 @@ def compare(dataset: Dataset, *, reference: str = "stochastic", reference_poses:
         except Exception as e:                      # a diverged or degenerate solve: its row says so
             rows.append(Row(name, "graph", None, None, time.perf_counter() - t, failed=_failure(e)))
             continue
+        if name == "stochastic" and res.degenerate and res.diagnosis is not None:
+            diagnosis = res.diagnosis.message()
+            notes.append(f"the data do not determine the poses (as rwhe calibrate reports): {diagnosis}")
         rows.append(_scored(dataset, A, name, "graph", res.X, res.Z, time.perf_counter() - t,
                             camera=res.camera_refined, result=res))
     if reference_poses is not None:
@@ -293,7 +298,7 @@ def compare(dataset: Dataset, *, reference: str = "stochastic", reference_poses:
         if not ref.ok:
             notes.append(f"the reference {reference} failed: no distances to it")
     return Comparison(setup, dataset.source, tuple(rows), reference, ref_X, ref_Z,
-                      seconds=time.perf_counter() - t_start, notes=tuple(notes))
+                      seconds=time.perf_counter() - t_start, notes=tuple(notes), diagnosis=diagnosis)
 
 
 def _f(v, fmt: str, scale: float = 1.0) -> str:
@@ -416,4 +421,8 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         write_atomic(args.json, dumps_result(c.to_dict()))
         print(f"wrote {args.json}")
+    if c.diagnosis is not None:
+        import sys
+        print(f"rwhe: cannot fully calibrate: {c.diagnosis}", file=sys.stderr)
+        return 3                                    # as rwhe calibrate: the data cannot determine the unknowns
     return 0

@@ -112,6 +112,17 @@ def _corner_sets(views, board: Board, names, min_corners: int, camera: Camera | 
     return used, sets, sizes, skipped
 
 
+def _board_words(board: Board) -> str:
+    """E.g. "chessboard of 9x6 inner corners, square 25 mm"."""
+    if board.cols is None:
+        return f"{board.type} of {len(board.ids)} points"
+    what = "inner corners" if board.type in ("chessboard", "charuco") else (
+        "markers" if board.type == "aruco_grid" else "circles")
+    size = next(((k, v) for k in ("square", "spacing", "marker") if (v := getattr(board, k)) is not None), None)
+    return (f"{board.type} of {board.cols}x{board.rows} {what}"
+            + (f", {size[0]} {size[1] * 1e3:g} mm" if size else ""))
+
+
 def calibrate_intrinsics(views, board: Board, image_size: tuple[int, int] | None = None, *,
                          names: list[str] | None = None, flags: int = 0, min_corners: int = 6,
                          guess: Camera | None = None) -> IntrinsicsResult:
@@ -134,6 +145,11 @@ def calibrate_intrinsics(views, board: Board, image_size: tuple[int, int] | None
         known.add((int(image_size[0]), int(image_size[1])))
     if len(known) > 1:
         raise InputError(f"the images have different sizes: {sorted(known)}", field="image")
+    if not sets and skipped:
+        first = skipped[0][1]
+        raise InputError(f"no image contained the board ({_board_words(board)}): {len(skipped)} of {len(skipped)} "
+                         f"views skipped, e.g. {skipped[0][0]}: {first}; check the board's size and type",
+                         field="board")
     if not known:
         raise InputError("image_size is needed when the views are corner sets", field="camera.image_size")
     size = known.pop()

@@ -245,12 +245,13 @@ def parse_markers(doc: Any, *, source: str | None = None) -> MarkerSet:
 # --------------------------------------------------------------------------- detection and marker poses
 
 
-def _grey(image: "str | os.PathLike | np.ndarray") -> np.ndarray:
+def _grey(image: "str | os.PathLike | np.ndarray", size: tuple[int, int] | None = None) -> np.ndarray:
+    """8-bit grey of an image or a path; a path's image must be ``size`` (width, height) where given."""
     import cv2
 
     if isinstance(image, (str, os.PathLike)):
         from .vision import read_image
-        return read_image(image)
+        return read_image(image, expected_size=size)
     img = np.asarray(image)
     if img.ndim == 3 and img.shape[2] == 3:
         img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
@@ -273,7 +274,7 @@ def detect_markers(image: "str | os.PathLike | np.ndarray", dictionary: str, *,
     """
     import cv2
 
-    img = _grey(image)
+    img = _grey(image, camera.image_size if camera is not None else None)
     params = cv2.aruco.DetectorParameters()
     params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
     aruco_dict = _dictionary(dictionary)

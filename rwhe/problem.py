@@ -16,6 +16,10 @@ from .setups import Setup
 
 MAX_PIXELS = 1e7        # focal lengths, principal point, image sides (px)
 MAX_DIST = 1e6          # distortion coefficients
+# Sigmas a dataset file may state, per kind (SI); estimated sigmas are kept inside them too.
+SIGMA_BOUNDS = {"translation": (1e-7, 10.0),        # m: 0.1 um .. 10 m
+                "rotation": (1e-7, math.pi),        # rad: 2e-5 deg .. 180 deg
+                "pixel": (1e-4, 1e3)}               # px
 
 
 @dataclass(frozen=True, eq=False)

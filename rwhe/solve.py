@@ -46,7 +46,7 @@ from .factors.priors import COMPONENTS, FIX_SIGMA, component_factor
 from .factors.reprojection import corner_residuals_px, reprojection_factor, reprojection_residual
 from .init import METHODS as INIT_CLOSED_FORMS, Initial, initialise, motion_advice
 from .poses import check_transform, rotation_angle
-from .problem import Camera, Dataset, Noise
+from .problem import SIGMA_BOUNDS, Camera, Dataset, Noise
 from .progress import track
 from .result import CaptureResult, Errors, Result
 from .setups import Setup, invert
@@ -704,14 +704,20 @@ def _variance_factors(graph, values, groups, global_keys, dims) -> dict[str, flo
 
 
 def _scaled_noise(noise: Noise, robot_sigmas: np.ndarray, factors: dict[str, float], scara: bool):
+    """The sigmas scaled by the variance factors, kept inside SIGMA_BOUNDS (noise-free
+    residuals would drive a sigma to 0 and the information to infinity)."""
+    def scaled(sigma, group, kind):
+        lo, hi = SIGMA_BOUNDS[kind]
+        f = factors.get(group, 1.0)
+        return min(max(sigma * math.sqrt(f if math.isfinite(f) else 1.0), lo), hi)
+
     sr = robot_sigmas.copy()
-    sr[2 if scara else 0:3] *= math.sqrt(factors.get("robot_rotation", 1.0))
-    sr[3:] *= math.sqrt(factors.get("robot_translation", 1.0))
+    sr[2 if scara else 0:3] = [scaled(v, "robot_rotation", "rotation") for v in sr[2 if scara else 0:3]]
+    sr[3:] = [scaled(v, "robot_translation", "translation") for v in sr[3:]]
     noise = replace(noise,
-                    pixel_px=noise.pixel_px * math.sqrt(factors.get("pixel", 1.0)),
-                    board_rotation_rad=noise.board_rotation_rad * math.sqrt(factors.get("board_rotation", 1.0)),
-                    board_translation_m=noise.board_translation_m
-                    * math.sqrt(factors.get("board_translation", 1.0)),
+                    pixel_px=scaled(noise.pixel_px, "pixel", "pixel"),
+                    board_rotation_rad=scaled(noise.board_rotation_rad, "board_rotation", "rotation"),
+                    board_translation_m=scaled(noise.board_translation_m, "board_translation", "translation"),
                     robot_rotation_rad=float(sr[2]), robot_translation_m=float(sr[3]))
     return noise, sr
 

@@ -120,3 +120,169 @@ def test_fix_message_has_no_placeholder(tmp_path, capsys):
     assert error(tmp_path, capsys, base(), "--fix", "foo.tz=1") == (
         2, "rwhe: error: fix: cannot fix 'foo.tz': expected POSE.COMPONENT (e.g. T_tool_camera.tz) with POSE one "
            "of T_tool_camera, T_base_board, camera, board and COMPONENT one of rx, ry, rz, tx, ty, tz")
+
+
+# ------------------------------------------------------------------ item 25: small ones
+
+
+def test_null_captures_is_not_called_missing(tmp_path, capsys):
+    doc = base()
+    doc["captures"] = None
+    assert error(tmp_path, capsys, doc) == (2, f"rwhe: error: {tmp_path / 'bad.yaml'}: captures: 'captures' is "
+                                               "empty (null)")
+
+
+@pytest.mark.parametrize("n", [0, 2])
+def test_simulate_refuses_what_calibrate_refuses(tmp_path, capsys, n):
+    out = tmp_path / "s.yaml"
+    code = main(["simulate", "--captures", str(n), "--out", str(out)])
+    assert (code, capsys.readouterr().err.strip()) == (
+        2, f"rwhe: error: --captures: at least 3 captures are needed, got {n}")
+    assert not out.exists()
+    assert main(["simulate", "--captures", "3", "--out", str(out)]) == 0
+    capsys.readouterr()
+    assert main(["calibrate", str(out)]) == 0
+
+
+def _no_motion(noise_free: bool = True) -> dict:
+    ds, _ = simulate("eye_in_hand", n_captures=6, seed=1, noise_free=noise_free)
+    import tempfile
+    with tempfile.TemporaryDirectory() as d:
+        write_dataset(ds, Path(d) / "nm.yaml")
+        doc = yaml.safe_load((Path(d) / "nm.yaml").read_text())
+    for c in doc["captures"]:
+        c["tool_pose"], c["corners"] = copy.deepcopy(doc["captures"][0]["tool_pose"]), \
+            copy.deepcopy(doc["captures"][0]["corners"])
+    return doc
+
+
+def test_compare_on_a_no_motion_file_diagnoses_as_calibrate_does(tmp_path, capsys):
+    doc = _no_motion()
+    code, err = error(tmp_path, capsys, doc, "--estimate-noise")
+    assert code == 3 and err.startswith("rwhe: cannot fully calibrate: undetermined: "), err
+    assert "the tool does not rotate between captures" in err
+    code, out, err = run(tmp_path, capsys, None, cmd="compare")
+    assert code == 3, err
+    assert len(err) == 1 and err[0].startswith("rwhe: cannot fully calibrate: undetermined: "), err
+    assert "the data do not determine the poses (as rwhe calibrate reports): undetermined: " in out
+
+
+# ------------------------------------------------------------------ item 13: images that are not images
+
+
+def _png_bomb(path: Path, w: int, h: int) -> None:
+    """A valid PNG of w x h black pixels, a few hundred KB for 20000 x 20000 (streamed, never in memory)."""
+    import struct
+    import zlib
+    c, row, parts = zlib.compressobj(9), b"\x00" * (w + 1), []
+    parts = [c.compress(row) for _ in range(h)] + [c.flush()]
+
+    def chunk(t, d):
+        return struct.pack(">I", len(d)) + t + d + struct.pack(">I", zlib.crc32(t + d) & 0xFFFFFFFF)
+    path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 0, 0, 0, 0))
+                     + chunk(b"IDAT", b"".join(parts)) + chunk(b"IEND", b""))
+
+
+def _image_doc(tmp_path: Path, image: str) -> dict:
+    doc = base(n=3)
+    for c in doc["captures"]:
+        del c["corners"]
+        c["image"] = image
+    return doc
+
+
+def test_a_decompression_bomb_is_refused_from_its_header(tmp_path, capsys):
+    import tracemalloc
+    _png_bomb(tmp_path / "bomb.png", 20000, 20000)
+    assert (tmp_path / "bomb.png").stat().st_size < 1_000_000
+    from rwhe.vision import read_image
+    tracemalloc.start()
+    with pytest.raises(Exception) as e:
+        read_image(tmp_path / "bomb.png")
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert str(e.value) == (f"{tmp_path / 'bomb.png'}: image: the image header says 20000x20000 pixels, more than "
+                            "the 100 Mpx limit; not decoded")
+    assert peak < 50_000_000, peak                     # nothing the size of the image was allocated
+    code, err = error(tmp_path, capsys, _image_doc(tmp_path, "bomb.png"))
+    assert (code, err) == (2, f"rwhe: error: {tmp_path / 'bad.yaml'}: capture 0: image: the image header says "
+                              f"20000x20000 pixels, more than the 100 Mpx limit; not decoded: {tmp_path / 'bomb.png'}")
+
+
+def test_image_header_size_of_every_format(tmp_path):
+    import cv2
+    from rwhe.vision import image_header_size
+    img = (np.random.default_rng(0).random((60, 80)) * 255).astype(np.uint8)
+    for ext, params in (("png", []), ("jpg", []), ("jpg", [cv2.IMWRITE_JPEG_PROGRESSIVE, 1]), ("bmp", []),
+                        ("pgm", []), ("tiff", []), ("webp", []), ("webp", [cv2.IMWRITE_WEBP_QUALITY, 101])):
+        p = tmp_path / f"t.{ext}"
+        assert cv2.imwrite(str(p), img, params)
+        assert image_header_size(p.read_bytes()) == (80, 60), (ext, params)
+    assert image_header_size(b"\x89PNG\r\n\x1a\n") is None and image_header_size(b"GIF89a") is None
+
+
+FIFO_SCRIPT = """
+import os, sys
+from rwhe.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+@pytest.mark.parametrize("where", ["dataset", "intrinsics"])
+def test_a_fifo_given_as_an_image_does_not_hang(tmp_path, where):
+    import os
+    import subprocess
+    import sys
+    if not hasattr(os, "mkfifo"):
+        pytest.skip("no named pipes on this platform")
+    os.mkfifo(tmp_path / "pipe.png")
+    if where == "dataset":
+        (tmp_path / "d.yaml").write_text(yaml.safe_dump(_image_doc(tmp_path, "pipe.png")))
+        argv = ["calibrate", str(tmp_path / "d.yaml")]
+        want = (f"rwhe: error: {tmp_path / 'd.yaml'}: capture 0: image: '{tmp_path / 'pipe.png'}' is not a "
+                "regular file")
+    else:
+        argv = ["intrinsics", str(tmp_path / "pipe.png"), "--board", "chessboard:cols=9,rows=6,square=25mm"]
+        want = ("rwhe: error: board: no image contained the board (chessboard of 9x6 inner corners, square 25 mm): "
+                f"1 of 1 views skipped, e.g. {tmp_path / 'pipe.png'}: not a regular file (a FIFO (named pipe)); "
+                "check the board's size and type")
+    r = subprocess.run([sys.executable, "-c", FIFO_SCRIPT, *argv], capture_output=True, text=True, timeout=120)
+    errors = [ln for ln in r.stderr.splitlines() if not ln.startswith("rwhe: warning: ")]
+    assert (r.returncode, errors) == (2, [want]), r.stderr
+
+
+# ------------------------------------------------------------------ item 16: intrinsics with the wrong board
+
+
+def test_intrinsics_with_the_wrong_board_says_no_image_contained_it(tmp_path, capsys):
+    from test_intrinsics import BOARD, TRUE
+    from rwhe.render import render_board
+    from rwhe.datasets.synthetic import hemisphere_plan
+    from rwhe.setups import invert
+    import cv2
+    paths = []
+    for k, T in enumerate(hemisphere_plan(BOARD.center, 0.40)[:4]):
+        paths.append(str(tmp_path / f"v{k}.png"))
+        cv2.imwrite(paths[-1], render_board(BOARD, TRUE, invert(T), noise_sigma=2.0, rng=np.random.default_rng(k)))
+    code = main(["intrinsics", *paths, "--board", "chessboard:cols=12,rows=10,square=30mm"])
+    err = [ln for ln in capsys.readouterr().err.splitlines() if not ln.startswith("rwhe: warning: ")]
+    assert code == 2 and len(err) == 1, err
+    assert err[0].startswith("rwhe: error: board: no image contained the board (chessboard of 12x10 inner corners, "
+                             f"square 30 mm): 4 of 4 views skipped, e.g. {paths[0]}: "), err[0]
+    assert err[0].endswith("; check the board's size and type")
+
+
+# ------------------------------------------------------------------ item 25: locate
+
+
+def test_locate_checks_image_size_against_the_images(tmp_path, capsys):
+    import test_markers as TM
+    TM.write_cell(tmp_path)
+    doc = yaml.safe_load((tmp_path / "cell.yaml").read_text())
+    doc["camera"]["image_size"] = [800, 600]                # the renders are 1280 x 960
+    (tmp_path / "cell.yaml").write_text(yaml.safe_dump(doc))
+    code = main(["locate", str(tmp_path / "cell.yaml"), "--markers", str(tmp_path / "markers.json"),
+                 "--hand-eye", str(tmp_path / "hand_eye.json")])
+    assert (code, capsys.readouterr().err.strip()) == (
+        2, f"rwhe: error: {tmp_path / 'm0.png'}: capture 0: image: the image is 1280x960 but camera.image_size is "
+           "800x600")

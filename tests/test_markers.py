@@ -326,7 +326,7 @@ def write_cell(tmp_path, with_covariance=True):
         cv2.imwrite(str(tmp_path / f"m{i}.png"), img)
         caps.append({"tool_pose": from_matrix(B, "xyz_rotvec", length_unit="mm"), "image": f"m{i}.png"})
     doc = {"format": "rwhe-dataset/1", "setup": "eye_in_hand", "units": {"length": "mm", "angle": "deg"},
-           "camera": {"K": CAMERA.K.tolist(), "dist": [0, 0, 0, 0, 0], "image_size": [800, 600]},
+           "camera": {"K": CAMERA.K.tolist(), "dist": [0, 0, 0, 0, 0], "image_size": list(CAMERA.image_size)},
            "robot": {"pose_format": "xyz_rotvec"},
            "noise": {"robot": {"rotation": 0.05, "translation": 0.2}, "pixel": 0.3}, "captures": caps}
     (tmp_path / "cell.yaml").write_text(yaml.safe_dump(doc))
@@ -363,7 +363,7 @@ def test_cli_markers(tmp_path, capsys):
     assert run(["markers", str(tmp_path / "m.png")]) == 0
     assert capsys.readouterr().out == "3\n"
     (tmp_path / "cam.yaml").write_text(yaml.safe_dump({"camera": {"K": CAMERA.K.tolist(), "dist": [0] * 5,
-                                                                  "image_size": [800, 600]}}))
+                                                                  "image_size": list(CAMERA.image_size)}}))
     assert run(["markers", str(tmp_path / "m.png"), "--camera", str(tmp_path / "cam.yaml"), "--size", "50mm",
                 "--json"]) == 0
     item, = json.loads(capsys.readouterr().out)
