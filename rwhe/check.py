@@ -552,6 +552,47 @@ def _inversion_message(setup: Setup, tool: Hypothesis, board: Hypothesis) -> tup
             f"holds {text(first)}, or {text(second)}", [first[0].key, second[0].key])
 
 
+# --------------------------------------------------------------------------- one capture in the other unit
+
+#: A capture whose translation is this many times the median of the others' (or that
+#: fraction of it), and which 1000x smaller (larger) would lie among them, was written in
+#: the other length unit.
+SLIP_RATIO = 100.0
+
+
+def unit_slips(ds: Dataset) -> list[tuple[int, str, str]]:
+    """(capture index, field, message) for each capture whose tool_pose (or board_pose)
+    translation looks written in the other length unit than the rest of the file: a value
+    1000x too large or too small where 1000x the other way would put it among the others'.
+    Needs at least 4 captures with that field; a uniform mistake is
+    :func:`_plausibility`'s business."""
+    unit = ds.units[0] if ds.units and ds.units[0] in ("m", "mm") else "m"
+    scale = 1e-3 if unit == "mm" else 1.0
+    other = "mm" if unit == "m" else "m"
+    out = []
+    for name, get in (("tool_pose", lambda c: c.tool_pose), ("board_pose", lambda c: c.board_pose)):
+        idx = [i for i, c in enumerate(ds.captures) if get(c) is not None]
+        if len(idx) < 4:
+            continue
+        norms = np.array([float(np.linalg.norm(get(ds.captures[i])[:3, 3])) for i in idx])
+        for j, i in enumerate(idx):
+            rest = np.delete(norms, j)
+            rest = rest[rest > 0]
+            if rest.size < 3 or norms[j] <= 0:
+                continue
+            med, lo, hi = float(np.median(rest)), float(rest.min()), float(rest.max())
+            # m file: a capture in mm is 1000x too large; mm file: a capture in m is 1000x too small
+            k = 1e3 if unit == "m" else 1e-3
+            off = norms[j] > SLIP_RATIO * med if k > 1 else norms[j] < med / SLIP_RATIO
+            if off and lo / 3 <= norms[j] / k <= 3 * hi:
+                out.append((i, name, (
+                    f"its translation is {norms[j] / scale:.4g} {unit}, {norms[j] / med:.3g}x the median of the "
+                    f"other captures ({med / scale:.4g} {unit}): it looks written in {other} while units.length "
+                    f"is {unit}; {'divide' if k > 1 else 'multiply'} this capture's translation by 1000 (the "
+                    "other captures agree with the file's unit)")))
+    return sorted(out)
+
+
 # --------------------------------------------------------------------------- plausibility
 
 
@@ -656,8 +697,13 @@ def check_conventions(source: str | Path | dict | Dataset, *, dataset: Dataset |
                      "(X and Z trade places): no fit can tell; a camera metres away from the flange "
                      "in the result would mean that")
     warnings, findings = [], []
+    slips = unit_slips(ds)
+    for i, fld, msg in slips:
+        warnings.append(f"capture {ds.captures[i].name}: {fld}: {msg}")
+        findings.append("unit_slip")
     declared = hyps[0]
-    alts = [h for h in hyps[1:] if math.isfinite(h.residual)]
+    alts = [h for h in hyps[1:] if math.isfinite(h.residual)
+            and not (slips and h.key.startswith("tool_length_"))]   # one capture's slip: not the whole file
     if not math.isfinite(declared.residual) and not alts:
         notes.append("no reading could be fitted (closed forms failed): nothing to compare")
     elif alts:
@@ -694,7 +740,8 @@ def calibrate_warnings(source: str | Path | dict | Dataset, dataset: Dataset | N
         rep = check_conventions(source, dataset=dataset)
     except Exception as e:  # noqa: BLE001 - the check must not stop a calibration
         return (f"convention check: not run ({type(e).__name__}: {e})",)
-    return tuple(f"convention check: {w}" for w in rep.warnings)
+    slips = rep.findings.count("unit_slip")           # listed first; the solve refuses them with the same text
+    return tuple(f"convention check: {w}" for w in rep.warnings[slips:])
 
 
 # --------------------------------------------------------------------------- command line

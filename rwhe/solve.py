@@ -191,6 +191,13 @@ def validate(dataset: Dataset, options: SolveOptions) -> None:
             if bad.any():
                 raise InputError(f"corner id {int(c.corners.ids[bad][0])} is not on the board", file=src,
                                  capture=i, field="corners.ids")
+    from .check import unit_slips
+    slips = unit_slips(dataset)
+    if slips:                                       # one capture in mm inside an m file: a singular solve
+        i, fld, msg = slips[0]
+        more = [dataset.captures[j].name for j, _, _ in slips[1:]]
+        raise InputError(msg + (f" (so do captures {', '.join(more)})" if more else ""), file=src, capture=i,
+                         field=fld)
     if options.refine_intrinsics and not dataset.has_corners:
         raise InputError("refine_intrinsics needs corners: pose-only captures carry no pixel information",
                          file=src, field="refine_intrinsics")

@@ -286,3 +286,73 @@ def test_locate_checks_image_size_against_the_images(tmp_path, capsys):
     assert (code, capsys.readouterr().err.strip()) == (
         2, f"rwhe: error: {tmp_path / 'm0.png'}: capture 0: image: the image is 1280x960 but camera.image_size is "
            "800x600")
+
+
+# ------------------------------------------------------------------ item 8: one capture in the other unit
+
+
+def _slipped(unit: str) -> dict:
+    doc = base()
+    if unit == "mm":                                 # an mm file with capture 7 left in metres
+        doc["units"]["length"] = "mm"
+        for c in doc["captures"]:
+            for r in c["tool_pose"][:3]:
+                r[3] *= 1000
+        doc["board"]["square"] *= 1000
+        for k in ("robot", "board_pose"):
+            doc["noise"][k]["translation"] *= 1000
+        for r in doc["captures"][7]["tool_pose"][:3]:
+            r[3] /= 1000
+    else:                                            # an m file with capture 4 in millimetres
+        for r in doc["captures"][4]["tool_pose"][:3]:
+            r[3] *= 1000
+    return doc
+
+
+@pytest.mark.parametrize("options", [(), ("--outliers", "drop"), ("--estimate-noise",), ("--method", "linear"),
+                                     ("--no-check",)])
+def test_one_capture_in_mm_inside_an_m_file_is_named(tmp_path, capsys, options):
+    code, _, err = run(tmp_path, capsys, _slipped("m"), *options)
+    assert code == 2 and len(err) == 1, err                  # no second copy as a convention-check warning
+    assert err[0] == (f"rwhe: error: {tmp_path / 'bad.yaml'}: capture 4: tool_pose: its translation is 1123 m, "
+                      "1.28e+03x the median of the other captures (0.8764 m): it looks written in mm while units.length "
+                      "is m; divide this capture's translation by 1000 (the other captures agree with the file's "
+                      "unit)"), err[0]
+
+
+def test_one_capture_in_m_inside_an_mm_file_is_named(tmp_path, capsys):
+    code, err = error(tmp_path, capsys, _slipped("mm"))
+    assert (code, err) == (2, f"rwhe: error: {tmp_path / 'bad.yaml'}: capture 7: tool_pose: its translation is "
+                              "0.9422 mm, 0.00108x the median of the other captures (876.4 mm): it looks written in "
+                              "m while units.length is mm; multiply this capture's translation by 1000 (the other "
+                              "captures agree with the file's unit)")
+
+
+def test_the_convention_check_names_the_capture_not_the_whole_file(tmp_path, capsys):
+    (tmp_path / "bad.yaml").write_text(yaml.safe_dump(_slipped("m"), sort_keys=False))
+    code = main(["check", str(tmp_path / "bad.yaml")])
+    out = capsys.readouterr().out
+    assert code == 1
+    warnings = [ln for ln in out.splitlines() if ln.startswith("WARNING: ")]
+    assert warnings == ["WARNING: capture 004: tool_pose: its translation is 1123 m, 1.28e+03x the median of the other "
+                        "captures (0.8764 m): it looks written in mm while units.length is m; divide this capture's "
+                        "translation by 1000 (the other captures agree with the file's unit)"], out
+
+
+def test_no_unit_slip_in_the_public_datasets():
+    """The slip test must not fire on real data: every public dataset the loader knows passes."""
+    from shared_data import SHARED_DATASETS, SKIP_REASON
+    from rwhe.check import unit_slips
+    from rwhe.datasets import load
+    from rwhe.errors import InputError
+    if SHARED_DATASETS is None:
+        pytest.skip(SKIP_REASON)
+    n = 0
+    for p in sorted(q for q in SHARED_DATASETS.iterdir() if q.is_dir()):
+        try:
+            ds = load(p, detect=False)
+        except InputError:                              # not a folder the public loader knows
+            continue
+        assert unit_slips(ds) == [], p.name
+        n += 1
+    assert n >= 8
