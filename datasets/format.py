@@ -70,6 +70,7 @@ UV_MARGIN_PX = 0.5
 # underflows (a translation of 1e300 m, a pixel sigma of 1e-300): the file is refused,
 # the field named.  Lengths in metres after the unit conversion.
 MAX_LENGTH_M = 1e4                    # any translation, board length, DH length: 10 km
+MIN_BOARD_LENGTH_M = 1e-5              # a board square, marker, spacing: 10 um
 MAX_JOINT_RAD = 20 * math.pi          # a revolute joint: ten turns
 
 _TOP_KEYS = ("format", "setup", "formulation", "pairs", "units", "camera", "board", "robot", "noise",
@@ -504,6 +505,9 @@ class _Ctx:
             elif k in _BOARD_LENGTHS:
                 geo[k] = self.number(v, f, positive=True) * self.length
                 self.length_bound(geo[k], f)
+                if geo[k] < MIN_BOARD_LENGTH_M:
+                    raise self.error(f"a length of {geo[k] / self.length:.6g} {self.length_unit} is below "
+                                     f"{MIN_BOARD_LENGTH_M / self.length:g} {self.length_unit} (10 um)", field=f)
             elif k == "dictionary":
                 if not isinstance(v, str):
                     raise self.error(f"expected a dictionary name such as DICT_4X4_50, got "

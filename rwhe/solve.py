@@ -215,6 +215,51 @@ def validate(dataset: Dataset, options: SolveOptions) -> None:
         check_transform(T, field=f"start.{k}", file=src)
 
 
+#: The robot and the camera turn by the same angle between any two captures (the rotation
+#: angle is invariant under AX = XB).  Past this median difference (deg) the tool poses and
+#: the observations do not belong together; real datasets stay under 1.3 deg.
+MOTION_MISMATCH_DEG = 5.0
+
+
+def motion_mismatch(B: np.ndarray, A: np.ndarray) -> tuple[float, float, float]:
+    """(difference, robot turn, camera turn), deg: per capture the median over the other
+    captures of |angle(B_i^-1 B_j) - angle(A_i^-1 A_j)| (and of each angle), then the
+    median over captures; robust to fewer than half of the captures being outliers."""
+    def angles(R):
+        c = (np.einsum("iab,jab->ij", R, R) - 1.0) / 2.0        # trace(R_i^T R_j) = sum R_i * R_j
+        return np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
+    tb, ta = angles(B[:, :3, :3]), angles(A[:, :3, :3])
+    n = len(B)
+    off = ~np.eye(n, dtype=bool)
+
+    def med(M):
+        return float(np.median([np.median(M[i][off[i]]) for i in range(n)]))
+    return med(np.abs(tb - ta)), med(tb), med(ta)
+
+
+def check_motion(dataset: Dataset, B: np.ndarray, A: np.ndarray) -> None:
+    """Raise DegenerateError where the camera's motion does not follow the robot's
+    (copied corners, a wrong pose convention): no estimate fits such data, and a solve
+    would report a confident nonsense (issue 12 items 5 and 15)."""
+    if len(B) < 3:
+        return
+    d, tb, ta = motion_mismatch(B, A)
+    if d <= MOTION_MISMATCH_DEG:
+        return
+    same = "; every capture sees the board the same way" if ta < 1e-2 else ""
+    msg = (f"the camera's motion does not follow the robot's: between two captures the robot turns a median "
+           f"{tb:.3g} deg, the camera {ta:.3g} deg{same} (they turn by the same angle when the data belong "
+           f"together; median difference {d:.3g} deg, at most {MOTION_MISMATCH_DEG:g} expected)")
+    from .check import calibrate_warnings
+    found = [w.removeprefix("convention check: ") for w in calibrate_warnings(dataset)
+             if not w.startswith("convention check: not run")]
+    if found:
+        msg += "; the convention check finds: " + "; ".join(found)
+    else:
+        msg += ": the observations are not of these tool poses (copied or misordered corners or images?)"
+    raise DegenerateError(msg)
+
+
 def observed_board_poses(dataset: Dataset, *, covariances: bool = True) -> tuple[np.ndarray, list]:
     """``T_camera_board`` per capture (n, 4, 4) and its 6x6 covariance [w, v].
 
@@ -232,7 +277,8 @@ def observed_board_poses(dataset: Dataset, *, covariances: bool = True) -> tuple
                 # stochastic refines the poses anyway; the pose-error methods use the PnP pose itself
                 T = solve_pnp(c.corners, dataset.board, cam, fast=not covariances)
             except Exception as e:
-                raise DegenerateError(f"capture {i} ({c.name}): PnP failed: {e}") from None
+                raise DegenerateError(f"capture {i} ({c.name}): corners: no board pose fits them ({e}); check "
+                                      "camera.K, camera.dist, the board geometry and these corners") from None
             poses.append(T)
             if not covariances:
                 continue
@@ -276,6 +322,7 @@ def solve(dataset: Dataset, method: str | None = None, *, options: SolveOptions 
     fixed = parse_fixed(setup, options.fix)
     B = dataset.tool_poses
     A, A_cov = observed_board_poses(dataset, covariances=options.method != "stochastic")
+    check_motion(dataset, B, A)
     advice = motion_advice(setup, B)
     start = dict(options.start)
     if setup.camera_name in start and setup.board_name in start:
@@ -293,9 +340,29 @@ def solve(dataset: Dataset, method: str | None = None, *, options: SolveOptions 
         init = Initial(X0, Z0, init.method + ("+start" if start else ""), init.score)
     problem = _Problem(dataset, options, fixed, init, A, A_cov, advice)
     if options.outliers == "drop" and options.method != "linear":
-        return _solve_dropping_outliers(problem)
+        return _check_fit(dataset, _solve_dropping_outliers(problem))
     result = _solve_stochastic(problem) if options.method == "stochastic" else _solve_pose_error(problem)
-    return _confirm_flags(problem, result) if options.outliers == "flag" else result
+    return _check_fit(dataset, _confirm_flags(problem, result) if options.outliers == "flag" else result)
+
+
+#: A result whose median capture reprojects worse than this (px) is no calibration: an
+#: absurd start the solver could not leave (a wrong convention, nonsense values).
+ABSURD_REPROJECTION_PX = 100.0
+
+
+def _check_fit(dataset: Dataset, result: Result) -> Result:
+    per = [c.reprojection_rms_px for c in result.captures if c.reprojection_rms_px is not None]
+    if not per or not float(np.median(per)) > ABSURD_REPROJECTION_PX:
+        return result
+    from .check import calibrate_warnings
+    found = [w.removeprefix("convention check: ") for w in calibrate_warnings(dataset)
+             if not w.startswith("convention check: not run")]
+    raise DegenerateError(
+        f"no fit: the median capture reprojects {float(np.median(per)):.3g} px off "
+        + (f"with the {result.init_method} closed form" if result.method == "linear" else
+           f"after {len(result.iterations) - 1} iterations from the {result.init_method} start: the start was "
+           "absurd and the solver could not leave it") + ("; the convention check finds: " + "; ".join(found) if found else
+                                             ": check the pose format, units and Euler order (rwhe check)"))
 
 
 def _robust_flags(pb: _Problem) -> list[tuple[int, str]]:

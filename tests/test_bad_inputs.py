@@ -356,3 +356,70 @@ def test_no_unit_slip_in_the_public_datasets():
         assert unit_slips(ds) == [], p.name
         n += 1
     assert n >= 8
+
+
+# ------------------------------------------------------------------ items 5 and 15: data that cannot fit
+
+
+def test_junk_dataset_every_capture_with_the_same_corners_is_diagnosed(tmp_path, capsys):
+    doc = base()
+    for c in doc["captures"]:
+        c["corners"] = copy.deepcopy(doc["captures"][0]["corners"])
+    for method in ("stochastic", "nonlinear", "linear"):
+        code, err = error(tmp_path, capsys, doc, "--method", method)
+        assert code == 3, err
+        assert err.startswith("rwhe: cannot calibrate: the camera's motion does not follow the robot's: between two "
+                              "captures the robot turns a median "), err
+        assert err.endswith("; every capture sees the board the same way (they turn by the same angle when the data "
+                            "belong together; median difference " + err.split("median difference ")[1]), err
+        assert "at most 5 expected): the observations are not of these tool poses (copied or misordered corners or " \
+               "images?)" in err
+
+
+def test_wrong_euler_order_points_at_the_convention_check(tmp_path, capsys):
+    doc = base("xyz_euler")
+    doc["robot"]["euler_order"] = "XYZ"                        # written ZYX
+    code, err = error(tmp_path, capsys, doc)
+    assert code == 3
+    assert err.startswith("rwhe: cannot calibrate: the camera's motion does not follow the robot's: "), err
+    assert err.endswith("; the convention check finds: the Euler angles look like order ZYX (intrinsic), not XYZ: set "
+                        "robot.euler_order: ZYX (residual " + err.split("(residual ")[1]), err
+
+
+def test_an_absurd_start_is_called_absurd_not_missing_motion(tmp_path, capsys):
+    doc = base()
+    for c in doc["captures"]:                                  # tool poses in mm, the board in m
+        for r in c["tool_pose"][:3]:
+            r[3] *= 1000
+    for method, how in (("stochastic", "after 0 iterations from the shah start: the start was absurd and the solver "
+                                       "could not leave it"),
+                        ("linear", "with the shah closed form")):
+        code, err = error(tmp_path, capsys, doc, "--method", method, "--no-check")
+        assert code == 3, err
+        assert err.startswith("rwhe: cannot calibrate: no fit: the median capture reprojects "), err
+        assert f" px off {how}; the convention check finds: the tool_pose translations look like mm while " \
+               "units.length is m" in err, err
+        assert "undetermined" not in err
+
+
+def test_absurd_intrinsics_name_the_capture_and_what_to_check(tmp_path, capsys):
+    doc = base()
+    doc["camera"]["K"][0][0] = 1e-3
+    assert error(tmp_path, capsys, doc) == (
+        3, "rwhe: cannot calibrate: capture 1 (001): corners: no board pose fits them (PnP found no pose with the "
+           "board in front of the camera (88 corners)); check camera.K, camera.dist, the board geometry and these "
+           "corners")
+    doc = base()
+    doc["board"]["square"] = 1e-9
+    assert error(tmp_path, capsys, doc) == (2, f"rwhe: error: {tmp_path / 'bad.yaml'}: board.square: a length of "
+                                               "1e-09 m is below 1e-05 m (10 um)")
+
+
+def test_good_data_pass_the_motion_check():
+    """The check must not fire on clean, noisy or outlier-laden data."""
+    from rwhe.solve import motion_mismatch
+    from rwhe.vision import pnp_poses
+    for kw in ({}, {"outlier_fraction": 0.3}):
+        ds, _ = simulate("eye_in_hand", n_captures=20, seed=3, **kw)
+        d, tb, ta = motion_mismatch(ds.tool_poses, pnp_poses(ds))
+        assert d < 1.0 and tb > 20, (kw, d, tb, ta)
