@@ -691,7 +691,70 @@ def _solve_pose_error(pb: _Problem) -> Result:
     X = values.atPose3(kx).matrix()
     Z = values.atPose3(kz).matrix()
     cov, diag = _covariance_and_diagnosis(graph, values, pb, False) if options.covariance else (None, None)
+    if options.method == "linear" and cov is not None:
+        cov = _closed_form_covariance(pb, cov)
     return _make_result(pb, X, Z, B, cov, history, diagnosis=diag)
+
+
+#: Directions of the input space the linear method's covariance is propagated along
+#: (see :func:`_closed_form_covariance`): all of them (exact) up to this many.
+LINEAR_COVARIANCE_DIRECTIONS = 96
+
+
+def _closed_form_covariance(pb: _Problem, model_cov: np.ndarray) -> np.ndarray:
+    """Covariance of the closed form's own estimate: the input covariances (robot
+    readings with the robot noise, observations with theirs) carried to first order
+    through the closed form that gave it, ``cov = J S J^T`` (12x12, X then Z, GTSAM Pose3
+    local coordinates).
+
+    ``J S J^T = sum_k (J L d_k)(J L d_k)^T`` over any orthonormal basis ``d_k`` of the
+    whitened inputs (``S = L L^T``, 12 per capture); each term is one forward difference
+    of the closed form along ``L d_k``.  Up to LINEAR_COVARIANCE_DIRECTIONS inputs this
+    is exact; beyond, that many random orthonormal directions scaled by
+    ``sqrt(inputs / directions)`` give an unbiased estimate (about
+    ``sqrt(2 / directions)`` = 14 % relative scatter per variance at 96).  Where
+    there is no closed form to differentiate (start poses, held components) or it fails
+    near the estimate, the covariance of the nonlinear model at the estimate stays.
+    """
+    from .init import closed_form, scara_closed_form
+    from .poses import se3_exp, se3_log
+
+    setup, init = pb.dataset.setup, pb.init
+    name = init.method
+    if pb.options.fix or name not in INIT_CLOSED_FORMS + ("scara",):
+        return model_cov
+    B, A = pb.dataset.tool_poses, pb.A
+
+    def estimate(Bp, Ap):
+        X, Z = scara_closed_form(setup, Bp, Ap) if name == "scara" else closed_form(setup, Bp, Ap, name)
+        return np.concatenate([se3_log(invert(init.X) @ X), se3_log(invert(init.Z) @ Z)])
+
+    n = len(B)
+    Sb = np.diag(_robot_sigmas(pb, pb.dataset.noise))            # sqrt of the robot covariance (diagonal)
+    La = [np.linalg.cholesky(0.5 * (C + C.T) + 1e-30 * np.eye(6)) for C in pb.A_cov]
+    dim = 12 * n
+    if dim <= LINEAR_COVARIANCE_DIRECTIONS:
+        D, scale = np.eye(dim), 1.0
+    else:
+        rng = np.random.default_rng(12345)          # reproducible: the same data give the same sigmas
+        q, _ = np.linalg.qr(rng.normal(size=(dim, LINEAR_COVARIANCE_DIRECTIONS)))
+        D, scale = q.T, dim / LINEAR_COVARIANCE_DIRECTIONS
+    eps = 1e-3                                      # a thousandth of a sigma: first order, far above rounding
+    try:
+        f0 = estimate(B, A)
+        cov = np.zeros((12, 12))
+        for d in D:
+            d = d.reshape(n, 12)
+            db = d[:, :6] @ Sb.T
+            da = np.einsum("iab,ib->ia", np.stack(La), d[:, 6:])
+            g = (estimate(B @ se3_exp(eps * db), A @ se3_exp(eps * da)) - f0) / eps
+            cov += np.outer(g, g)
+    except Exception:                               # noqa: BLE001 - a closed form that breaks down nearby
+        return model_cov
+    cov *= scale
+    if not np.all(np.isfinite(cov)):
+        return model_cov
+    return 0.5 * (cov + cov.T)
 
 
 def capture_factors(setup: Setup, i: int, capture, board, noise: Noise, robot_sigmas: np.ndarray,

@@ -423,3 +423,40 @@ def test_good_data_pass_the_motion_check():
         ds, _ = simulate("eye_in_hand", n_captures=20, seed=3, **kw)
         d, tb, ta = motion_mismatch(ds.tool_poses, pnp_poses(ds))
         assert d < 1.0 and tb > 20, (kw, d, tb, ta)
+
+
+# ------------------------------------------------------------------ item 6: the linear method's sigmas
+
+
+def _linear_nees(init: str, trials: int, n_captures: int) -> tuple[float, np.ndarray]:
+    """Mean NEES / 12 of (X, Z) from --method linear over independent simulated datasets, and
+    the mean predicted sigmas."""
+    from rwhe import solve
+    from rwhe.poses import se3_log
+    from rwhe.setups import invert
+    nees, sig = [], []
+    for s in range(trials):
+        ds, truth = simulate("eye_in_hand", n_captures=n_captures, seed=100 + s)
+        r = solve(ds, "linear", init=init)
+        e = np.r_[se3_log(invert(r.X) @ truth.X), se3_log(invert(r.Z) @ truth.Z)]
+        nees.append(e @ np.linalg.solve(r.covariance, e))
+        sig.append(np.sqrt(np.diag(r.covariance)))
+    return float(np.mean(nees)) / 12, np.mean(sig, axis=0)
+
+
+def test_linear_sigmas_are_those_of_the_closed_form_returned_quick():
+    """6 captures: 72 inputs, the propagation is exact.  Before, every closed form got the
+    nonlinear model's sigmas: NEES/12 of 1.56 (tsai) and 2.16 (shah) over these 15 datasets."""
+    nees_t, sig_t = _linear_nees("tsai", 15, 6)
+    nees_s, sig_s = _linear_nees("shah", 15, 6)
+    for v in (nees_t, nees_s):
+        assert 0.65 < v < 1.4, (nees_t, nees_s)      # 15 chi-square(12) / 180: sd about 0.105
+    assert np.max(np.abs(sig_s[3:6] / sig_t[3:6] - 1)) > 0.2, (sig_t, sig_s)   # the closed form matters
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("init", ["tsai", "park", "horaud", "daniilidis", "shah"])
+def test_linear_sigmas_monte_carlo_200(init):
+    """12 captures: 144 inputs, 96 random directions; 200 datasets."""
+    nees, _ = _linear_nees(init, 200, 12)
+    assert 0.8 < nees < 1.25, nees
