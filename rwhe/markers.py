@@ -70,6 +70,9 @@ LENGTH_UNITS = {"m": 1.0, "mm": 1e-3}
 MAX_BYTES = 16 * 1024 * 1024
 # A marker's four corners must be a square to within this fraction of its side.
 SQUARE_TOLERANCE = 0.05
+# A marker whose corners reproject worse than this (px) under the estimate does not match
+# the markers file (corners out of order, a wrong position): refused.
+MARKER_MISFIT_PX = 20.0
 WORLD_NAME = "T_world_base"
 TANGENT = "gtsam Pose3 local coordinates: [rx, ry, rz (rad), tx, ty, tz (m)] at the estimate"
 COMPONENTS = ("rx", "ry", "rz", "tx", "ty", "tz")
@@ -703,6 +706,7 @@ def locate_world(captures: Sequence[Capture], markers: MarkerSet, camera: Camera
     X = est.atPose3(kx).matrix()
     by_index = {i: (cap, c) for i, cap, c in used}
     out_caps, sq, n_all = [], 0.0, 0
+    worst: list[tuple[float, int, str]] = []            # (RMS px, marker, capture) per marker seen
     for i, cap in enumerate(captures):
         known_ids, unknown_ids = per_capture[i]
         name = cap.name or str(i)
@@ -713,9 +717,25 @@ def locate_world(captures: Sequence[Capture], markers: MarkerSet, camera: Camera
         B = est.atPose3(kb(i)).matrix() if moving else None
         mats = [X, B, W] if moving else [X, W]
         r = corner_residuals_px(mats, [-1] * len(mats), markers.points(c.ids), c.uv, k)
+        for m in sorted(set((c.ids // 4).tolist())):
+            sel = c.ids // 4 == m
+            worst.append((float(np.sqrt(np.mean(np.sum(r[sel] ** 2, axis=1)))), int(m), name))
         sq += float(np.sum(r ** 2))
         n_all += len(c)
         out_caps.append(WorldCapture(name, known_ids, unknown_ids, float(np.sqrt(np.mean(np.sum(r ** 2, axis=1)))), B))
+    rms, m_bad, cap_bad = max(worst)
+    if rms > MARKER_MISFIT_PX:
+        others = [w[0] for w in worst if w[1] != m_bad]
+        raise InputError(f"marker {m_bad} reprojects {rms:.3g} px off in capture {cap_bad}"
+                         + (f" (the other markers {np.median(others):.3g} px)" if others else "")
+                         + f", more than {MARKER_MISFIT_PX:g} px: the markers file does not match it: list its "
+                         "corners clockwise from the top-left corner as seen facing the marker, and check its "
+                         "position", file=markers.source, field=f"markers.{m_bad}")
+    if len({w[1] for w in worst}) == 1:
+        notes.append(f"only marker {worst[0][1]} is seen: its corner order cannot be checked against another "
+                     "marker; listed counter-clockwise it would turn the world upside down (T_world_base "
+                     "rotated 180 deg) without any other sign")
+        warnings.warn(notes[-1], MarkerWarning, stacklevel=2)
     return WorldResult(
         setup=setup, T_world_base=W, covariance=joint[:6, :6], X=X, covariance_joint=joint, initial=W0,
         init_marker=(name0, int(m0)), captures=tuple(out_caps), reprojection_rms_px=float(np.sqrt(sq / n_all)),

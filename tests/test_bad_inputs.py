@@ -460,3 +460,41 @@ def test_linear_sigmas_monte_carlo_200(init):
     """12 captures: 144 inputs, 96 random directions; 200 datasets."""
     nees, _ = _linear_nees(init, 200, 12)
     assert 0.8 < nees < 1.25, nees
+
+
+@pytest.mark.parametrize("order,marker,capture", [([1, 2, 3, 0], "11", 1), ([3, 2, 1, 0], "11", 1),
+                                                  ([1, 2, 3, 0], "3", 0)])
+def test_locate_refuses_a_marker_listed_out_of_order(tmp_path, capsys, order, marker, capture):
+    import test_markers as TM
+    TM.write_cell(tmp_path)
+    doc = json.loads((tmp_path / "markers.json").read_text())
+    doc["markers"][marker] = [doc["markers"][marker][k] for k in order]
+    (tmp_path / "markers.json").write_text(json.dumps(doc))
+    out = tmp_path / "world.json"
+    code = main(["locate", str(tmp_path / "cell.yaml"), "--markers", str(tmp_path / "markers.json"),
+                 "--hand-eye", str(tmp_path / "hand_eye.json"), "--out", str(out)])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and not out.exists(), err
+    head = f"rwhe: error: {tmp_path / 'markers.json'}: markers.{marker}: marker {marker} "
+    assert err.startswith(head), err
+    if order == [3, 2, 1, 0]:                           # mirrored: caught before the solve
+        assert err == head + (f"faces away from the camera of capture {capture}: its corners must be listed clockwise "
+                              "from the top-left as seen when facing the marker")
+    else:                                               # rotated: a rigid motion could explain it alone
+        assert err.startswith(head + f"reprojects ") and f" px off in capture {capture} (the other markers " in err
+        assert err.endswith(" px), more than 20 px: the markers file does not match it: list its corners clockwise "
+                            "from the top-left corner as seen facing the marker, and check its position"), err
+
+
+def test_locate_with_a_single_marker_warns_that_its_order_is_unchecked(tmp_path):
+    import test_markers as TM
+    from rwhe import markers as M
+    X_true, he = TM.hand_eye()
+    mk = TM.marker_set()
+    one = M.MarkerSet(mk.dictionary, mk.ids[:1], mk.corners[:1])
+    caps = [M.Capture(TM.true_tool_poses(X_true)[0], corners=M.Corners(4 * 3 + np.arange(4), TM.true_uv(0)))]
+    with pytest.warns(M.MarkerWarning, match="only marker 3 is seen: its corner order cannot be checked against "
+                                             "another marker; listed counter-clockwise it would turn the world "
+                                             "upside down"):
+        res = M.locate_world(caps, one, TM.CAMERA, M.HandEye("eye_in_hand", X_true, he.covariance), noise=TM.ROBOT)
+    assert any("only marker 3 is seen" in w for w in res.warnings)
