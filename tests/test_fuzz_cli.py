@@ -25,7 +25,8 @@ from mutation import DELETE, apply_edits, paths
 
 BAD = ["x", "", None, True, -1, 0, 1e308, float("nan"), float("inf"), [], {}, [1, 2], [[1, 2], [3]],
        {"a": 1}, [None], 2 ** 70, "1e-3", [[float("nan")] * 4] * 4, [[1, 0, 0], [0, 1, 0]], "eye_on_hand",
-       "xyz_quat", "DICT_9X9_1", 12.5, -1e-9]
+       "xyz_quat", "DICT_9X9_1", 12.5, -1e-9,
+       1e300, 1e-300, 1e-320, [[1, 0, 1]] * 3]     # issue 12: magnitudes that overflow or underflow the solve
 
 
 def _base_text() -> str:
