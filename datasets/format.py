@@ -735,7 +735,9 @@ class _Ctx:
         p = Path(v).expanduser()
         p = p if p.is_absolute() else self.base_dir / p
         if p.exists() and not p.is_file():      # a FIFO would block the read below for ever
-            raise self.error(f"{str(p)!r} is not a regular file", capture=i, field="image")
+            kind = "a directory" if p.is_dir() else "a FIFO (named pipe)" if p.is_fifo() else "a device or socket"
+            raise self.error(f"cannot read image file {str(p)!r}: not a regular file ({kind})", capture=i,
+                             field="image")
         try:
             with open(p, "rb") as f:
                 f.read(1)

@@ -239,8 +239,8 @@ def test_a_fifo_given_as_an_image_does_not_hang(tmp_path, where):
     if where == "dataset":
         (tmp_path / "d.yaml").write_text(yaml.safe_dump(_image_doc(tmp_path, "pipe.png")))
         argv = ["calibrate", str(tmp_path / "d.yaml")]
-        want = (f"rwhe: error: {tmp_path / 'd.yaml'}: capture 0: image: '{tmp_path / 'pipe.png'}' is not a "
-                "regular file")
+        want = (f"rwhe: error: {tmp_path / 'd.yaml'}: capture 0: image: cannot read image file "
+                f"'{tmp_path / 'pipe.png'}': not a regular file (a FIFO (named pipe))")
     else:
         argv = ["intrinsics", str(tmp_path / "pipe.png"), "--board", "chessboard:cols=9,rows=6,square=25mm"]
         want = ("rwhe: error: board: no image contained the board (chessboard of 9x6 inner corners, square 25 mm): "
