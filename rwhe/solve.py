@@ -237,6 +237,13 @@ def motion_mismatch(B: np.ndarray, A: np.ndarray) -> tuple[float, float, float]:
     return med(np.abs(tb - ta)), med(tb), med(ta)
 
 
+def _convention_findings(dataset: Dataset) -> list[str]:
+    """The convention check's warnings (rwhe/check.py), for a diagnosis to quote."""
+    from .check import calibrate_warnings
+    return [w.removeprefix("convention check: ") for w in calibrate_warnings(dataset)
+            if not w.startswith("convention check: not run")]
+
+
 def check_motion(dataset: Dataset, B: np.ndarray, A: np.ndarray) -> None:
     """Raise DegenerateError where the camera's motion does not follow the robot's
     (copied corners, a wrong pose convention): no estimate fits such data, and a solve
@@ -250,9 +257,7 @@ def check_motion(dataset: Dataset, B: np.ndarray, A: np.ndarray) -> None:
     msg = (f"the camera's motion does not follow the robot's: between two captures the robot turns a median "
            f"{tb:.3g} deg, the camera {ta:.3g} deg{same} (they turn by the same angle when the data belong "
            f"together; median difference {d:.3g} deg, at most {MOTION_MISMATCH_DEG:g} expected)")
-    from .check import calibrate_warnings
-    found = [w.removeprefix("convention check: ") for w in calibrate_warnings(dataset)
-             if not w.startswith("convention check: not run")]
+    found = _convention_findings(dataset)
     if found:
         msg += "; the convention check finds: " + "; ".join(found)
     else:
@@ -354,9 +359,7 @@ def _check_fit(dataset: Dataset, result: Result) -> Result:
     per = [c.reprojection_rms_px for c in result.captures if c.reprojection_rms_px is not None]
     if not per or not float(np.median(per)) > ABSURD_REPROJECTION_PX:
         return result
-    from .check import calibrate_warnings
-    found = [w.removeprefix("convention check: ") for w in calibrate_warnings(dataset)
-             if not w.startswith("convention check: not run")]
+    found = _convention_findings(dataset)
     raise DegenerateError(
         f"no fit: the median capture reprojects {float(np.median(per)):.3g} px off "
         + (f"with the {result.init_method} closed form" if result.method == "linear" else
