@@ -261,14 +261,14 @@ def test_intrinsics_with_the_wrong_board_says_no_image_contained_it(tmp_path, ca
     from rwhe.setups import invert
     import cv2
     paths = []
-    for k, T in enumerate(hemisphere_plan(BOARD.center, 0.40)[:4]):
+    for k, T in enumerate(hemisphere_plan(BOARD.center, 0.40)[:2]):
         paths.append(str(tmp_path / f"v{k}.png"))
         cv2.imwrite(paths[-1], render_board(BOARD, TRUE, invert(T), noise_sigma=2.0, rng=np.random.default_rng(k)))
     code = main(["intrinsics", *paths, "--board", "chessboard:cols=12,rows=10,square=30mm"])
     err = [ln for ln in capsys.readouterr().err.splitlines() if not ln.startswith("rwhe: warning: ")]
     assert code == 2 and len(err) == 1, err
     assert err[0].startswith("rwhe: error: board: no image contained the board (chessboard of 12x10 inner corners, "
-                             f"square 30 mm): 4 of 4 views skipped, e.g. {paths[0]}: "), err[0]
+                             f"square 30 mm): 2 of 2 views skipped, e.g. {paths[0]}: "), err[0]
     assert err[0].endswith("; check the board's size and type")
 
 
