@@ -117,7 +117,7 @@ def test_opencv_matrix_with_wrong_element_count(tmp_path, capsys):
 
 
 def test_fix_message_has_no_placeholder(tmp_path, capsys):
-    assert error(tmp_path, capsys, base(), "--fix", "foo.tz=1") == (
+    assert error(tmp_path, capsys, base(), "--fix", "foo.tz=1mm") == (
         2, "rwhe: error: fix: cannot fix 'foo.tz': expected POSE.COMPONENT (e.g. T_tool_camera.tz) with POSE one "
            "of T_tool_camera, T_base_board, camera, board and COMPONENT one of rx, ry, rz, tx, ty, tz")
 
