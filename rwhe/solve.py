@@ -44,14 +44,15 @@ from .factors.chain import Link, evaluate
 from .factors.posechain import _adjoint, pose_factor
 from .factors.priors import COMPONENTS, FIX_SIGMA, component_factor
 from .factors.reprojection import corner_residuals_px, reprojection_factor, reprojection_residual
-from .init import Initial, initialise, motion_advice
+from .init import METHODS as INIT_CLOSED_FORMS, Initial, initialise, motion_advice
 from .poses import check_transform, rotation_angle
-from .problem import Camera, Dataset, Noise
+from .problem import SIGMA_BOUNDS, Camera, Dataset, Noise
 from .progress import track
 from .result import CaptureResult, Errors, Result
 from .setups import Setup, invert
 
 METHODS = ("linear", "nonlinear", "stochastic")
+INIT_METHODS = ("auto",) + INIT_CLOSED_FORMS + ("scara",)
 
 
 @dataclass(frozen=True)
@@ -110,6 +111,9 @@ class SolveOptions:
             raise InputError("min_error must be >= 0", field="min_error")
         if self.robust not in (None, "huber", "cauchy"):
             raise InputError(f"unknown robust loss {self.robust!r}; expected huber or cauchy", field="robust")
+        if self.init not in INIT_METHODS:
+            raise InputError(f"unknown initialisation method {self.init!r}; expected one of "
+                             f"{', '.join(INIT_METHODS)}", field="init")
         if self.outliers not in (None, "flag", "drop"):
             raise InputError(f"unknown outlier mode {self.outliers!r}; expected flag or drop", field="outliers")
         fix = self.fix.items() if isinstance(self.fix, dict) else self.fix
@@ -141,9 +145,9 @@ def parse_fixed(setup: Setup, fix) -> list[Fixed]:
     for name, value in fix:
         head, _, comp = name.rpartition(".")
         if head not in alias or comp not in COMPONENTS:
-            raise InputError(f"cannot fix {name!r}: expected <unknown>.<component> with unknown one of "
-                             f"{setup.camera_name}, {setup.board_name}, camera, board and component one of "
-                             f"{', '.join(COMPONENTS)}", field="fix")
+            raise InputError(f"cannot fix {name!r}: expected POSE.COMPONENT (e.g. {setup.camera_name}.tz) with "
+                             f"POSE one of {setup.camera_name}, {setup.board_name}, camera, board and COMPONENT "
+                             f"one of {', '.join(COMPONENTS)}", field="fix")
         u = alias[head]
         full = f"{setup.camera_name if u == 'X' else setup.board_name}.{comp}"
         if any(f.name == full for f in out):
@@ -187,6 +191,13 @@ def validate(dataset: Dataset, options: SolveOptions) -> None:
             if bad.any():
                 raise InputError(f"corner id {int(c.corners.ids[bad][0])} is not on the board", file=src,
                                  capture=i, field="corners.ids")
+    from .check import unit_slips
+    slips = unit_slips(dataset)
+    if slips:                                       # one capture in mm inside an m file: a singular solve
+        i, fld, msg = slips[0]
+        more = [dataset.captures[j].name for j, _, _ in slips[1:]]
+        raise InputError(msg + (f" (so do captures {', '.join(more)})" if more else ""), file=src, capture=i,
+                         field=fld)
     if options.refine_intrinsics and not dataset.has_corners:
         raise InputError("refine_intrinsics needs corners: pose-only captures carry no pixel information",
                          file=src, field="refine_intrinsics")
@@ -202,6 +213,56 @@ def validate(dataset: Dataset, options: SolveOptions) -> None:
             raise InputError(f"unknown start pose {k!r}; expected {' or '.join(sorted(names))}", file=src,
                              field="start")
         check_transform(T, field=f"start.{k}", file=src)
+
+
+#: The robot and the camera turn by the same angle between any two captures (the rotation
+#: angle is invariant under AX = XB).  Past this median difference (deg) the tool poses and
+#: the observations do not belong together; real datasets stay under 1.3 deg.
+MOTION_MISMATCH_DEG = 5.0
+
+
+def motion_mismatch(B: np.ndarray, A: np.ndarray) -> tuple[float, float, float]:
+    """(difference, robot turn, camera turn), deg: per capture the median over the other
+    captures of |angle(B_i^-1 B_j) - angle(A_i^-1 A_j)| (and of each angle), then the
+    median over captures; robust to fewer than half of the captures being outliers."""
+    def angles(R):
+        c = (np.einsum("iab,jab->ij", R, R) - 1.0) / 2.0        # trace(R_i^T R_j) = sum R_i * R_j
+        return np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
+    tb, ta = angles(B[:, :3, :3]), angles(A[:, :3, :3])
+    n = len(B)
+    off = ~np.eye(n, dtype=bool)
+
+    def med(M):
+        return float(np.median([np.median(M[i][off[i]]) for i in range(n)]))
+    return med(np.abs(tb - ta)), med(tb), med(ta)
+
+
+def _convention_findings(dataset: Dataset) -> list[str]:
+    """The convention check's warnings (rwhe/check.py), for a diagnosis to quote."""
+    from .check import calibrate_warnings
+    return [w.removeprefix("convention check: ") for w in calibrate_warnings(dataset)
+            if not w.startswith("convention check: not run")]
+
+
+def check_motion(dataset: Dataset, B: np.ndarray, A: np.ndarray) -> None:
+    """Raise DegenerateError where the camera's motion does not follow the robot's
+    (copied corners, a wrong pose convention): no estimate fits such data, and a solve
+    would report a confident nonsense (issue 12 items 5 and 15)."""
+    if len(B) < 3:
+        return
+    d, tb, ta = motion_mismatch(B, A)
+    if d <= MOTION_MISMATCH_DEG:
+        return
+    same = "; every capture sees the board the same way" if ta < 1e-2 else ""
+    msg = (f"the camera's motion does not follow the robot's: between two captures the robot turns a median "
+           f"{tb:.3g} deg, the camera {ta:.3g} deg{same} (they turn by the same angle when the data belong "
+           f"together; median difference {d:.3g} deg, at most {MOTION_MISMATCH_DEG:g} expected)")
+    found = _convention_findings(dataset)
+    if found:
+        msg += "; the convention check finds: " + "; ".join(found)
+    else:
+        msg += ": the observations are not of these tool poses (copied or misordered corners or images?)"
+    raise DegenerateError(msg)
 
 
 def observed_board_poses(dataset: Dataset, *, covariances: bool = True) -> tuple[np.ndarray, list]:
@@ -221,7 +282,8 @@ def observed_board_poses(dataset: Dataset, *, covariances: bool = True) -> tuple
                 # stochastic refines the poses anyway; the pose-error methods use the PnP pose itself
                 T = solve_pnp(c.corners, dataset.board, cam, fast=not covariances)
             except Exception as e:
-                raise DegenerateError(f"capture {i} ({c.name}): PnP failed: {e}") from None
+                raise DegenerateError(f"capture {i} ({c.name}): corners: no board pose fits them ({e}); check "
+                                      "camera.K, camera.dist, the board geometry and these corners") from None
             poses.append(T)
             if not covariances:
                 continue
@@ -265,6 +327,7 @@ def solve(dataset: Dataset, method: str | None = None, *, options: SolveOptions 
     fixed = parse_fixed(setup, options.fix)
     B = dataset.tool_poses
     A, A_cov = observed_board_poses(dataset, covariances=options.method != "stochastic")
+    check_motion(dataset, B, A)
     advice = motion_advice(setup, B)
     start = dict(options.start)
     if setup.camera_name in start and setup.board_name in start:
@@ -275,14 +338,34 @@ def solve(dataset: Dataset, method: str | None = None, *, options: SolveOptions 
                               translation_sigma=dataset.noise.robot_translation_m)
         except DegenerateError as e:
             raise DegenerateError(f"{e}. {advice}" if advice else str(e)) from None
+        except ValueError as e:                     # a closed form the setup cannot use (SCARA)
+            raise InputError(str(e), field="init") from None
         X0 = start.get(setup.camera_name, init.X)
         Z0 = start.get(setup.board_name, init.Z)
         init = Initial(X0, Z0, init.method + ("+start" if start else ""), init.score)
     problem = _Problem(dataset, options, fixed, init, A, A_cov, advice)
     if options.outliers == "drop" and options.method != "linear":
-        return _solve_dropping_outliers(problem)
+        return _check_fit(dataset, _solve_dropping_outliers(problem))
     result = _solve_stochastic(problem) if options.method == "stochastic" else _solve_pose_error(problem)
-    return _confirm_flags(problem, result) if options.outliers == "flag" else result
+    return _check_fit(dataset, _confirm_flags(problem, result) if options.outliers == "flag" else result)
+
+
+#: A result whose median capture reprojects worse than this (px) is no calibration: an
+#: absurd start the solver could not leave (a wrong convention, nonsense values).
+ABSURD_REPROJECTION_PX = 100.0
+
+
+def _check_fit(dataset: Dataset, result: Result) -> Result:
+    per = [c.reprojection_rms_px for c in result.captures if c.reprojection_rms_px is not None]
+    if not per or not float(np.median(per)) > ABSURD_REPROJECTION_PX:
+        return result
+    found = _convention_findings(dataset)
+    raise DegenerateError(
+        f"no fit: the median capture reprojects {float(np.median(per)):.3g} px off "
+        + (f"with the {result.init_method} closed form" if result.method == "linear" else
+           f"after {len(result.iterations) - 1} iterations from the {result.init_method} start: the start was "
+           "absurd and the solver could not leave it") + ("; the convention check finds: " + "; ".join(found) if found else
+                                             ": check the pose format, units and Euler order (rwhe check)"))
 
 
 def _robust_flags(pb: _Problem) -> list[tuple[int, str]]:
@@ -611,7 +694,70 @@ def _solve_pose_error(pb: _Problem) -> Result:
     X = values.atPose3(kx).matrix()
     Z = values.atPose3(kz).matrix()
     cov, diag = _covariance_and_diagnosis(graph, values, pb, False) if options.covariance else (None, None)
+    if options.method == "linear" and cov is not None:
+        cov = _closed_form_covariance(pb, cov)
     return _make_result(pb, X, Z, B, cov, history, diagnosis=diag)
+
+
+#: Directions of the input space the linear method's covariance is propagated along
+#: (see :func:`_closed_form_covariance`): all of them (exact) up to this many.
+LINEAR_COVARIANCE_DIRECTIONS = 96
+
+
+def _closed_form_covariance(pb: _Problem, model_cov: np.ndarray) -> np.ndarray:
+    """Covariance of the closed form's own estimate: the input covariances (robot
+    readings with the robot noise, observations with theirs) carried to first order
+    through the closed form that gave it, ``cov = J S J^T`` (12x12, X then Z, GTSAM Pose3
+    local coordinates).
+
+    ``J S J^T = sum_k (J L d_k)(J L d_k)^T`` over any orthonormal basis ``d_k`` of the
+    whitened inputs (``S = L L^T``, 12 per capture); each term is one forward difference
+    of the closed form along ``L d_k``.  Up to LINEAR_COVARIANCE_DIRECTIONS inputs this
+    is exact; beyond, that many random orthonormal directions scaled by
+    ``sqrt(inputs / directions)`` give an unbiased estimate (about
+    ``sqrt(2 / directions)`` = 14 % relative scatter per variance at 96).  Where
+    there is no closed form to differentiate (start poses, held components) or it fails
+    near the estimate, the covariance of the nonlinear model at the estimate stays.
+    """
+    from .init import closed_form, scara_closed_form
+    from .poses import se3_exp, se3_log
+
+    setup, init = pb.dataset.setup, pb.init
+    name = init.method
+    if pb.options.fix or name not in INIT_CLOSED_FORMS + ("scara",):
+        return model_cov
+    B, A = pb.dataset.tool_poses, pb.A
+
+    def estimate(Bp, Ap):
+        X, Z = scara_closed_form(setup, Bp, Ap) if name == "scara" else closed_form(setup, Bp, Ap, name)
+        return np.concatenate([se3_log(invert(init.X) @ X), se3_log(invert(init.Z) @ Z)])
+
+    n = len(B)
+    Sb = np.diag(_robot_sigmas(pb, pb.dataset.noise))            # sqrt of the robot covariance (diagonal)
+    La = [np.linalg.cholesky(0.5 * (C + C.T) + 1e-30 * np.eye(6)) for C in pb.A_cov]
+    dim = 12 * n
+    if dim <= LINEAR_COVARIANCE_DIRECTIONS:
+        D, scale = np.eye(dim), 1.0
+    else:
+        rng = np.random.default_rng(12345)          # reproducible: the same data give the same sigmas
+        q, _ = np.linalg.qr(rng.normal(size=(dim, LINEAR_COVARIANCE_DIRECTIONS)))
+        D, scale = q.T, dim / LINEAR_COVARIANCE_DIRECTIONS
+    eps = 1e-3                                      # a thousandth of a sigma: first order, far above rounding
+    try:
+        f0 = estimate(B, A)
+        cov = np.zeros((12, 12))
+        for d in D:
+            d = d.reshape(n, 12)
+            db = d[:, :6] @ Sb.T
+            da = np.einsum("iab,ib->ia", np.stack(La), d[:, 6:])
+            g = (estimate(B @ se3_exp(eps * db), A @ se3_exp(eps * da)) - f0) / eps
+            cov += np.outer(g, g)
+    except Exception:                               # noqa: BLE001 - a closed form that breaks down nearby
+        return model_cov
+    cov *= scale
+    if not np.all(np.isfinite(cov)):
+        return model_cov
+    return 0.5 * (cov + cov.T)
 
 
 def capture_factors(setup: Setup, i: int, capture, board, noise: Noise, robot_sigmas: np.ndarray,
@@ -698,14 +844,20 @@ def _variance_factors(graph, values, groups, global_keys, dims) -> dict[str, flo
 
 
 def _scaled_noise(noise: Noise, robot_sigmas: np.ndarray, factors: dict[str, float], scara: bool):
+    """The sigmas scaled by the variance factors, kept inside SIGMA_BOUNDS (noise-free
+    residuals would drive a sigma to 0 and the information to infinity)."""
+    def scaled(sigma, group, kind):
+        lo, hi = SIGMA_BOUNDS[kind]
+        f = factors.get(group, 1.0)
+        return min(max(sigma * math.sqrt(f if math.isfinite(f) else 1.0), lo), hi)
+
     sr = robot_sigmas.copy()
-    sr[2 if scara else 0:3] *= math.sqrt(factors.get("robot_rotation", 1.0))
-    sr[3:] *= math.sqrt(factors.get("robot_translation", 1.0))
+    sr[2 if scara else 0:3] = [scaled(v, "robot_rotation", "rotation") for v in sr[2 if scara else 0:3]]
+    sr[3:] = [scaled(v, "robot_translation", "translation") for v in sr[3:]]
     noise = replace(noise,
-                    pixel_px=noise.pixel_px * math.sqrt(factors.get("pixel", 1.0)),
-                    board_rotation_rad=noise.board_rotation_rad * math.sqrt(factors.get("board_rotation", 1.0)),
-                    board_translation_m=noise.board_translation_m
-                    * math.sqrt(factors.get("board_translation", 1.0)),
+                    pixel_px=scaled(noise.pixel_px, "pixel", "pixel"),
+                    board_rotation_rad=scaled(noise.board_rotation_rad, "board_rotation", "rotation"),
+                    board_translation_m=scaled(noise.board_translation_m, "board_translation", "translation"),
                     robot_rotation_rad=float(sr[2]), robot_translation_m=float(sr[3]))
     return noise, sr
 
