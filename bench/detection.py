@@ -2,6 +2,7 @@
 
     python bench/detection.py throughput [--images 20] [--repeats 15]
     python bench/detection.py noise [--views 25]
+    python bench/detection.py accuracy [--views 25] [--no-write]
 
 ``throughput``: images per second for 1280x960 ChArUco renders (12 x 9
 squares, 30 / 22 mm, DICT_5X5_100, hemisphere views at 0.5 m) through
@@ -19,6 +20,18 @@ truth, and a camera calibration (rwhe.intrinsics) from the detected views:
 its overall reprojection RMS and its fx / cx errors.  The noise is added to
 one clean render per view (blur 0.6 px, lighting gradient 0.3), then
 clipped to 0-255 and rounded.
+
+``accuracy``: the chessboard detector's two accuracy modes side by side in
+one run (``rwhe.vision.detect(..., accuracy="full")``: OpenCV's
+``findChessboardCornersSB`` with ``CALIB_CB_ACCURACY`` on the whole image;
+``"region"``, the default: a fast detector finds the board, the accurate one
+runs on its region).  On renders (the ``noise`` chessboard, some sigmas):
+corner RMS against the truth.  On the real chessboard datasets: the
+stochastic solve's reprojection RMS and estimated pixel sigma
+(``estimate_noise``, the figure docs/benchmarks.md uses to judge corner
+refinements on real images) and how far the two modes' corners differ.
+Detection time per image for both, interleaved image by image.  Writes the
+section "Chessboard detection: region accuracy" of docs/benchmarks.md.
 """
 
 from __future__ import annotations
@@ -117,6 +130,110 @@ def noise(args):
             print(f"| {name} | {s} | {n_found}/{len(imgs)} | {rms:.3f} | {cal} |", flush=True)
 
 
+def _chess_errors(reps, truth):
+    err = []
+    for rep, tr in zip(reps, truth):
+        if rep.found:                        # the order of a symmetric board: the nearer of the two
+            e1, e2 = rep.corners.uv - tr.uv, rep.corners.uv[::-1] - tr.uv
+            err.append(e1 if np.sum(e1 ** 2) < np.sum(e2 ** 2) else e2)
+    return err
+
+
+def _timed_detect(imgs, board, modes, camera=None):
+    """Per mode: the reports and the summed time, the modes interleaved image by image."""
+    reps = {m: [] for m in modes}
+    secs = {m: 0.0 for m in modes}
+    for k, im in enumerate(imgs):
+        for m in (modes if k % 2 == 0 else modes[::-1]):
+            s = time.perf_counter()
+            reps[m].append(V.detect(im, board, camera=camera, accuracy=m))
+            secs[m] += time.perf_counter() - s
+    return reps, secs
+
+
+REAL_CHESSBOARDS = [
+    ("tabb_ds1 (88 images, 640x480)", "tabb_ds1", {}),
+    ("rwhe_calib_kuka_1 (13 images)", "rwhe_calib_kuka_1", dict(source="images")),
+    ("koide3 calib_a", "koide3_st_handeye_graph_pr8", dict(session="calib_a")),
+    ("koide3 calib_b", "koide3_st_handeye_graph_pr8", dict(session="calib_b")),
+    ("ur5e_visp (images)", "ur5e_visp_jih189", dict(source="images")),
+]
+
+
+def accuracy(args):
+    from rwhe import solve
+    from rwhe.datasets import public
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    modes = ("full", "region")
+    lines = [f"Produced by `python bench/detection.py accuracy --views {args.views}` (one run, 2 cores, "
+             "machine shared with other jobs: the times are inflated, the ratios hold).", ""]
+    lines += ["Renders (the `noise` experiment's chessboard 9x6, 25 mm, 1280x960, hemisphere views at 0.5 m):",
+              "", "| noise sigma | detected full / region | corner RMS vs truth full (px) | region (px) | "
+              "region / full | ms per image full | region |", "|---|---|---|---|---|---|---|"]
+    camera, T, clean = renders(CHESS, args.views, 0.5, 0.0)
+    truth = [true_corners(CHESS, camera, t) for t in T]
+    rng = np.random.default_rng(1)
+    worst = 0.0
+    for s in (0, 5, 20, 65):
+        imgs = [np.clip(np.round(im + rng.normal(0, s, im.shape)), 0, 255).astype(np.uint8) if s else im
+                for im in clean]
+        reps, secs = _timed_detect(imgs, CHESS, modes)
+        rms = {}
+        for m in modes:
+            err = _chess_errors(reps[m], truth)
+            rms[m] = float(np.sqrt(np.mean(np.sum(np.concatenate(err) ** 2, axis=1)))) if err else float("nan")
+        n = {m: sum(r.found for r in reps[m]) for m in modes}
+        worst = max(worst, rms["region"] / rms["full"])
+        lines.append(f"| {s} | {n['full']}/{len(imgs)} / {n['region']}/{len(imgs)} | {rms['full']:.4f} | "
+                     f"{rms['region']:.4f} | {rms['region'] / rms['full']:.3f} | "
+                     f"{1e3 * secs['full'] / len(imgs):.1f} | {1e3 * secs['region'] / len(imgs):.1f} |")
+        print(lines[-1], flush=True)
+    lines += ["", "Real chessboard images (stochastic solve, robot and pixel noise estimated; the same solve "
+              "on each mode's corners):", "",
+              "| dataset | images | detected full / region | reprojection RMS full (px) | region (px) | "
+              "region / full | pixel sigma estimated full / region (px) | corner shift median / max (px) | "
+              "ms per image full | region | speed-up |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    shared = Path(args.shared)
+    for label, name, kw in REAL_CHESSBOARDS:
+        folder = shared / name
+        if not folder.is_dir():
+            lines.append(f"| {label} | missing | | | | | | | | | |")
+            continue
+        base = public.load_public(folder, detect=False, **kw)
+        paths = [V._image_path(c, base) for c in base.captures]
+        imgs = [V.read_image(p) for p in paths]
+        reps, secs = _timed_detect(imgs, base.board, modes, camera=base.camera)
+        out = {}
+        for m in modes:
+            caps = [_with(c, r.corners) for c, r in zip(base.captures, reps[m]) if r.found]
+            ds, _ = V.resolve_symmetry(base.replace(captures=tuple(caps)))
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                res = solve(ds, "stochastic", estimate_noise=True)
+            out[m] = (len(caps), res.errors.reprojection_rms_px, res.noise_estimated.get("pixel_px"))
+        shift = [np.min([np.abs(a.corners.uv - b.corners.uv).max(), np.abs(a.corners.uv - b.corners.uv[::-1]).max()])
+                 for a, b in zip(reps["full"], reps["region"]) if a.found and b.found]
+        ratio = out["region"][1] / out["full"][1]
+        worst = max(worst, ratio)
+        lines.append(f"| {label} | {len(imgs)} | {out['full'][0]} / {out['region'][0]} | {out['full'][1]:.4f} | "
+                     f"{out['region'][1]:.4f} | {ratio:.3f} | {out['full'][2]:.4f} / {out['region'][2]:.4f} | "
+                     f"{np.median(shift):.3f} / {np.max(shift):.3f} | {1e3 * secs['full'] / len(imgs):.1f} | "
+                     f"{1e3 * secs['region'] / len(imgs):.1f} | {secs['full'] / secs['region']:.1f}x |")
+        print(lines[-1], flush=True)
+    lines += ["", f"Worst ratio region / full over all rows: {worst:.3f} (acceptance, issue 16: at most 1.05)."]
+    print(lines[-1])
+    if not args.no_write:
+        from benchdoc import write_section
+        heading = "## Chessboard detection: region accuracy (issue 16)"
+        write_section(heading, "\n".join([heading, ""] + lines) + "\n")
+
+
+def _with(capture, corners):
+    from dataclasses import replace
+    return replace(capture, corners=corners)
+
+
 def main():
     ap = argparse.ArgumentParser()
     sub = ap.add_subparsers(dest="what", required=True)
@@ -125,8 +242,12 @@ def main():
     t.add_argument("--repeats", type=int, default=15)
     n = sub.add_parser("noise")
     n.add_argument("--views", type=int, default=25)
+    a = sub.add_parser("accuracy")
+    a.add_argument("--views", type=int, default=25)
+    a.add_argument("--shared", default=str(Path(__file__).resolve().parents[2] / "shared" / "datasets"))
+    a.add_argument("--no-write", action="store_true")
     args = ap.parse_args()
-    (throughput if args.what == "throughput" else noise)(args)
+    {"throughput": throughput, "noise": noise, "accuracy": accuracy}[args.what](args)
 
 
 if __name__ == "__main__":

@@ -201,7 +201,7 @@ def _load_yaml(text: str, file: str) -> Any:
 # --------------------------------------------------------------------------- reading
 
 
-def read_dataset(path: str | os.PathLike, *, detect: bool = True) -> Dataset:
+def read_dataset(path: str | os.PathLike, *, detect: bool = True, log=None) -> Dataset:
     """Read an ``rwhe-dataset/1`` file, or a folder holding one or a public dataset.
 
     A capture folder (one with ``journal.jsonl``, written by a
@@ -211,25 +211,38 @@ def read_dataset(path: str | os.PathLike, *, detect: bool = True) -> Dataset:
     that file; any other folder goes to :func:`rwhe.datasets.public.load_public`.
     With ``detect`` the images of image captures are run through
     :func:`rwhe.vision.detect_captures`; without it they stay
-    ``Capture(image=path, corners=None)``.
+    ``Capture(image=path, corners=None)``.  ``log`` (a callable taking one
+    line) receives the detection summary (how many came from the cache).
     """
+    return read_dataset_document(path, detect=detect, log=log)[0]
+
+
+def read_dataset_document(path: str | os.PathLike, *, detect: bool = True, log=None
+                          ) -> tuple[Dataset, dict | None]:
+    """:func:`read_dataset`, also returning the parsed YAML document (None for
+    a capture journal or a public dataset folder), so that a caller that needs
+    the file's raw numbers too (the convention check) does not parse it again."""
     p = Path(path)
     if p.is_dir():
         if (p / "journal.jsonl").is_file():
             from rwhe.journal import read_folder
-            return read_folder(p, detect=detect)
+            return read_folder(p, detect=detect), None
         if (p / "dataset.yaml").is_file():
-            return read_dataset(p / "dataset.yaml", detect=detect)
+            return read_dataset_document(p / "dataset.yaml", detect=detect, log=log)
         from .public import load_public  # ImportError propagates as it is
-        return load_public(p, detect=detect)
+        return load_public(p, detect=detect), None
     file = str(p)
-    text = read_text(p, MAX_BYTES)
-    doc = _load_yaml(text, file)
-    return parse_dataset(doc, source=file, base_dir=p.resolve().parent, detect=detect)
+    doc = read_document(p)
+    return parse_dataset(doc, source=file, base_dir=p.resolve().parent, detect=detect, log=log), doc
+
+
+def read_document(path: str | os.PathLike) -> Any:
+    """The parsed YAML document of a dataset file, through the bounded, safe loader."""
+    return _load_yaml(read_text(path, MAX_BYTES), str(path))
 
 
 def parse_dataset(doc: Any, *, source: str, base_dir: Path, detect: bool = True,
-                  min_captures: int = 3, bad_images: str = "error") -> Dataset:
+                  min_captures: int = 3, bad_images: str = "error", log=None) -> Dataset:
     """Build a :class:`Dataset` from a parsed document (a dict as ``yaml.safe_load`` gives).
 
     ``source`` names the file in messages; relative image paths resolve against
@@ -237,7 +250,9 @@ def parse_dataset(doc: Any, *, source: str, base_dir: Path, detect: bool = True,
     ``min_captures``: fewer captures are an input error (a capture journal
     being resumed may hold fewer than a solve needs).  ``bad_images`` goes to
     :func:`rwhe.vision.detect_captures` ("error": an undecodable image is an
-    input error; "skip": dropped with a warning naming it).
+    input error; "skip": dropped with a warning naming it).  Detections are
+    cached beside the file (:mod:`rwhe.detection_cache`); ``log`` receives
+    the detection summary line.
     """
     ctx = _Ctx(source, Path(base_dir))
     if not isinstance(doc, dict):
@@ -313,7 +328,7 @@ def parse_dataset(doc: Any, *, source: str, base_dir: Path, detect: bool = True,
         from rwhe.vision import detect_captures
         # without intrinsics the symmetric-board relabelling waits for the calibrated camera
         skip = {} if bad_images == "error" else {"bad_images": bad_images}   # "error" is the default
-        ds, _ = detect_captures(ds, resolve=camera is not None, **skip)
+        ds, _ = detect_captures(ds, resolve=camera is not None, log=log, **skip)
     if detect and camera is None and needs_camera:
         from rwhe.intrinsics import with_estimated_camera
         ds = with_estimated_camera(ds)

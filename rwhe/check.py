@@ -213,10 +213,9 @@ class _Raw:
 
 
 def _read_doc(path: Path) -> Any:
-    from .datasets.format import MAX_BYTES, _load_yaml  # the reader's bounded, safe loader
-    from .fileio import read_text
+    from .datasets.format import read_document  # the reader's bounded, safe loader
 
-    return _load_yaml(read_text(path, MAX_BYTES), str(path))
+    return read_document(path)
 
 
 def _raw_from_doc(doc: dict, ds: Dataset) -> _Raw:

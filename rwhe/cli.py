@@ -63,16 +63,17 @@ def _parse_fix(items):
 
 def cmd_calibrate(args) -> int:
     from . import progress
-    from .datasets import load
+    from .datasets.format import read_dataset_document
     from .report import format_result
 
     options = _options(args)
     progress.stage(f"loading {args.dataset}")
-    dataset = load(args.dataset)
+    # one parse: the convention check gets the document the dataset was built from
+    dataset, doc = read_dataset_document(args.dataset, log=lambda s: print(f"rwhe: {s}", file=sys.stderr))
     if not args.no_check:
         from .check import calibrate_warnings
         progress.stage("checking conventions")
-        for w in calibrate_warnings(args.dataset, dataset):
+        for w in calibrate_warnings(doc if doc is not None else args.dataset, dataset):
             print(f"rwhe: warning: {w}", file=sys.stderr)
     progress.stage("solving")
     if args.incremental:
@@ -162,7 +163,7 @@ def cmd_demo(args) -> int:
     print("demo: Tabb & Ahmad Yousef dataset 1 (88 captures, MIT), eye-in-hand, chessboard images;\n"
           "      stochastic method, robot and pixel noise estimated from the data")
     progress.stage("loading the demo dataset")
-    dataset = load(path)
+    dataset = load(path, log=print)
     progress.stage("solving")
     result = solve(dataset, "stochastic", estimate_noise=True)
     print(format_result(result))

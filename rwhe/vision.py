@@ -28,6 +28,7 @@ import re
 import warnings
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -303,15 +304,20 @@ def _grey(image: np.ndarray) -> np.ndarray:
 
 
 def detect(image: "str | os.PathLike | np.ndarray", board: Board, *, camera: Camera | None = None,
-           min_corners: int = 6) -> DetectionReport:
+           min_corners: int = 6, accuracy: str = "region") -> DetectionReport:
     """Find the board in one image (a path, or a grey / BGR array).
 
     Never raises for a bad image: the report says ``found=False`` and why.
     ``camera`` (optional) checks the image size and helps ChArUco corner
     interpolation.  Chessboards and symmetric circle grids come out in the
     canonical order of :func:`canonical_grid`; :func:`resolve_symmetry`
-    decides the true order over several views.
+    decides the true order over several views.  ``accuracy`` (chessboards):
+    ``"region"`` (default) runs OpenCV's accurate detector on the board's
+    region found by a fast detector, ``"full"`` on the whole image (about 6x
+    slower on 640x480 images, corners the same within ~0.02 px).
     """
+    if accuracy not in ACCURACY_MODES:
+        raise ValueError(f"accuracy must be one of {', '.join(ACCURACY_MODES)}, got {accuracy!r}")
     name = None if isinstance(image, np.ndarray) else os.fspath(image)
 
     def fail(reason: str, n: int = 0, readable: bool = True) -> DetectionReport:
@@ -327,7 +333,7 @@ def detect(image: "str | os.PathLike | np.ndarray", board: Board, *, camera: Cam
         return fail(f"image is {img.shape[1]}x{img.shape[0]} but the camera's image_size is "
                     f"{camera.image_size[0]}x{camera.image_size[1]}")
     if board.type == "chessboard":
-        found, ids, uv, refined = _detect_chessboard(img, board)
+        found, ids, uv, refined = _detect_chessboard(img, board, accuracy)
     elif board.type == "charuco":
         found, ids, uv, refined = _detect_charuco(img, board, camera)
     elif board.type == "aruco_grid":
@@ -345,19 +351,64 @@ def detect(image: "str | os.PathLike | np.ndarray", board: Board, *, camera: Cam
     return DetectionReport(True, corners, len(corners), refined, "", name)
 
 
-def _detect_chessboard(img, board):
+# Chessboards: OpenCV's sector-based detector with CALIB_CB_ACCURACY gives the best corners on real
+# images (docs/benchmarks.md: a cornerSubPix polish makes real fits worse), but it costs ~160 ms on a
+# 640x480 image, most of it searching the whole (up-sampled) image.  "region" accuracy finds the board
+# first with the classic detector (~10 ms; the sector detector without the flag where that fails), then
+# runs the accurate detector on the board's region only (the board's bounding box grown by
+# REGION_MARGIN_SQUARES squares, at least REGION_MARGIN_MIN_PX pixels).  Its corners differ from the
+# whole-image run by about 0.02 px, as much as the whole-image run moves when the image is shifted by
+# one pixel (bench/detection.py accuracy).  "full" is the whole-image search alone.
+ACCURACY_MODES = ("region", "full")
+REGION_MARGIN_SQUARES = 2.5
+REGION_MARGIN_MIN_PX = 24
+
+
+def _locate_chessboard(img, size):
+    """Rough corners of the board (any order), or None: the classic detector, else SB without the flag."""
+    ok, pts = cv2.findChessboardCorners(img, size, flags=cv2.CALIB_CB_ADAPTIVE_THRESH
+                                        | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_FAST_CHECK)
+    if not ok:
+        ok, pts = cv2.findChessboardCornersSB(img, size, flags=0)
+    return np.asarray(pts, dtype=float).reshape(-1, 2) if ok else None
+
+
+def _chessboard_in_region(img, size, rough):
+    """CALIB_CB_ACCURACY corners on the region around ``rough`` corners, in full-image pixels, or None."""
+    d2 = np.sum((rough[:, None, :] - rough[None, :, :]) ** 2, axis=2)
+    np.fill_diagonal(d2, np.inf)
+    spacing = float(np.sqrt(np.median(d2.min(axis=1))))       # nearest-neighbour corner distance
+    margin = max(REGION_MARGIN_MIN_PX, REGION_MARGIN_SQUARES * spacing)
+    h, w = img.shape
+    lo = np.maximum(np.floor(rough.min(axis=0) - margin), 0).astype(int)
+    hi = np.minimum(np.ceil(rough.max(axis=0) + margin) + 1, (w, h)).astype(int)
+    (x0, y0), (x1, y1) = lo, hi
+    if x1 - x0 >= 0.8 * w and y1 - y0 >= 0.8 * h:       # the region is nearly the image: search it all
+        return None
+    ok, pts = cv2.findChessboardCornersSB(np.ascontiguousarray(img[y0:y1, x0:x1]), size,
+                                          flags=cv2.CALIB_CB_ACCURACY)
+    return np.asarray(pts, dtype=float).reshape(-1, 2) + (x0, y0) if ok else None
+
+
+def _detect_chessboard(img, board, accuracy="region"):
     size = (board.cols, board.rows)
-    ok, pts = cv2.findChessboardCornersSB(img, size, flags=cv2.CALIB_CB_ACCURACY)
-    if not ok:
-        ok, pts = cv2.findChessboardCornersSB(img, size, flags=cv2.CALIB_CB_ACCURACY | cv2.CALIB_CB_NORMALIZE_IMAGE
-                                              | cv2.CALIB_CB_EXHAUSTIVE)
-    if not ok:
-        ok, pts = cv2.findChessboardCorners(img, size, flags=cv2.CALIB_CB_ADAPTIVE_THRESH
-                                            | cv2.CALIB_CB_NORMALIZE_IMAGE)
+    pts = None
+    if accuracy == "region":
+        rough = _locate_chessboard(img, size)
+        if rough is not None:
+            pts = _chessboard_in_region(img, size, rough)
+    if pts is None:
+        ok, pts = cv2.findChessboardCornersSB(img, size, flags=cv2.CALIB_CB_ACCURACY)
         if not ok:
-            return False, None, None, False
-        pts = cv2.cornerSubPix(img, pts.astype(np.float32), (5, 5), (-1, -1),
-                               (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 50, 1e-3))
+            ok, pts = cv2.findChessboardCornersSB(img, size, flags=cv2.CALIB_CB_ACCURACY
+                                                  | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_EXHAUSTIVE)
+        if not ok:
+            ok, pts = cv2.findChessboardCorners(img, size, flags=cv2.CALIB_CB_ADAPTIVE_THRESH
+                                                | cv2.CALIB_CB_NORMALIZE_IMAGE)
+            if not ok:
+                return False, None, None, False
+            pts = cv2.cornerSubPix(img, pts.astype(np.float32), (5, 5), (-1, -1),
+                                   (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 50, 1e-3))
     uv = canonical_grid(np.asarray(pts, dtype=float).reshape(-1, 2), board.cols, board.rows)
     return True, np.arange(board.cols * board.rows), uv, True
 
@@ -618,8 +669,33 @@ def _image_path(capture: Capture, dataset: Dataset) -> str:
     return path
 
 
+def _detect_cached(path: str, board: Board, camera: Camera | None, min_corners: int, accuracy: str,
+                   folder, settings: str | None) -> tuple[DetectionReport, bool]:
+    """``detect`` of one image file through the cache; returns ``(report, from_cache)``."""
+    from . import detection_cache as cache
+
+    key = None
+    if folder is not None:
+        try:
+            with open(path, "rb") as f:
+                key = cache.entry_key(f.read(), settings)
+        except OSError:
+            key = None                                   # detect() says why it cannot be read
+        hit = cache.load(folder, key) if key is not None else None
+        if hit is not None:
+            corners = Corners(hit["ids"], hit["uv"]) if hit["found"] else None
+            return DetectionReport(hit["found"], corners, hit["n_corners"], hit["refined"], hit["reason"],
+                                   path), True
+    rep = detect(path, board, camera=camera, min_corners=min_corners, accuracy=accuracy)
+    if key is not None and rep.readable:
+        cache.store(folder, key, rep.found, None if rep.corners is None else rep.corners.ids,
+                    None if rep.corners is None else rep.corners.uv, rep.n_corners, rep.refined, rep.reason)
+    return rep, False
+
+
 def detect_captures(dataset: Dataset, *, min_corners: int = 6, resolve: bool = True,
-                    workers: int | None = None, bad_images: str = "error"
+                    workers: int | None = None, bad_images: str = "error", accuracy: str = "region",
+                    cache: "bool | str | os.PathLike" = True, log=None
                     ) -> tuple[Dataset, tuple[DetectionReport | None, ...]]:
     """Detect the board in every capture that has an ``image`` and no corners.
 
@@ -632,24 +708,64 @@ def detect_captures(dataset: Dataset, *, min_corners: int = 6, resolve: bool = T
     reason; route them with the ``warnings`` module.  Symmetric grid boards
     are then put in their true order by :func:`resolve_symmetry` (when
     ``resolve``).  Detection runs in a thread pool; output order is the
-    input order.
+    input order.  ``accuracy``: see :func:`detect`.
+
+    ``cache``: True keeps detections in ``.rwhe-cache/`` in the dataset's
+    folder (:mod:`rwhe.detection_cache`: keyed by image content and detector
+    settings; silently off where the folder is read-only); a path uses that
+    folder instead; False detects every time.  ``log`` (a callable taking
+    one line), if given, receives a summary such as ``detections: 88 from
+    cache``.
 
     Returns ``(dataset, reports)``: the dataset with the kept captures, and
     one report per *input* capture (None where nothing was detected because
     the capture already had corners or a board pose, or had no image).
     """
+    import time
+
+    from . import detection_cache
+
     board = dataset.board
     if board is None:
         raise InputError("a board is needed to detect images", file=dataset.source, field="board")
+    if accuracy not in ACCURACY_MODES:
+        raise ValueError(f"accuracy must be one of {', '.join(ACCURACY_MODES)}, got {accuracy!r}")
     todo = [i for i, c in enumerate(dataset.captures) if c.image is not None and c.corners is None
             and c.board_pose is None]
     paths = [_image_path(dataset.captures[i], dataset) for i in todo]
-    pool = ThreadPoolExecutor(max_workers=workers or min(8, os.cpu_count() or 1))
-    try:
-        found = list(track(pool.map(lambda p: detect(p, board, camera=dataset.camera, min_corners=min_corners),
-                                    paths), len(paths), "detecting the board"))
-    finally:     # Ctrl-C: do not wait for the images not started yet
-        pool.shutdown(wait=True, cancel_futures=True)
+    folder = settings = None
+    if todo and cache is not False:
+        if cache is True:
+            folder = detection_cache.cache_folder(dataset.source)
+        else:
+            folder = Path(cache)
+            try:
+                folder.mkdir(parents=True, exist_ok=True)
+            except OSError:
+                folder = None
+        if folder is not None:
+            settings = detection_cache.settings_digest(board, dataset.camera, min_corners, accuracy,
+                                                       cv2.__version__)
+    t0 = time.perf_counter()
+    one = lambda p: _detect_cached(p, board, dataset.camera, min_corners, accuracy, folder, settings)  # noqa: E731
+    n_workers = max(1, min(len(todo), workers or min(8, os.cpu_count() or 1)))
+    if n_workers == 1:
+        done = list(track((one(p) for p in paths), len(paths), "detecting the board"))
+    else:
+        pool = ThreadPoolExecutor(max_workers=n_workers)
+        try:
+            done = list(track(pool.map(one, paths), len(paths), "detecting the board"))
+        finally:     # Ctrl-C: do not wait for the images not started yet
+            pool.shutdown(wait=True, cancel_futures=True)
+    found = [rep for rep, _ in done]
+    if log is not None and todo:
+        hits = sum(hit for _, hit in done)
+        if hits == len(todo):
+            log(f"detections: {hits} from cache")
+        else:
+            where = f"cached in {folder}" if folder is not None else "no cache (folder not writable)"
+            log(f"detections: {len(todo) - hits} detected in {time.perf_counter() - t0:.1f} s"
+                + (f", {hits} from cache" if hits else "") + f"; {where}")
     reports: list[DetectionReport | None] = [None] * len(dataset.captures)
     for i, rep in zip(todo, found):
         reports[i] = rep
