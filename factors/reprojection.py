@@ -19,7 +19,7 @@ from typing import Sequence
 import numpy as np
 
 from .chain import Link, evaluate, projected_jacobians
-from .projection import project
+from .projection import MIN_DEPTH, project
 
 
 def robust_weights(e: np.ndarray, loss: str | None, c: float) -> tuple[np.ndarray, np.ndarray]:
@@ -40,36 +40,139 @@ def robust_weights(e: np.ndarray, loss: str | None, c: float) -> tuple[np.ndarra
     return w, scale
 
 
+def _chain_parts(mats: Sequence[np.ndarray], signs: Sequence[int]):
+    """``T`` of the chain and, per link, ``R(P_k)`` and ``Q_k`` as :func:`rwhe.factors.chain.evaluate`
+    defines them, with only the products the Jacobians need (no identity products)."""
+    E = []
+    for m, s in zip(mats, signs):
+        if s > 0:
+            E.append(m)
+        else:
+            inv = np.empty((4, 4))
+            Rt = m[:3, :3].T
+            inv[:3, :3] = Rt
+            inv[:3, 3] = -(Rt @ m[:3, 3])
+            inv[3] = (0.0, 0.0, 0.0, 1.0)
+            E.append(inv)
+    L = len(E)
+    prefix = [None] * (L + 1)          # prefix[k] = E_1..E_k; prefix[0] is the identity (None)
+    acc = None
+    for k, e in enumerate(E):
+        acc = e if acc is None else acc @ e
+        prefix[k + 1] = acc
+    suffix = [None] * (L + 1)          # suffix[k] = E_{k+1}..E_L (0-based: E[k:]); suffix[L] identity (None)
+    acc = None
+    for k in range(L - 1, 0, -1):
+        acc = E[k] if acc is None else E[k] @ acc
+        suffix[k] = acc
+    left, right = [], []
+    for k, s in enumerate(signs):
+        if s > 0:
+            left.append(prefix[k + 1][:3, :3])
+            right.append(suffix[k + 1])
+        else:
+            left.append(None if prefix[k] is None else prefix[k][:3, :3])
+            right.append(suffix[k] if k > 0 else (E[0] if suffix[1] is None else E[0] @ suffix[1]))
+    return prefix[L], left, right
+
+
 def reprojection_residual(mats: Sequence[np.ndarray], signs: Sequence[int], points: np.ndarray,
                           uv: np.ndarray, k: np.ndarray, sigma_px: float, *,
-                          jacobians: bool = False, loss: str | None = None, loss_c: float = 1.345):
+                          jacobians: bool = False, loss: str | None = None, loss_c: float = 1.345,
+                          intrinsics_jacobian: bool = True):
     """Whitened residual (2n,) of one capture; with ``jacobians`` also the list
-    of (2n, 6) Jacobians per link and the (2n, 9) Jacobian on the intrinsics.
+    of (2n, 6) Jacobians per link and the (2n, 9) Jacobian on the intrinsics
+    (None when ``intrinsics_jacobian`` is False, for fixed intrinsics).
 
-    ``points`` (n, 3) board frame, metres; ``uv`` (n, 2) pixels.
+    ``points`` (n, 3) board frame, metres; ``uv`` (n, 2) pixels.  The
+    projection is :func:`rwhe.factors.projection.project`'s, written out here
+    once for the residual and its derivatives together (one pass, whitening
+    folded into the coefficients).
     """
-    T, left_R, right_T = evaluate(list(mats), list(signs))
+    T, left_R, right_T = _chain_parts(mats, signs)
     P = points @ T[:3, :3].T + T[:3, 3]
     n = points.shape[0]
-    if jacobians:
-        pred, J_P, J_k = project(P, k, jacobians=True)
-    else:
-        pred = project(P, k)
-    r = (pred - uv) / sigma_px                      # (n, 2)
+    fx, fy, cx, cy, k1, k2, p1, p2, k3 = (float(v) for v in k)
+    w_s = 1.0 / sigma_px
+    iz = 1.0 / np.maximum(P[:, 2], MIN_DEPTH)
+    x = P[:, 0] * iz
+    y = P[:, 1] * iz
+    xx, yy, xy = x * x, y * y, x * y
+    r2 = xx + yy
+    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    xd = x * radial + (2.0 * p1) * xy + p2 * (r2 + 2.0 * xx)
+    yd = y * radial + p1 * (r2 + 2.0 * yy) + (2.0 * p2) * xy
+    r = np.empty((n, 2))
+    r[:, 0] = (fx * xd + cx - uv[:, 0]) / sigma_px       # as (project(P) - uv) / sigma, bit for bit
+    r[:, 1] = (fy * yd + cy - uv[:, 1]) / sigma_px
     if loss is not None:
-        w, scale = robust_weights(np.linalg.norm(r, axis=1), loss, loss_c)
+        w, scale = robust_weights(np.sqrt(r[:, 0] ** 2 + r[:, 1] ** 2), loss, loss_c)
     if not jacobians:
         if loss is not None:
-            r = r * scale[:, None]
+            r *= scale[:, None]
         return r.reshape(-1)
+    drad = k1 + r2 * (2.0 * k2 + (3.0 * k3) * r2)
+    cross = 2.0 * xy * drad + (2.0 * p1) * x + (2.0 * p2) * y       # d xd / dy == d yd / dx
+    fxs, fys = fx * w_s, fy * w_s
     if loss is not None:
-        sw = np.sqrt(w)[:, None, None]
-        r = r * np.sqrt(w)[:, None]
-        J_P = J_P * sw
-        J_k = J_k * sw
-    J_P = J_P / sigma_px
-    J_links = [J.reshape(2 * n, 6) for J in projected_jacobians(J_P, points, list(signs), left_R, right_T)]
-    return r.reshape(-1), J_links, (J_k / sigma_px).reshape(2 * n, 9)
+        sw = np.sqrt(w)
+        r *= sw[:, None]
+        fxw, fyw = fxs * sw, fys * sw
+    else:
+        fxw, fyw = fxs, fys
+    a = fxw * (radial + 2.0 * xx * drad + (2.0 * p1) * y + (6.0 * p2) * x) * iz
+    b = fxw * cross * iz
+    c = fyw * cross * iz
+    d = fyw * (radial + 2.0 * yy * drad + (6.0 * p1) * y + (2.0 * p2) * x) * iz
+    J_P = np.empty((n, 2, 3))                       # d r / d P, whitened (and weighted)
+    J_P[:, 0, 0] = a
+    J_P[:, 0, 1] = b
+    J_P[:, 0, 2] = -(a * x + b * y)
+    J_P[:, 1, 0] = c
+    J_P[:, 1, 1] = d
+    J_P[:, 1, 2] = -(c * x + d * y)
+    J2 = J_P.reshape(2 * n, 3)
+    L = len(signs)
+    # all links at once: M_k = J_P R(P_k) (2n, 3) and q_k = Q_k p (n, 3); J_k = s_k [q_k x m, m] per row m
+    M = np.empty((L, 2 * n, 3))
+    q = np.empty((L, n, 3))
+    for j, (RL, Q) in enumerate(zip(left_R, right_T)):
+        M[j] = J2 if RL is None else J2 @ RL
+        if Q is None:
+            q[j] = points
+        else:
+            q[j] = points @ Q[:3, :3].T + Q[:3, 3]
+    M4 = M.reshape(L, n, 2, 3)
+    q4 = q[:, :, None, :]
+    out = np.empty((L, n, 2, 6))
+    out[..., 0] = q4[..., 1] * M4[..., 2] - q4[..., 2] * M4[..., 1]
+    out[..., 1] = q4[..., 2] * M4[..., 0] - q4[..., 0] * M4[..., 2]
+    out[..., 2] = q4[..., 0] * M4[..., 1] - q4[..., 1] * M4[..., 0]
+    out[..., 3:] = M4
+    for j, s in enumerate(signs):
+        if s < 0:
+            np.negative(out[j], out=out[j])
+    J_links = [o.reshape(2 * n, 6) for o in out]
+    if not intrinsics_jacobian:
+        return r.reshape(-1), J_links, None
+    J_k = np.zeros((n, 2, 9))
+    r2x, r2y = x * r2, y * r2
+    J_k[:, 0, 0] = xd
+    J_k[:, 1, 1] = yd
+    J_k[:, 0, 2] = 1.0
+    J_k[:, 1, 3] = 1.0
+    J_k[:, 0, 4] = fx * r2x
+    J_k[:, 1, 4] = fy * r2y
+    J_k[:, 0, 5] = fx * r2x * r2
+    J_k[:, 1, 5] = fy * r2y * r2
+    J_k[:, 0, 6] = fx * 2.0 * xy
+    J_k[:, 1, 6] = fy * (r2 + 2.0 * yy)
+    J_k[:, 0, 7] = fx * (r2 + 2.0 * xx)
+    J_k[:, 1, 7] = fy * 2.0 * xy
+    J_k[:, 0, 8] = fx * x * r2 ** 3
+    J_k[:, 1, 8] = fy * y * r2 ** 3
+    sk = w_s if loss is None else w_s * np.sqrt(w)[:, None, None]
+    return r.reshape(-1), J_links, (J_k * sk).reshape(2 * n, 9)
 
 
 def corner_residuals_px(mats, signs, points, uv, k) -> np.ndarray:
@@ -112,7 +215,7 @@ def reprojection_factor(links: Sequence[Link], points: np.ndarray, uv: np.ndarra
         if H is None:
             return reprojection_residual(mats, signs, points, uv, k, sigma_px, loss=loss, loss_c=loss_c)
         r, J_links, J_k = reprojection_residual(mats, signs, points, uv, k, sigma_px, jacobians=True,
-                                                loss=loss, loss_c=loss_c)
+                                                loss=loss, loss_c=loss_c, intrinsics_jacobian=k_var)
         for slot, i in enumerate(var_pos):
             H[slot] = J_links[i]
         if k_var:

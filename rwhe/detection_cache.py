@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 # Bump when rwhe's detection code changes what it returns for the same image and settings.
-DETECTOR_VERSION = 2
+DETECTOR_VERSION = 3
 FORMAT = "rwhe-detection/1"
 FOLDER = ".rwhe-cache"
 

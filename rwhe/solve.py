@@ -577,6 +577,16 @@ def _lm(graph, values, options: SolveOptions):
     zero = values.zeroVectors()
     dims = [(k, zero.at(k).size) for k in values.keys()]
     units = {d: gtsam.noiseModel.Unit.Create(d) for _, d in dims}
+    eyes = {d: np.eye(d) for _, d in dims}
+    zeros = {d: np.zeros(d) for _, d in dims}
+    damping: dict[float, list] = {}        # lambda -> its sqrt(lambda) I factors, built once per lambda
+
+    def damping_factors(lam):
+        if lam not in damping:
+            s = math.sqrt(lam)
+            damping[lam] = [gtsam.JacobianFactor(k, s * eyes[d], zeros[d], units[d]) for k, d in dims]
+        return damping[lam]
+
     for _ in range(options.max_iterations):
         if err <= 0.0:
             break
@@ -584,9 +594,8 @@ def _lm(graph, values, options: SolveOptions):
         lin_err0 = lin.error(zero)
         while True:
             damped = lin.clone()
-            s = math.sqrt(lam)
-            for k, d in dims:
-                damped.push_back(gtsam.JacobianFactor(k, s * np.eye(d), np.zeros(d), units[d]))
+            for f in damping_factors(lam):
+                damped.push_back(f)
             try:
                 delta = damped.optimize()
             except RuntimeError:            # indeterminate system: more damping, as GTSAM's LM does

@@ -354,8 +354,8 @@ def detect(image: "str | os.PathLike | np.ndarray", board: Board, *, camera: Cam
 # Chessboards: OpenCV's sector-based detector with CALIB_CB_ACCURACY gives the best corners on real
 # images (docs/benchmarks.md: a cornerSubPix polish makes real fits worse), but it costs ~160 ms on a
 # 640x480 image, most of it searching the whole (up-sampled) image.  "region" accuracy finds the board
-# first with the classic detector (~10 ms; the sector detector without the flag where that fails), then
-# runs the accurate detector on the board's region only (the board's bounding box grown by
+# first without the flag on the image at half resolution, then runs the accurate detector on the
+# board's region only (the board's bounding box grown by
 # REGION_MARGIN_SQUARES squares, at least REGION_MARGIN_MIN_PX pixels).  Its corners differ from the
 # whole-image run by about 0.02 px, as much as the whole-image run moves when the image is shifted by
 # one pixel (bench/detection.py accuracy).  "full" is the whole-image search alone.
@@ -365,11 +365,14 @@ REGION_MARGIN_MIN_PX = 24
 
 
 def _locate_chessboard(img, size):
-    """Rough corners of the board (any order), or None: the classic detector, else SB without the flag."""
-    ok, pts = cv2.findChessboardCorners(img, size, flags=cv2.CALIB_CB_ADAPTIVE_THRESH
-                                        | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_FAST_CHECK)
-    if not ok:
-        ok, pts = cv2.findChessboardCornersSB(img, size, flags=0)
+    """Rough corners of the board (any order), or None: the sector detector without the accuracy flag
+    on the image at half resolution (full resolution where that fails).  Not the classic detector: on
+    noisy images it can take seconds (12 s on a 1280x960 render with noise sigma 65) and still fail."""
+    if min(img.shape) >= 240:
+        ok, pts = cv2.findChessboardCornersSB(cv2.pyrDown(img), size, flags=0)
+        if ok:
+            return np.asarray(pts, dtype=float).reshape(-1, 2) * 2.0 + 0.5   # pyrDown pixel centres
+    ok, pts = cv2.findChessboardCornersSB(img, size, flags=0)
     return np.asarray(pts, dtype=float).reshape(-1, 2) if ok else None
 
 

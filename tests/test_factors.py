@@ -160,3 +160,58 @@ def test_pose_factor_with_constant_link_matches_between_factor():
     v.insert(8, C)
     ref = gtsam.BetweenFactorPose3(8, 7, M, gtsam.noiseModel.Gaussian.Covariance(cov)).error(v)
     assert ours == pytest.approx(ref, rel=1e-9)
+
+
+def _reference_residual(mats, signs, points, uv, k, sigma, loss=None, c=1.345):
+    """The residual and Jacobians written plainly (project() + chain.evaluate() + projected_jacobians()),
+    as factors/reprojection.py computed them before its one-pass rewrite (issue 16)."""
+    from rwhe.factors.chain import evaluate, projected_jacobians
+
+    T, left_R, right_T = evaluate(list(mats), list(signs))
+    P = points @ T[:3, :3].T + T[:3, 3]
+    pred, J_P, J_k = project(P, k, jacobians=True)
+    r = (pred - uv) / sigma
+    n = len(points)
+    if loss is not None:
+        e = np.linalg.norm(r, axis=1)
+        w, scale = robust_weights(e, loss, c)
+        r_err = r * scale[:, None]
+        sw = np.sqrt(w)
+        r, J_P, J_k = r * sw[:, None], J_P * sw[:, None, None], J_k * sw[:, None, None]
+    else:
+        r_err = r
+    J_links = [J.reshape(2 * n, 6) for J in projected_jacobians(J_P / sigma, points, list(signs), left_R, right_T)]
+    return r_err.reshape(-1), r.reshape(-1), J_links, (J_k / sigma).reshape(2 * n, 9)
+
+
+@pytest.mark.parametrize("signs", [(-1, -1, 1), (-1, 1, 1), (1,), (1, -1), (-1,), (1, 1, -1, 1)])
+@pytest.mark.parametrize("loss", [None, "huber", "cauchy"])
+def test_one_pass_residual_equals_the_plain_formulas(signs, loss):
+    from rwhe.factors.reprojection import reprojection_residual
+
+    rng = np.random.default_rng(len(signs) * 7 + (loss is None))
+    mats = []
+    for _ in signs:
+        R = gtsam.Rot3.Expmap(rng.normal(0, 0.3, 3)).matrix()
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = R, rng.normal(0, 0.05, 3)
+        mats.append(T)
+    # put the board 0.6 m in front of the camera through the chain
+    from rwhe.factors.chain import evaluate
+    T0, _, _ = evaluate(mats, list(signs))
+    pts = rng.uniform(-0.1, 0.1, (40, 3)) * [1, 1, 0]
+    pts = (pts - T0[:3, 3] + [0, 0, 0.6]) @ T0[:3, :3]
+    k = np.array([800.0, 790.0, 320.0, 240.0, -0.2, 0.1, 0.001, -0.002, 0.01])
+    P = pts @ T0[:3, :3].T + T0[:3, 3]
+    uv = project(P, k) + rng.normal(0, 3.0, (40, 2))
+    e_ref, r_ref, J_ref, Jk_ref = _reference_residual(mats, signs, pts, uv, k, 0.7, loss)
+    e = reprojection_residual(mats, signs, pts, uv, k, 0.7, loss=loss)
+    r, J, Jk = reprojection_residual(mats, signs, pts, uv, k, 0.7, jacobians=True, loss=loss)
+    np.testing.assert_allclose(e, e_ref, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(r, r_ref, rtol=0, atol=1e-12)
+    assert len(J) == len(signs)
+    for a, b in zip(J, J_ref):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(Jk, Jk_ref, rtol=1e-12, atol=1e-9)
+    assert reprojection_residual(mats, signs, pts, uv, k, 0.7, jacobians=True, loss=loss,
+                                 intrinsics_jacobian=False)[2] is None
