@@ -89,6 +89,14 @@ def reprojection_residual(mats: Sequence[np.ndarray], signs: Sequence[int], poin
     once for the residual and its derivatives together (one pass, whitening
     folded into the coefficients).
     """
+    out = _evaluate(mats, signs, points, uv, k, sigma_px, jacobians, loss, loss_c, intrinsics_jacobian)
+    return out[0] if not jacobians else (out[1], out[2], out[3])
+
+
+def _evaluate(mats, signs, points, uv, k, sigma_px, jacobians, loss, loss_c, intrinsics_jacobian):
+    """``(error residual, linearisation residual, link Jacobians, intrinsics Jacobian)``; the last three
+    None without ``jacobians``.  The two residuals differ only under a robust loss (the loss's scale
+    for the error, the IRLS weight for the linearisation)."""
     T, left_R, right_T = _chain_parts(mats, signs)
     P = points @ T[:3, :3].T + T[:3, 3]
     n = points.shape[0]
@@ -107,10 +115,9 @@ def reprojection_residual(mats: Sequence[np.ndarray], signs: Sequence[int], poin
     r[:, 1] = (fy * yd + cy - uv[:, 1]) / sigma_px
     if loss is not None:
         w, scale = robust_weights(np.sqrt(r[:, 0] ** 2 + r[:, 1] ** 2), loss, loss_c)
+    r_err = r.reshape(-1) if loss is None else (r * scale[:, None]).reshape(-1)
     if not jacobians:
-        if loss is not None:
-            r *= scale[:, None]
-        return r.reshape(-1)
+        return r_err, None, None, None
     drad = k1 + r2 * (2.0 * k2 + (3.0 * k3) * r2)
     cross = 2.0 * xy * drad + (2.0 * p1) * x + (2.0 * p2) * y       # d xd / dy == d yd / dx
     fxs, fys = fx * w_s, fy * w_s
@@ -154,7 +161,7 @@ def reprojection_residual(mats: Sequence[np.ndarray], signs: Sequence[int], poin
             np.negative(out[j], out=out[j])
     J_links = [o.reshape(2 * n, 6) for o in out]
     if not intrinsics_jacobian:
-        return r.reshape(-1), J_links, None
+        return r_err, r.reshape(-1), J_links, None
     J_k = np.zeros((n, 2, 9))
     r2x, r2y = x * r2, y * r2
     J_k[:, 0, 0] = xd
@@ -172,7 +179,7 @@ def reprojection_residual(mats: Sequence[np.ndarray], signs: Sequence[int], poin
     J_k[:, 0, 8] = fx * x * r2 ** 3
     J_k[:, 1, 8] = fy * y * r2 ** 3
     sk = w_s if loss is None else w_s * np.sqrt(w)[:, None, None]
-    return r.reshape(-1), J_links, (J_k * sk).reshape(2 * n, 9)
+    return r_err, r.reshape(-1), J_links, (J_k * sk).reshape(2 * n, 9)
 
 
 def corner_residuals_px(mats, signs, points, uv, k) -> np.ndarray:
@@ -207,19 +214,28 @@ def reprojection_factor(links: Sequence[Link], points: np.ndarray, uv: np.ndarra
     uv = np.ascontiguousarray(uv, dtype=float)
     model = gtsam.noiseModel.Unit.Create(2 * points.shape[0])
 
+    memo: list = [None, None]     # the inputs of the last evaluation and its result
+
     def error_func(this, values, H):
         mats = list(const)
         for i in var_pos:
             mats[i] = values.atPose3(links[i].key).matrix()
         k = values.atVector(keys[-1]) if k_var else k_fixed
+        # Error and linearisation in one pass: LM evaluates the error at a trial point and, when it
+        # accepts the step, linearises at that same point next; the Jacobians computed with the error
+        # are reused then (same inputs, same numbers).
+        key = b"".join(mats[i].tobytes() for i in var_pos) + (k.tobytes() if k_var else b"")
+        if memo[0] == key:
+            ev = memo[1]
+        else:
+            ev = _evaluate(mats, signs, points, uv, k, sigma_px, True, loss, loss_c, k_var)
+            memo[0], memo[1] = key, ev
         if H is None:
-            return reprojection_residual(mats, signs, points, uv, k, sigma_px, loss=loss, loss_c=loss_c)
-        r, J_links, J_k = reprojection_residual(mats, signs, points, uv, k, sigma_px, jacobians=True,
-                                                loss=loss, loss_c=loss_c, intrinsics_jacobian=k_var)
+            return ev[0]
         for slot, i in enumerate(var_pos):
-            H[slot] = J_links[i]
+            H[slot] = ev[2][i]
         if k_var:
-            H[len(var_pos)] = J_k
-        return r
+            H[len(var_pos)] = ev[3]
+        return ev[1]
 
     return gtsam.CustomFactor(model, keys, error_func)

@@ -1,0 +1,195 @@
+"""Wall time of whole rwhe commands, each beside a baseline measured in the same run (issue 16).
+
+    python bench/cli.py [--repeats 5] [--no-write]
+
+Every command runs as a fresh process (``python -m rwhe.cli ...``), as a user
+starts it, interleaved with its baseline (who goes first alternates); the
+table gives the median and the spread of the repeats.  Baselines:
+
+- ``bare``: a Python process that imports cv2 and gtsam and loads the same
+  dataset file with PyYAML's C loader (what no calibration tool can beat);
+- ``opencv``: OpenCV's own pipeline on the same images, in one process
+  (imports, the YAML file, per image ``imread``, ``findChessboardCorners`` +
+  ``cornerSubPix`` as OpenCV's calibration tutorial does, ``solvePnP``, then
+  ``calibrateHandEye`` PARK).
+
+Commands: ``rwhe demo`` cold (its detection cache deleted before each run)
+and warm; ``rwhe calibrate`` of a 30-capture corners file written by
+``rwhe simulate``; ``rwhe calibrate`` of the demo's 88 Tabb captures (warm
+cache); ``rwhe compare`` of the same.  Then the in-process solve of
+``bench/speed.py`` (30 captures) against OpenCV's PnP + PARK.
+
+The processes get ``PYTHONPYCACHEPREFIX`` set to a temporary folder with
+``PYTHONDONTWRITEBYTECODE`` removed, after one warm-up run each, so modules
+are imported from bytecode as in any installed copy (this machine's
+environment sets PYTHONDONTWRITEBYTECODE, which recompiles rwhe on every
+start).  Writes the section "Whole commands (issue 16)" of docs/benchmarks.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+sys.path.insert(0, str(HERE))
+
+BARE = """
+import sys, cv2, gtsam, yaml
+yaml.load(open(sys.argv[1], encoding="utf-8").read(), Loader=yaml.CSafeLoader)
+"""
+
+OPENCV = """
+import sys, os, cv2, numpy as np, yaml
+doc = yaml.load(open(sys.argv[1], encoding="utf-8").read(), Loader=yaml.CSafeLoader)
+folder = os.path.dirname(os.path.abspath(sys.argv[1]))
+b = doc["board"]
+size, sq = (b["cols"], b["rows"]), float(b["square"])
+obj = np.zeros((size[0] * size[1], 3), np.float32)
+obj[:, :2] = np.mgrid[0:size[0], 0:size[1]].T.reshape(-1, 2) * sq
+K, dist = np.array(doc["camera"]["K"], float), np.array(doc["camera"]["dist"], float)
+Rg, tg, Rt, tt = [], [], [], []
+for c in doc["captures"]:
+    img = cv2.imread(os.path.join(folder, c["image"]), cv2.IMREAD_GRAYSCALE)
+    ok, pts = cv2.findChessboardCorners(img, size, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE)
+    if not ok:
+        continue
+    pts = cv2.cornerSubPix(img, pts, (11, 11), (-1, -1), (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 30, 1e-3))
+    ok, rvec, tvec = cv2.solvePnP(obj, pts, K, dist)
+    T = np.array(c["tool_pose"], float)
+    Rt.append(cv2.Rodrigues(rvec)[0]); tt.append(tvec); Rg.append(T[:3, :3]); tg.append(T[:3, 3:4])
+R, t = cv2.calibrateHandEye(Rg, tg, Rt, tt, method=cv2.CALIB_HAND_EYE_PARK)
+print(len(Rt), "views", t.ravel())
+"""
+
+
+def _env(prefix: str) -> dict:
+    env = dict(os.environ)
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    env["PYTHONPYCACHEPREFIX"] = prefix
+    env.setdefault("OMP_NUM_THREADS", "2")
+    return env
+
+
+def _run(argv, env, cwd, before=None) -> float:
+    if before:
+        before()
+    t = time.perf_counter()
+    p = subprocess.run(argv, env=env, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    dt = time.perf_counter() - t
+    if p.returncode != 0:
+        raise RuntimeError(f"{' '.join(map(str, argv))} failed ({p.returncode}): {p.stderr[-2000:]}")
+    return dt
+
+
+def _pair(name, cmd, base, env, cwd, repeats, before=None):
+    """Interleaved repeats of a command and its baseline; returns (name, command times, baseline times)."""
+    _run(cmd, env, cwd, before)                     # warm-up: bytecode, page cache
+    _run(base, env, cwd)
+    a, b = [], []
+    for r in range(repeats):
+        order = (0, 1) if r % 2 == 0 else (1, 0)
+        for j in order:
+            if j == 0:
+                a.append(_run(cmd, env, cwd, before))
+            else:
+                b.append(_run(base, env, cwd))
+    print(f"{name}: {statistics.median(a):.2f} s vs {statistics.median(b):.2f} s", flush=True)
+    return a, b
+
+
+def _fmt(xs) -> str:
+    return f"{statistics.median(xs):.2f} ({min(xs):.2f}-{max(xs):.2f})"
+
+
+def _load() -> str:
+    try:
+        return " / ".join(f"{v:.1f}" for v in os.getloadavg())
+    except OSError:
+        return "?"
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--no-write", action="store_true")
+    args = ap.parse_args()
+    py = sys.executable
+    from rwhe.datasets.demo import demo_dataset_path
+
+    demo = demo_dataset_path()
+    cache = demo.parent / ".rwhe-cache"
+    clear = lambda: shutil.rmtree(cache, ignore_errors=True)  # noqa: E731
+    load0 = _load()
+    t_start = time.time()
+    with tempfile.TemporaryDirectory(prefix="rwhe-bench-cli-") as tmp:
+        env = _env(os.path.join(tmp, "pycache"))
+        cwd = tmp
+        sim = os.path.join(tmp, "sim30.yaml")
+        subprocess.run([py, "-m", "rwhe.cli", "simulate", "--captures", "30", "--seed", "3", "--out", sim],
+                       env=env, cwd=cwd, check=True, stdout=subprocess.DEVNULL)
+        bare = lambda f: [py, "-c", BARE, str(f)]  # noqa: E731
+        opencv = [py, "-c", OPENCV, str(demo)]
+        rows = []
+        rwhe = [py, "-m", "rwhe.cli"]
+        rows.append(("`rwhe demo`, cold (cache deleted)", "OpenCV pipeline, 88 images",
+                     *_pair("demo cold", rwhe + ["demo"], opencv, env, cwd, max(3, args.repeats // 2), clear)))
+        _run(rwhe + ["demo"], env, cwd)             # fills the cache
+        rows.append(("`rwhe demo`, warm", "OpenCV pipeline, 88 images",
+                     *_pair("demo warm", rwhe + ["demo"], opencv, env, cwd, args.repeats)))
+        rows.append(("`rwhe demo --no-rrd`, warm", "OpenCV pipeline, 88 images",
+                     *_pair("demo warm no rrd", rwhe + ["demo", "--no-rrd"], opencv, env, cwd, args.repeats)))
+        rows.append(("`rwhe calibrate sim30.yaml` (30 captures, 2,627 corners)", "bare Python: imports + YAML",
+                     *_pair("calibrate 30", rwhe + ["calibrate", sim], bare(sim), env, cwd, args.repeats)))
+        rows.append(("`rwhe calibrate` demo dataset (88 Tabb captures, warm cache)", "bare Python: imports + YAML",
+                     *_pair("calibrate 88", rwhe + ["calibrate", str(demo)], bare(demo), env, cwd, args.repeats)))
+        rows.append(("`rwhe calibrate` demo dataset, 88 captures", "OpenCV pipeline, 88 images",
+                     *_pair("calibrate 88 vs opencv", rwhe + ["calibrate", str(demo)], opencv, env, cwd,
+                            args.repeats)))
+        rows.append(("`rwhe compare` demo dataset (88 captures, 13 methods, warm cache)", "OpenCV pipeline, 88 images",
+                     *_pair("compare 88", rwhe + ["compare", str(demo)], opencv, env, cwd, max(3, args.repeats // 2))))
+    # the solve alone, in process, as bench/speed.py
+    import numpy as np
+
+    from rwhe import solve
+    from rwhe.datasets.synthetic import simulate
+    from speed import opencv_pipeline, timed
+
+    ds, _ = simulate("eye_in_hand", n_captures=30, seed=3)
+    ours = timed(lambda: solve(ds, "stochastic"), 30)
+    cv = timed(lambda: opencv_pipeline(ds), 30)
+    q = lambda xs, p: float(np.percentile(xs, p)) * 1e3  # noqa: E731
+    solve_ratio = statistics.median(ours) / statistics.median(cv)
+    print(f"solve: {q(ours, 50):.1f} ms vs {q(cv, 50):.1f} ms: {solve_ratio:.2f}")
+    load1 = _load()
+    lines = [
+        "## Whole commands (issue 16)", "",
+        f"Produced by `python bench/cli.py --repeats {args.repeats}` in {time.time() - t_start:.0f} s on the 2-core "
+        f"machine while other jobs ran on it (load average 1 / 5 / 15 min: {load0} at the start, {load1} at "
+        "the end): absolute times are inflated and vary; the ratios, each against a baseline run interleaved "
+        "with the command in the same run, are what count. Fresh processes, modules from bytecode "
+        "(`PYTHONPYCACHEPREFIX`), times in seconds: median (min-max).", "",
+        "| command | seconds | baseline | seconds | ratio (medians) |", "|---|---|---|---|---|"]
+    for name, base, a, b in rows:
+        lines.append(f"| {name} | {_fmt(a)} | {base} | {_fmt(b)} | "
+                     f"{statistics.median(a) / statistics.median(b):.2f} |")
+    lines += ["", f"The solve alone (`bench/speed.py`'s data, 30 captures, 2,627 corners, in process, 30 repeats): "
+              f"rwhe stochastic median {q(ours, 50):.1f} ms (p90 {q(ours, 90):.1f}), OpenCV solvePnP per capture + "
+              f"calibrateHandEye PARK {q(cv, 50):.1f} ms (p90 {q(cv, 90):.1f}): ratio **{solve_ratio:.2f}**."]
+    text = "\n".join(lines) + "\n"
+    print(text)
+    if not args.no_write:
+        from benchdoc import write_section
+        write_section(lines[0], text)
+
+
+if __name__ == "__main__":
+    main()
