@@ -1,6 +1,6 @@
 """Wall time of whole rwhe commands, each beside a baseline measured in the same run (issue 16).
 
-    python bench/cli.py [--repeats 5] [--no-write]
+    python bench/cli.py [--repeats 3] [--no-write]
 
 Every command runs as a fresh process (``python -m rwhe.cli ...``), as a user
 starts it, interleaved with its baseline (who goes first alternates); the
@@ -19,11 +19,10 @@ and warm; ``rwhe calibrate`` of a 30-capture corners file written by
 cache); ``rwhe compare`` of the same.  Then the in-process solve of
 ``bench/speed.py`` (30 captures) against OpenCV's PnP + PARK.
 
-The processes get ``PYTHONPYCACHEPREFIX`` set to a temporary folder with
-``PYTHONDONTWRITEBYTECODE`` removed, after one warm-up run each, so modules
-are imported from bytecode as in any installed copy (this machine's
-environment sets PYTHONDONTWRITEBYTECODE, which recompiles rwhe on every
-start).  Writes the section "Whole commands (issue 16)" of docs/benchmarks.md.
+The processes run with ``PYTHONDONTWRITEBYTECODE`` removed and rwhe's
+folders byte-compiled first (``compileall``), so modules are imported from
+bytecode as in any installed copy (this machine's environment sets
+PYTHONDONTWRITEBYTECODE, which recompiles rwhe on every start).  Writes the section "Whole commands (issue 16)" of docs/benchmarks.md.
 """
 
 from __future__ import annotations
@@ -71,11 +70,9 @@ print(len(Rt), "views", t.ravel())
 """
 
 
-def _env(prefix: str) -> dict:
+def _env() -> dict:
     env = dict(os.environ)
     env.pop("PYTHONDONTWRITEBYTECODE", None)
-    env["PYTHONPYCACHEPREFIX"] = prefix
-    env.setdefault("OMP_NUM_THREADS", "2")
     return env
 
 
@@ -91,9 +88,7 @@ def _run(argv, env, cwd, before=None) -> float:
 
 
 def _pair(name, cmd, base, env, cwd, repeats, before=None):
-    """Interleaved repeats of a command and its baseline; returns (name, command times, baseline times)."""
-    _run(cmd, env, cwd, before)                     # warm-up: bytecode, page cache
-    _run(base, env, cwd)
+    """Interleaved repeats of a command and its baseline; returns (command times, baseline times)."""
     a, b = [], []
     for r in range(repeats):
         order = (0, 1) if r % 2 == 0 else (1, 0)
@@ -119,7 +114,7 @@ def _load() -> str:
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args()
     py = sys.executable
@@ -131,31 +126,27 @@ def main():
     load0 = _load()
     t_start = time.time()
     with tempfile.TemporaryDirectory(prefix="rwhe-bench-cli-") as tmp:
-        env = _env(os.path.join(tmp, "pycache"))
+        env = _env()
         cwd = tmp
+        subprocess.run([py, "-m", "compileall", "-q", *(str(ROOT / d) for d in ("rwhe", "factors", "datasets", "viz"))],
+                       env=env, check=True, stdout=subprocess.DEVNULL)
         sim = os.path.join(tmp, "sim30.yaml")
         subprocess.run([py, "-m", "rwhe.cli", "simulate", "--captures", "30", "--seed", "3", "--out", sim],
                        env=env, cwd=cwd, check=True, stdout=subprocess.DEVNULL)
         bare = lambda f: [py, "-c", BARE, str(f)]  # noqa: E731
         opencv = [py, "-c", OPENCV, str(demo)]
-        rows = []
         rwhe = [py, "-m", "rwhe.cli"]
-        rows.append(("`rwhe demo`, cold (cache deleted)", "OpenCV pipeline, 88 images",
-                     *_pair("demo cold", rwhe + ["demo"], opencv, env, cwd, max(3, args.repeats // 2), clear)))
-        _run(rwhe + ["demo"], env, cwd)             # fills the cache
+        n_demo = max(2, args.repeats - 1)
+        rows = [("`rwhe demo`, cold (cache deleted)", "OpenCV pipeline, 88 images",
+                 *_pair("demo cold", rwhe + ["demo"], opencv, env, cwd, n_demo, clear))]
         rows.append(("`rwhe demo`, warm", "OpenCV pipeline, 88 images",
-                     *_pair("demo warm", rwhe + ["demo"], opencv, env, cwd, args.repeats)))
-        rows.append(("`rwhe demo --no-rrd`, warm", "OpenCV pipeline, 88 images",
-                     *_pair("demo warm no rrd", rwhe + ["demo", "--no-rrd"], opencv, env, cwd, args.repeats)))
+                     *_pair("demo warm", rwhe + ["demo"], opencv, env, cwd, n_demo)))
         rows.append(("`rwhe calibrate sim30.yaml` (30 captures, 2,627 corners)", "bare Python: imports + YAML",
                      *_pair("calibrate 30", rwhe + ["calibrate", sim], bare(sim), env, cwd, args.repeats)))
         rows.append(("`rwhe calibrate` demo dataset (88 Tabb captures, warm cache)", "bare Python: imports + YAML",
-                     *_pair("calibrate 88", rwhe + ["calibrate", str(demo)], bare(demo), env, cwd, args.repeats)))
-        rows.append(("`rwhe calibrate` demo dataset, 88 captures", "OpenCV pipeline, 88 images",
-                     *_pair("calibrate 88 vs opencv", rwhe + ["calibrate", str(demo)], opencv, env, cwd,
-                            args.repeats)))
+                     *_pair("calibrate 88", rwhe + ["calibrate", str(demo)], bare(demo), env, cwd, n_demo)))
         rows.append(("`rwhe compare` demo dataset (88 captures, 13 methods, warm cache)", "OpenCV pipeline, 88 images",
-                     *_pair("compare 88", rwhe + ["compare", str(demo)], opencv, env, cwd, max(3, args.repeats // 2))))
+                     *_pair("compare 88", rwhe + ["compare", str(demo)], opencv, env, cwd, 1)))
     # the solve alone, in process, as bench/speed.py
     import numpy as np
 
@@ -164,8 +155,8 @@ def main():
     from speed import opencv_pipeline, timed
 
     ds, _ = simulate("eye_in_hand", n_captures=30, seed=3)
-    ours = timed(lambda: solve(ds, "stochastic"), 30)
-    cv = timed(lambda: opencv_pipeline(ds), 30)
+    ours = timed(lambda: solve(ds, "stochastic"), 15)
+    cv = timed(lambda: opencv_pipeline(ds), 15)
     q = lambda xs, p: float(np.percentile(xs, p)) * 1e3  # noqa: E731
     solve_ratio = statistics.median(ours) / statistics.median(cv)
     print(f"solve: {q(ours, 50):.1f} ms vs {q(cv, 50):.1f} ms: {solve_ratio:.2f}")
@@ -175,13 +166,13 @@ def main():
         f"Produced by `python bench/cli.py --repeats {args.repeats}` in {time.time() - t_start:.0f} s on the 2-core "
         f"machine while other jobs ran on it (load average 1 / 5 / 15 min: {load0} at the start, {load1} at "
         "the end): absolute times are inflated and vary; the ratios, each against a baseline run interleaved "
-        "with the command in the same run, are what count. Fresh processes, modules from bytecode "
-        "(`PYTHONPYCACHEPREFIX`), times in seconds: median (min-max).", "",
+        "with the command in the same run, are what count. Fresh processes, modules from bytecode, "
+        "times in seconds: median (min-max).", "",
         "| command | seconds | baseline | seconds | ratio (medians) |", "|---|---|---|---|---|"]
     for name, base, a, b in rows:
         lines.append(f"| {name} | {_fmt(a)} | {base} | {_fmt(b)} | "
                      f"{statistics.median(a) / statistics.median(b):.2f} |")
-    lines += ["", f"The solve alone (`bench/speed.py`'s data, 30 captures, 2,627 corners, in process, 30 repeats): "
+    lines += ["", f"The solve alone (`bench/speed.py`'s data, 30 captures, 2,627 corners, in process, 15 repeats): "
               f"rwhe stochastic median {q(ours, 50):.1f} ms (p90 {q(ours, 90):.1f}), OpenCV solvePnP per capture + "
               f"calibrateHandEye PARK {q(cv, 50):.1f} ms (p90 {q(cv, 90):.1f}): ratio **{solve_ratio:.2f}**."]
     text = "\n".join(lines) + "\n"

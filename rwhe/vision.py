@@ -761,14 +761,6 @@ def detect_captures(dataset: Dataset, *, min_corners: int = 6, resolve: bool = T
         finally:     # Ctrl-C: do not wait for the images not started yet
             pool.shutdown(wait=True, cancel_futures=True)
     found = [rep for rep, _ in done]
-    if log is not None and todo:
-        hits = sum(hit for _, hit in done)
-        if hits == len(todo):
-            log(f"detections: {hits} from cache")
-        else:
-            where = f"cached in {folder}" if folder is not None else "no cache (folder not writable)"
-            log(f"detections: {len(todo) - hits} detected in {time.perf_counter() - t0:.1f} s"
-                + (f", {hits} from cache" if hits else "") + f"; {where}")
     reports: list[DetectionReport | None] = [None] * len(dataset.captures)
     for i, rep in zip(todo, found):
         reports[i] = rep
@@ -783,6 +775,14 @@ def detect_captures(dataset: Dataset, *, min_corners: int = 6, resolve: bool = T
             raise InputError(f"{rep.reason}: {rep.image}", file=dataset.source, capture=i, field="image")
         else:
             warnings.warn(f"{rep.image}: capture {i}: dropped: {rep.reason}", DetectionWarning, stacklevel=2)
+    if log is not None and todo:      # after the bad-input check: an error stays one line
+        hits = sum(hit for _, hit in done)
+        if hits == len(todo):
+            log(f"detections: {hits} from cache")
+        else:
+            where = f"cached in {folder}" if folder is not None else "no cache (folder not writable)"
+            log(f"detections: {len(todo) - hits} detected in {time.perf_counter() - t0:.1f} s"
+                + (f", {hits} from cache" if hits else "") + f"; {where}")
     out = dataset.replace(captures=tuple(captures))
     if resolve and todo and _grid_symmetric(board):
         out, _ = resolve_symmetry(out)
