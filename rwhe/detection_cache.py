@@ -16,12 +16,13 @@ Pure Python (no cv2): :mod:`rwhe.vision` passes in what it detects.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
 import os
 import stat
-import tempfile
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -121,17 +122,10 @@ def store(folder: Path, key: str, found: bool, ids, uv, n_corners: int, refined:
          "uv": None if uv is None else [[float(a), float(b)] for a, b in np.asarray(uv, dtype=float)]}
     if e["uv"] is not None and not all(math.isfinite(v) for r in e["uv"] for v in r):
         return
+    tmp = folder / f".{key}.{os.getpid()}.{threading.get_ident()}.tmp"   # unique per writer
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{key[:16]}.", suffix=".tmp", dir=folder)
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8") as f:
-                json.dump(e, f)
-            os.replace(tmp, folder / f"{key}.json")
-        except BaseException:
-            try:
-                os.unlink(tmp)
-            except OSError:
-                pass
-            raise
+        tmp.write_text(json.dumps(e), encoding="utf-8")
+        os.replace(tmp, folder / f"{key}.json")      # no fsync: a lost entry is detected again
     except OSError:
-        pass
+        with contextlib.suppress(OSError):
+            tmp.unlink()
