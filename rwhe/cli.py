@@ -69,7 +69,7 @@ def cmd_calibrate(args) -> int:
     options = _options(args)
     progress.stage(f"loading {args.dataset}")
     # one parse: the convention check gets the document the dataset was built from
-    dataset, doc = read_dataset_document(args.dataset, log=lambda s: print(f"rwhe: {s}", file=sys.stderr))
+    dataset, doc = read_dataset_document(args.dataset, log=print)   # "detections: 88 from cache"
     if not args.no_check:
         from .check import calibrate_warnings
         progress.stage("checking conventions")

@@ -413,7 +413,7 @@ def test_demo_points_at_rwhe_view(tmp_path, capsys, monkeypatch):
     import rwhe.viz
     ds, _ = simulate("eye_in_hand", n_captures=8, seed=4)
     real = SOLVE.solve
-    monkeypatch.setattr(rwhe.datasets, "load", lambda path: ds)
+    monkeypatch.setattr(rwhe.datasets, "load", lambda path, **kw: ds)   # the demo passes log=print
     monkeypatch.setattr(SOLVE, "solve", lambda d, *a, **k: real(d))
     monkeypatch.setattr(rwhe.viz, "record_result", lambda r, d, p: Path(p).write_text("rrd"))
     monkeypatch.chdir(tmp_path)
