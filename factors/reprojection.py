@@ -190,12 +190,15 @@ def corner_residuals_px(mats, signs, points, uv, k) -> np.ndarray:
 
 
 def reprojection_factor(links: Sequence[Link], points: np.ndarray, uv: np.ndarray, sigma_px: float,
-                        intrinsics: np.ndarray | int, *, loss: str | None = None, loss_c: float = 1.345):
+                        intrinsics: np.ndarray | int, *, loss: str | None = None, loss_c: float = 1.345,
+                        capture_loss=None):
     """GTSAM factor of one capture's corners.
 
     ``links`` give ``T_camera_board`` as a chain of variables (Pose3 keys) and
     constants; ``intrinsics`` is a fixed 9-vector or the key of a Vector(9)
     variable.  The noise model is Unit: whitening happens inside.
+    ``capture_loss``: a GTSAM m-estimator applied to the whole capture's
+    whitened residual norm (one weight per capture, not per corner).
     """
     import gtsam
 
@@ -213,6 +216,8 @@ def reprojection_factor(links: Sequence[Link], points: np.ndarray, uv: np.ndarra
     points = np.ascontiguousarray(points, dtype=float)
     uv = np.ascontiguousarray(uv, dtype=float)
     model = gtsam.noiseModel.Unit.Create(2 * points.shape[0])
+    if capture_loss is not None:
+        model = gtsam.noiseModel.Robust.Create(capture_loss, model)
 
     memo: list = [None, None]     # the inputs of the last evaluation and its result
 

@@ -40,9 +40,9 @@ def _add_solve_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--robust", choices=["huber", "cauchy"], default=None, help="robust loss on each corner")
     p.add_argument("--estimate-noise", action="store_true",
                    help="estimate the robot, pixel and board-pose sigmas from the residuals (stochastic)")
-    p.add_argument("--outliers", choices=["flag", "drop", "off"], default="flag",
-                   help="whole captures inconsistent with the rest: flag them (default), drop them and "
-                        "solve again, or skip the test")
+    p.add_argument("--outliers", choices=["flag", "drop", "off"], default="drop",
+                   help="whole captures inconsistent with the rest: drop them and solve again (default), "
+                        "flag them only (the estimate and its sigmas then include them), or skip the test")
     p.add_argument("--fix", action="append", default=[], metavar="NAME[=VALUE]", type=fix_arg(),
                    help="hold a pose component, at a value with its unit (T_tool_camera.tz=0.12m, =120mm, "
                         "board.rx=2deg) or at its start (board.rx); repeatable")

@@ -77,8 +77,9 @@ def parse_stop_at(text: "str | tuple[float, float] | None") -> tuple[float, floa
 class SessionOptions:
     """How a session solves.
 
-    ``init``, ``robust``, ``robust_threshold``, ``fix``, ``max_iterations`` and
-    ``min_error`` mean what they mean in :class:`rwhe.solve.SolveOptions`
+    ``init``, ``robust``, ``robust_threshold``, ``fix``, ``max_iterations``,
+    ``min_error`` and ``outliers`` (applied by :meth:`Session.finish`) mean
+    what they mean in :class:`rwhe.solve.SolveOptions`
     (``max_iterations`` / ``min_error`` for the start-up and final
     Levenberg-Marquardt runs).  ``stop_at``: "0.2mm,0.05deg" or (m, rad):
     the calibration is good enough (``Status.done``) when the largest
@@ -104,12 +105,13 @@ class SessionOptions:
     min_corners: int = 6
     rrd: str | None = None
     spawn: bool = False
+    outliers: str | None = "drop"
 
     def __post_init__(self):
         from .solve import SolveOptions
         # one validation of the shared fields: SolveOptions' own
         so = SolveOptions(init=self.init, robust=self.robust, robust_threshold=self.robust_threshold, fix=self.fix,
-                          max_iterations=self.max_iterations, min_error=self.min_error)
+                          max_iterations=self.max_iterations, min_error=self.min_error, outliers=self.outliers)
         object.__setattr__(self, "fix", so.fix)
         object.__setattr__(self, "stop_at", parse_stop_at(self.stop_at))
         if self.min_corners < 4:
@@ -121,7 +123,7 @@ class SessionOptions:
         from .solve import SolveOptions
         return SolveOptions(method="stochastic", init=self.init, robust=self.robust,
                             robust_threshold=self.robust_threshold, fix=self.fix,
-                            max_iterations=self.max_iterations, min_error=self.min_error)
+                            max_iterations=self.max_iterations, min_error=self.min_error, outliers=self.outliers)
 
 
 @dataclass(frozen=True, eq=False)
@@ -647,25 +649,30 @@ class Session:
         """Relinearise fully (batch Levenberg-Marquardt over all the session's
         factors from the ISAM2 estimate) and return an :class:`rwhe.Result`.
         The recording, if any, gets the final estimate and is closed."""
-        from .solve import _confirm_flags, _covariance_and_diagnosis, _lm, _make_result, _Problem
+        from .solve import _covariance_and_diagnosis, _lm, _make_result, _Problem, with_outlier_decision
         if self._isam is None:
             raise DegenerateError("the captures do not determine the unknowns yet: "
                                   + (self._status.missing if self._status else "no captures"))
         options = self.options.solve_options()
         graph = self._isam.getFactorsUnsafe()
-        values, history = _lm(graph, self._isam.calculateEstimate(), options)
-        X = values.atPose3(self._kx).matrix()
-        Z = values.atPose3(self._kz).matrix()
-        B = np.stack([values.atPose3(self._kb(i)).matrix() for i in range(len(self._captures))])
         pb = _Problem(self.dataset(), options, self._fixed, self._init, np.stack(self._A), [], self._advice())
-        cov, diag = _covariance_and_diagnosis(graph, values, pb, False)
-        res = _make_result(pb, X, Z, B, cov, history, diagnosis=diag)
-        if options.outliers == "flag":              # name the outliers by the robust fit, as the batch solve does
-            res = _confirm_flags(pb, res)
+
+        def plain():
+            values, history = _lm(graph, self._isam.calculateEstimate(), options)
+            X = values.atPose3(self._kx).matrix()
+            Z = values.atPose3(self._kz).matrix()
+            B = np.stack([values.atPose3(self._kb(i)).matrix() for i in range(len(self._captures))])
+            cov, diag = _covariance_and_diagnosis(graph, values, pb, False)
+            return _make_result(pb, X, Z, B, cov, history, diagnosis=diag)
+
+        # the batch solve's outlier test and decision: drop (a batch solve of the rest) or flag
+        res = with_outlier_decision(pb, plain) if options.outliers else plain()
         res = replace(res, extra={"incremental": {"captures": len(self._captures),
                                                   "determined_at_capture": self._n_before}})
         if self._rec is not None:
-            self._rec.log_final(res, self.dataset())
+            kept = {c.name for c in res.captures}          # without the dropped outliers
+            ds = self.dataset()
+            self._rec.log_final(res, ds.replace(captures=tuple(c for c in ds.captures if c.name in kept)))
             self._rec.close()
             self._rec = None
         return res
@@ -703,7 +710,7 @@ def calibrate_incremental(dataset: Dataset, options=None, *, rrd: str | None = N
             if names:
                 dataset = dataset.replace(captures=tuple(c for c in dataset.captures if c.name not in names))
         sopts = SessionOptions(init=so.init, robust=so.robust, robust_threshold=so.robust_threshold, fix=so.fix,
-                               max_iterations=so.max_iterations, min_error=so.min_error)
+                               max_iterations=so.max_iterations, min_error=so.min_error, outliers=so.outliers)
     else:
         sopts = options
     sopts = replace(sopts, rrd=rrd or sopts.rrd, spawn=spawn or sopts.spawn,

@@ -79,11 +79,15 @@ class SolveOptions:
     poses by name (4x4, metres) in place of the closed form.
 
     ``outliers``: whole captures whose robot reading or board observation
-    disagrees with the rest.  ``"flag"`` (default) tests every capture's
-    standardised residuals against ``outlier_threshold`` sigmas and lists the
-    failures in the result; ``"drop"`` finds them with a robust (Cauchy) loss
-    on every robot prior and board observation, removes them, and solves
-    again on the rest; None skips the test.
+    disagrees with the rest, named by one test for both modes
+    (:func:`name_outliers`: a fit with a robust loss on every robot prior, board
+    pose and capture's corners, then every capture's standardised residuals
+    against ``outlier_threshold`` sigmas).  ``"drop"`` (default) removes the
+    named captures and solves again on the rest; ``"flag"`` only names them:
+    the estimate and its covariance then still include them (the result's
+    first warning says so); None skips the test.  More than 30 % of the
+    captures named is not an outlier problem: none is dropped or flagged, and
+    a warning says the noise model does not fit.
     """
 
     method: str = "stochastic"
@@ -98,7 +102,7 @@ class SolveOptions:
     noise_rounds: int = 6
     fix: tuple = ()
     start: tuple = ()
-    outliers: str | None = "flag"
+    outliers: str | None = "drop"
     outlier_threshold: float = 6.0
 
     def __post_init__(self):
@@ -344,10 +348,24 @@ def solve(dataset: Dataset, method: str | None = None, *, options: SolveOptions 
         Z0 = start.get(setup.board_name, init.Z)
         init = Initial(X0, Z0, init.method + ("+start" if start else ""), init.score)
     problem = _Problem(dataset, options, fixed, init, A, A_cov, advice)
-    if options.outliers == "drop" and options.method != "linear":
-        return _check_fit(dataset, _solve_dropping_outliers(problem))
-    result = _solve_stochastic(problem) if options.method == "stochastic" else _solve_pose_error(problem)
-    return _check_fit(dataset, _confirm_flags(problem, result) if options.outliers == "flag" else result)
+    if not options.outliers or options.method == "linear":
+        return _check_fit(dataset, _solve_plain(problem))
+    return _check_fit(dataset, with_outlier_decision(problem, lambda: _solve_plain(_without_outlier_test(problem))))
+
+
+def _solve_plain(pb: _Problem) -> Result:
+    return _solve_stochastic(pb) if pb.options.method == "stochastic" else _solve_pose_error(pb)
+
+
+def _without_outlier_test(pb: _Problem) -> _Problem:
+    return replace(pb, options=replace(pb.options, outliers=None))
+
+
+def _subproblem(pb: _Problem, keep) -> _Problem:
+    """``pb`` on the captures ``keep`` (indices) only."""
+    ds = pb.dataset
+    return replace(pb, dataset=ds.replace(captures=tuple(ds.captures[i] for i in keep)), A=pb.A[list(keep)],
+                   A_cov=[pb.A_cov[i] for i in keep] if pb.A_cov else pb.A_cov)
 
 
 #: A result whose median capture reprojects worse than this (px) is no calibration: an
@@ -391,24 +409,65 @@ def _robust_flags(pb: _Problem) -> list[tuple[int, str]]:
     return flag_outliers(rpb, values.atPose3(kx).matrix(), values.atPose3(kz).matrix(), B_corr)
 
 
-def _solve_dropping_outliers(pb: _Problem) -> Result:
-    """Find outlier captures under a robust loss, drop them, solve the rest."""
-    dataset, options = pb.dataset, pb.options
-    if options.estimate_noise:
+OUTLIER_ROUNDS = 3
+
+
+def name_outliers(pb: _Problem) -> tuple[list[tuple[int, str]], str | None]:
+    """The one outlier test of both modes: ``([(capture index, reason)], None)``, or
+    ``([], warning)`` when too many captures fail for them to be outliers.
+
+    A robust fit (:func:`_robust_flags`) names the captures that disagree with the
+    rest; it is repeated on the remaining captures (up to ``OUTLIER_ROUNDS`` fits, only
+    while it names new ones), so that an outlier masked by worse ones is found too.
+    With ``estimate_noise`` they are judged by the noise the data show."""
+    if pb.options.estimate_noise:
         pb = _with_clean_noise_estimate(pb)
-    flagged = _robust_flags(pb)
-    if _too_many_outliers(flagged, len(dataset.captures)):
-        result = solve(dataset, options=replace(options, outliers=None))
-        return replace(result, warnings=(_noise_model_warning(flagged, len(dataset.captures), options),)
-                       + result.warnings)
-    keep = [i for i in range(len(dataset.captures)) if i not in dict(flagged)]
-    if len(keep) < 3:
-        raise DegenerateError(f"{len(flagged)} of {len(dataset.captures)} captures are outliers: too few remain")
-    sub = dataset.replace(captures=tuple(dataset.captures[i] for i in keep))
-    result = solve(sub, options=replace(options, outliers="flag"))
-    dropped = tuple((dataset.captures[i].name, f"dropped: {why}") for i, why in flagged)
-    warn = tuple(f"capture {n} {why}" for n, why in dropped)
-    return replace(result, outliers=dropped + result.outliers, warnings=warn + result.warnings)
+    n = len(pb.dataset.captures)
+    keep = list(range(n))
+    named: dict[int, str] = {}
+    for _ in range(OUTLIER_ROUNDS):
+        found = [(keep[j], why) for j, why in _robust_flags(_subproblem(pb, keep))]
+        if not found:
+            break
+        named.update(found)
+        if _too_many_outliers(named, n):
+            return [], _noise_model_warning(named, n, pb.options)
+        keep = [i for i in keep if i not in named]
+        if len(keep) < 3:
+            break
+    return sorted(named.items()), None
+
+
+def with_outlier_decision(pb: _Problem, plain) -> Result:
+    """Apply ``pb.options.outliers`` ("drop" or "flag") to the captures :func:`name_outliers`
+    names; ``plain()`` gives the fit on all captures without the outlier test."""
+    dataset, options = pb.dataset, pb.options
+    named, too_many = name_outliers(pb)
+    if too_many is not None:
+        result = plain()
+        return replace(result, warnings=(too_many,) + result.warnings)
+    if not named:
+        return plain()
+    names = [c.name for c in dataset.captures]
+    if options.outliers == "drop":
+        keep = [i for i in range(len(names)) if i not in dict(named)]
+        if len(keep) < 3:
+            raise DegenerateError(f"{len(named)} of {len(names)} captures are outliers: too few remain")
+        sub = dataset.replace(captures=tuple(dataset.captures[i] for i in keep))
+        result = solve(sub, options=replace(options, outliers=None))
+        dropped = tuple((names[i], f"dropped: {why}") for i, why in named)
+        warn = tuple(f"capture {n} {why}" for n, why in dropped)
+        return replace(result, outliers=dropped, warnings=warn + result.warnings)
+    result = plain()
+    why = dict(named)
+    caps = tuple(replace(c, outlier=i in why, outlier_reason=why.get(i)) for i, c in enumerate(result.captures))
+    listed = ", ".join(names[i] for i, _ in named)
+    head = (f"the estimate and its covariance INCLUDE the {len(named)} capture(s) named as outliers ({listed}): "
+            "the estimate may be biased and its sigmas do not account for that; solve with outliers='drop' "
+            "(--outliers drop, the default) to leave them out")
+    warn = tuple(f"capture {names[i]}: {w}" for i, w in named)
+    return replace(result, captures=caps, outliers=tuple((names[i], w) for i, w in named),
+                   warnings=(head,) + warn + result.warnings)
 
 
 def _noise_from_estimate(noise: Noise, est: dict) -> Noise:
@@ -442,33 +501,6 @@ def _with_clean_noise_estimate(pb: _Problem) -> _Problem:
     return pb1
 
 
-def _confirm_flags(pb: _Problem, result: Result) -> Result:
-    """Flag mode: where the plain fit shows suspects, name the outliers by the robust fit.
-
-    A few gross outliers bias the plain fit so that good captures look
-    inconsistent too; the robust fit (only run when there are suspects)
-    separates them.  The estimate stays the plain one: drop mode re-solves.
-    """
-    if not result.outliers or pb.options.method == "linear":
-        return result
-    if pb.options.estimate_noise:
-        pb = _with_clean_noise_estimate(pb)
-    robust = _robust_flags(pb)
-    names = [c.name for c in pb.dataset.captures]
-    old = {f"capture {n}:" for n, _ in result.outliers}
-    warnings = tuple(w for w in result.warnings if not any(w.startswith(o) for o in old))
-    if _too_many_outliers(robust, len(names)):
-        caps = tuple(replace(c, outlier=False, outlier_reason=None) for c in result.captures)
-        return replace(result, captures=caps, outliers=(),
-                       warnings=(_noise_model_warning(robust, len(names), pb.options),) + warnings)
-    flagged = dict(robust)
-    caps = tuple(replace(c, outlier=i in flagged, outlier_reason=flagged.get(i)) for i, c in enumerate(result.captures))
-    warnings = tuple(f"capture {names[i]}: {w}; rerun with outliers='drop' (--outliers drop) to solve without it"
-                     for i, w in sorted(flagged.items())) + warnings
-    return replace(result, captures=caps, outliers=tuple((names[i], w) for i, w in sorted(flagged.items())),
-                   warnings=warnings)
-
-
 OUTLIER_MAX_FRACTION = 0.3
 
 
@@ -500,12 +532,14 @@ def flag_outliers(pb: _Problem, X, Z, B_corr, noise: Noise | None = None,
     setup = dataset.setup
     thr = options.outlier_threshold
     out = []
+    from .factors.posechain import pose_residual, sqrt_information
     if options.method == "stochastic":
         from .poses import se3_log
         sig = robot_sigmas if robot_sigmas is not None else _robot_sigmas(pb, noise)
         d = np.linalg.norm(se3_log(invert(dataset.tool_poses) @ B_corr) / sig, axis=1)
         cam = dataset.camera
         k = cam.intrinsics_vector() if cam is not None else None
+        board_R = sqrt_information(np.diag(noise.board_sigmas() ** 2))
         for i, c in enumerate(dataset.captures):
             reasons = []
             if d[i] > thr:
@@ -517,16 +551,20 @@ def flag_outliers(pb: _Problem, X, Z, B_corr, noise: Noise | None = None,
                     [X, B_corr[i], Z], [-1, setup.robot_sign, 1], dataset.board.lookup(c.corners.ids),
                     c.corners.uv, k)
                 r = r / noise.pixel_px
-                dof = max(r.size - 6, 1)
-                z = (float(np.sum(r ** 2)) - dof) / math.sqrt(2 * dof)
-                if z > thr * thr:
+                if float(np.sum(r ** 2)) > corner_chi2_limit(r.size, thr):
                     reasons.append(f"board detection inconsistent (corner RMS "
                                    f"{noise.pixel_px * math.sqrt(np.mean(r ** 2)):.2f} px, model "
                                    f"{noise.pixel_px:.2f} px)")
+            elif c.board_pose is not None:
+                implied = evaluate([X, B_corr[i], Z], [-1, setup.robot_sign, 1])[0]
+                r = pose_residual([implied], [1], c.board_pose, board_R)
+                if np.linalg.norm(r) > thr:
+                    dr, dt = pose_delta(c.board_pose, implied)
+                    reasons.append(f"board pose inconsistent with the rest ({np.linalg.norm(r):.1f} sigma: "
+                                   f"{dr:.2f} deg, {dt * 1e3:.1f} mm from the observed pose)")
             if reasons:
                 out.append((i, "; ".join(reasons)))
     else:
-        from .factors.posechain import pose_residual, sqrt_information
         Sigma_B = np.diag(_robot_sigmas(pb, noise) ** 2)
         for i in range(len(dataset.captures)):
             G = _robot_to_board_jacobian(setup, X, dataset.tool_poses[i], Z)
@@ -771,7 +809,7 @@ def _closed_form_covariance(pb: _Problem, model_cov: np.ndarray) -> np.ndarray:
 
 def capture_factors(setup: Setup, i: int, capture, board, noise: Noise, robot_sigmas: np.ndarray,
                     intrinsics, *, robust: str | None = None, robust_threshold: float = 3.0,
-                    robust_capture: bool = False):
+                    robust_capture: bool = False, outlier_threshold: float = 6.0):
     """The factors of capture ``i`` in the stochastic graph, with their noise groups.
 
     A prior on ``b<i>`` (the true ``T_base_tool_i``) from the reading, and one
@@ -781,7 +819,8 @@ def capture_factors(setup: Setup, i: int, capture, board, noise: Noise, robot_si
     where ``groups`` names the noise group of each whitened row.  The batch
     solver and the incremental Session build their graphs from this alone.
     ``robust_capture`` puts a Cauchy loss (threshold 3 sigma) on the robot
-    prior and the board-pose factor, for finding outlier captures.
+    prior and the board-pose factor and :func:`capture_kernel` on the
+    capture's corners as a whole, for finding outlier captures.
     """
     import gtsam
 
@@ -793,14 +832,45 @@ def capture_factors(setup: Setup, i: int, capture, board, noise: Noise, robot_si
             ("robot_rotation",) * 3 + ("robot_translation",) * 3)]
     links = links_for(setup, kx, kb(i), kz)
     if capture.corners is not None:
+        n_rows = 2 * len(capture.corners)
         out.append((reprojection_factor(links, board.lookup(capture.corners.ids), capture.corners.uv,
-                                        noise.pixel_px, intrinsics, loss=robust, loss_c=robust_threshold),
+                                        noise.pixel_px, intrinsics, loss=robust, loss_c=robust_threshold,
+                                        capture_loss=capture_kernel(n_rows, outlier_threshold)
+                                        if robust_capture else None),
                     ("pixel",) * (2 * len(capture.corners))))
     else:
         out.append((pose_factor(links, capture.board_pose, np.diag(noise.board_sigmas() ** 2),
                                 robust=3.0 if robust_capture else None),
                     ("board_rotation",) * 3 + ("board_translation",) * 3))
     return out
+
+
+def corner_chi2_limit(n_rows: int, threshold: float) -> float:
+    """The whitened squared corner residual of one capture (``n_rows`` = 2 x corners) above
+    which :func:`flag_outliers` calls its detection inconsistent: a normal score of
+    ``threshold**2`` of its chi-square with ``n_rows - 6`` degrees of freedom."""
+    dof = max(n_rows - 6, 1)
+    return dof + threshold * threshold * math.sqrt(2 * dof)
+
+
+def capture_kernel(n_rows: int, threshold: float):
+    """GTSAM m-estimator for one capture's corners as a whole (the norm ``x`` of all its
+    whitened residuals): least squares up to ``x^2 = tau^2`` (:func:`corner_chi2_limit`, so a
+    good capture of any size keeps its full weight), then a logarithmic loss, weight
+    ``tau^2 / x^2``, so a capture whose corners cannot all fit one pose (say its corner order
+    reversed) stops pulling the fit that names the outliers."""
+    import gtsam
+
+    tau2 = corner_chi2_limit(n_rows, threshold)
+
+    def weight(x):
+        return 1.0 if x * x <= tau2 else tau2 / (x * x)
+
+    def loss(x):
+        return 0.5 * x * x if x * x <= tau2 else 0.5 * tau2 * (1.0 + math.log(x * x / tau2))
+
+    m = gtsam.noiseModel.mEstimator
+    return m.Custom(weight, loss, m.Base.ReweightScheme.Block, "capture")
 
 
 def _stochastic_graph(pb: _Problem, noise: Noise, robot_sigmas: np.ndarray, *, robust_capture: bool = False):
@@ -817,7 +887,7 @@ def _stochastic_graph(pb: _Problem, noise: Noise, robot_sigmas: np.ndarray, *, r
     for i, c in enumerate(dataset.captures):
         for f, g in capture_factors(dataset.setup, i, c, dataset.board, noise, robot_sigmas, intr,
                                     robust=options.robust, robust_threshold=options.robust_threshold,
-                                    robust_capture=robust_capture):
+                                    robust_capture=robust_capture, outlier_threshold=options.outlier_threshold):
             graph.add(f)
             groups.append(g)
     n_before = graph.size()
@@ -930,7 +1000,7 @@ def _solve_stochastic(pb: _Problem) -> Result:
             est["board_translation_m"] = noise.board_translation_m
     return _make_result(pb, X, Z, B_corr, cov, history, diagnosis=diag, camera=camera_refined or cam,
                         camera_refined=camera_refined, intr_sigma=intr_sigma, noise_estimated=est,
-                        noise=noise, robot_sigmas=robot_sigmas)
+                        robot_sigmas=robot_sigmas)
 
 
 def chain_errors(setup: Setup, X, Z, tool_poses, board_poses) -> tuple[np.ndarray, np.ndarray]:
@@ -953,7 +1023,7 @@ def _errors(dt, dr, reproj_rms) -> Errors:
 
 def _make_result(pb: _Problem, X, Z, B_used, cov, history, *, diagnosis: Diagnosis | None = None,
                  camera=None, camera_refined=None, intr_sigma=None, noise_estimated=None,
-                 noise: Noise | None = None, robot_sigmas: np.ndarray | None = None) -> Result:
+                 robot_sigmas: np.ndarray | None = None) -> Result:
     dataset, options, A = pb.dataset, pb.options, pb.A
     if not (np.all(np.isfinite(X)) and np.all(np.isfinite(Z))):
         raise DegenerateError("the solve diverged (non-finite estimate). " + pb.advice)
@@ -961,7 +1031,6 @@ def _make_result(pb: _Problem, X, Z, B_used, cov, history, *, diagnosis: Diagnos
     camera = camera or dataset.camera
     B_rep = dataset.tool_poses
     per_rms = []
-    residuals = [None] * len(dataset.captures)
     sq_sum, count = 0.0, 0
     if dataset.has_corners:
         k = camera.intrinsics_vector()
@@ -969,7 +1038,7 @@ def _make_result(pb: _Problem, X, Z, B_used, cov, history, *, diagnosis: Diagnos
             if c.corners is None:
                 per_rms.append(None)
                 continue
-            r = residuals[i] = corner_residuals_px([X, B_used[i], Z], [-1, setup.robot_sign, 1],
+            r = corner_residuals_px([X, B_used[i], Z], [-1, setup.robot_sign, 1],
                                                    dataset.board.lookup(c.corners.ids), c.corners.uv, k)
             s = float(np.sum(r ** 2))
             sq_sum += s
@@ -984,16 +1053,10 @@ def _make_result(pb: _Problem, X, Z, B_used, cov, history, *, diagnosis: Diagnos
     if options.method == "stochastic":
         dtc, drc = chain_errors(setup, X, Z, B_used, A)
         errors_corr = _errors(dtc, drc, overall)
-    flagged = []
-    if options.outliers and options.method != "linear":
-        flagged = flag_outliers(pb, X, Z, B_used, noise, robot_sigmas, residuals)
-    why = dict(flagged)
     caps = tuple(CaptureResult(name=c.name, T_base_tool_corrected=B_used[i], reprojection_rms_px=per_rms[i],
-                               translation_error=float(dt[i]), rotation_error_deg=float(np.degrees(dr[i])),
-                               outlier=i in why, outlier_reason=why.get(i))
+                               translation_error=float(dt[i]), rotation_error_deg=float(np.degrees(dr[i])))
                  for i, c in enumerate(dataset.captures))
-    warnings = [f"capture {dataset.captures[i].name}: {w}; rerun with outliers='drop' (--outliers drop) to "
-                "solve without it" for i, w in flagged]
+    warnings = []
     if dataset.camera_estimated:
         warnings.append("the dataset gives no intrinsics: calibrated from these captures (Zhang)"
                         + (", then refined with the hand-eye poses" if options.refine_intrinsics else
@@ -1004,13 +1067,11 @@ def _make_result(pb: _Problem, X, Z, B_used, cov, history, *, diagnosis: Diagnos
         warnings.append(pb.advice)
     if options.method == "stochastic" and not setup.scara:
         sigmas = robot_sigmas if robot_sigmas is not None else dataset.noise.robot_sigmas()
-        keep = [i for i in range(len(B_rep)) if i not in why or len(why) > 0.2 * len(B_rep)]
-        w = systematic_robot_errors(B_rep[keep], B_used[keep], sigmas)
+        w = systematic_robot_errors(B_rep, B_used, sigmas)
         if w:
             warnings.append(w)
     return Result(setup=setup, method=options.method, X=X, Z=Z, covariance=cov, errors=errors,
                   captures=caps, iterations=history, init_method=pb.init.method, errors_corrected=errors_corr,
                   camera_refined=camera_refined, intrinsics_sigma=intr_sigma, source=dataset.source,
                   fixed=tuple(f.name for f in pb.fixed), diagnosis=diagnosis, warnings=tuple(warnings),
-                  noise_estimated=noise_estimated,
-                  outliers=tuple((dataset.captures[i].name, w) for i, w in flagged))
+                  noise_estimated=noise_estimated)

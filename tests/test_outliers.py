@@ -1,17 +1,29 @@
-"""Outlier captures: gross robot errors in 10 % of the captures are named, dropped, and the rest solved.
-Quick version of bench/outliers.py (50 trials there)."""
+"""Outlier captures: gross robot errors in 10 % of the captures, a bad board pose, a capture whose
+corner order is reversed are named, dropped (the default), and the rest solved.
+Quick versions of bench/outliers.py's regimes (50 trials there)."""
 
 from __future__ import annotations
 
 import math
+from dataclasses import replace
+
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from rwhe import Noise, solve
+from rwhe.cli import main
 from rwhe.datasets.synthetic import simulate
 from rwhe.poses import se3_log
+from rwhe.session import SessionOptions, calibrate_incremental
 from rwhe.setups import invert
+from rwhe.solve import SolveOptions, _Problem, flag_outliers
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+import crb  # noqa: E402
+import outliers as bench  # noqa: E402
 
 NOISE = Noise(robot_rotation_rad=math.radians(0.05), robot_translation_m=0.0002, pixel_px=0.3)
 
@@ -21,16 +33,19 @@ NOISE = Noise(robot_rotation_rad=math.radians(0.05), robot_translation_m=0.0002,
 def test_drop_finds_exactly_the_injected_outliers(setup, seed):
     ds, truth = simulate(setup, n_captures=20, seed=seed, noise=NOISE, outlier_fraction=0.1)
     injected = {ds.captures[i].name for i in truth.outliers}
-    flagged = solve(ds)                                   # default: flag, the estimate keeps them
+    flagged = solve(ds, outliers="flag")                  # flag: named, the estimate keeps them
     assert {n for n, _ in flagged.outliers} == injected
     assert all("robot pose inconsistent" in why for _, why in flagged.outliers)
     assert all(c.outlier == (c.name in injected) for c in flagged.captures)
+    assert len(flagged.captures) == len(ds)
     dropped = solve(ds, outliers="drop")
     assert {n for n, _ in dropped.outliers} == injected
     assert all(why.startswith("dropped: ") for _, why in dropped.outliers)
     assert len(dropped.captures) == len(ds) - len(injected)
     e = se3_log(invert(truth.X) @ dropped.X)
     assert np.degrees(np.linalg.norm(e[:3])) < 0.1 and np.linalg.norm(e[3:]) < 1e-3
+    default = solve(ds)                                   # the default is drop
+    assert default.outliers == dropped.outliers and np.abs(default.X - dropped.X).max() < 1e-9
 
 
 def test_clean_data_flags_nothing():
@@ -66,8 +81,155 @@ def test_outliers_found_with_the_noise_estimated_from_a_prior_too_tight():
     ds, truth = simulate("eye_in_hand", n_captures=20, seed=1, noise=true, outlier_fraction=0.1)
     ds = ds.replace(noise=NOISE)
     injected = {ds.captures[i].name for i in truth.outliers}
-    flagged = solve(ds, estimate_noise=True)
+    flagged = solve(ds, outliers="flag", estimate_noise=True)
     assert {n for n, _ in flagged.outliers} == injected
     dropped = solve(ds, outliers="drop", estimate_noise=True)
     assert {n for n, _ in dropped.outliers} == injected
     assert len(dropped.captures) == 18
+
+
+def nees12(truth, res) -> float:
+    e = crb.estimation_error(truth.X, truth.Z, res.X, res.Z)
+    return float(e @ np.linalg.solve(res.covariance, e)) / 12
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_the_default_result_leaves_out_what_it_names(seed):
+    """Issue 12.1: the default (formerly flag) named the gross outliers at hundreds of sigma and
+    kept them: X off by 4-8 mm with 0.15 mm sigmas, NEES/12 in the hundreds. The default now drops
+    them; its sigmas fit its error (chi-square(12)/12 < 3 has p > 0.999)."""
+    ds, truth = simulate("eye_in_hand", n_captures=20, seed=seed, noise=NOISE, outlier_fraction=0.1)
+    res = solve(ds)
+    assert SolveOptions().outliers == "drop" and SessionOptions().outliers == "drop"
+    assert len(res.captures) == 18 and {n for n, _ in res.outliers} == {ds.captures[i].name for i in truth.outliers}
+    assert nees12(truth, res) < 3.0
+    assert np.linalg.norm(res.X[:3, 3] - truth.X[:3, 3]) < 1e-3
+
+
+def test_flag_mode_says_first_that_the_estimate_includes_the_outliers():
+    ds, truth = simulate("eye_in_hand", n_captures=20, seed=0, noise=NOISE, outlier_fraction=0.1)
+    names = sorted(ds.captures[i].name for i in truth.outliers)
+    res = solve(ds, outliers="flag")
+    assert len(res.captures) == 20 and nees12(truth, res) > 100        # contaminated, as it says:
+    assert res.warnings[0] == (
+        f"the estimate and its covariance INCLUDE the 2 capture(s) named as outliers ({', '.join(names)}): the "
+        "estimate may be biased and its sigmas do not account for that; solve with outliers='drop' "
+        "(--outliers drop, the default) to leave them out")
+
+
+def test_the_cli_default_drops(tmp_path, capsys):
+    import json
+    data, out = tmp_path / "d.yaml", tmp_path / "r.json"
+    assert main(["simulate", "--captures", "20", "--seed", "0", "--outliers", "0.1", "--out", str(data)]) == 0
+    assert main(["calibrate", str(data), "--out", str(out)]) == 0
+    r = json.loads(out.read_text())
+    assert len(r["outliers"]) == 2 and all(o["reason"].startswith("dropped: ") for o in r["outliers"])
+    assert len(r["captures"]) == 18
+    assert main(["calibrate", str(data), "--outliers", "flag", "--out", str(out)]) == 0
+    assert len(json.loads(out.read_text())["captures"]) == 20
+    cap = capsys.readouterr()
+    assert "INCLUDE the 2 capture(s) named as outliers" in cap.out + cap.err
+
+
+@pytest.mark.parametrize("shift", ["z negated", "5 cm"])
+def test_the_flag_test_whitens_the_board_pose_residual(shift):
+    """Issue 12.2: the stochastic test looked only at the robot prior and the corners, so a bad
+    board pose (a 3D sensor's) was never named. At the truth, one board pose off by 5 cm (50 sigma
+    of its 1 mm) or with z negated is named by its own whitened residual; the others are not."""
+    ds, truth = simulate("eye_in_hand", n_captures=25, seed=4, noise=NOISE, observe="board_pose")
+    A = ds.captures[7].board_pose.copy()
+    if shift == "z negated":
+        A[2, 3] = -A[2, 3]
+    else:
+        A[:3, 3] += [0.03, 0.04, 0.0]
+    caps = list(ds.captures)
+    caps[7] = replace(caps[7], board_pose=A)
+    ds = ds.replace(captures=tuple(caps))
+    pb = _Problem(ds, SolveOptions(), [], None, np.stack([c.board_pose for c in ds.captures]), [], "")
+    out = flag_outliers(pb, truth.X, truth.Z, truth.tool_poses)
+    assert [i for i, _ in out] == [7]
+    assert out[0][1].startswith("board pose inconsistent with the rest (")
+    mm = float(out[0][1].split(" deg, ")[1].split(" mm")[0])
+    assert mm == pytest.approx(50.0 if shift == "5 cm" else 2e3 * abs(A[2, 3]), rel=0.05)
+
+
+@pytest.mark.parametrize("method", ["stochastic", "nonlinear"])
+@pytest.mark.parametrize("regime", ["board pose z negated", "board pose shifted 5 cm"])
+def test_a_bad_board_pose_is_dropped(regime, method):
+    """Issue 12.2: one of 25 board poses with z negated gave X 50-130 mm off with 0.45 mm sigmas,
+    no warning, with drop too; a 5 cm shift biased X by millimetres silently."""
+    for seed in (0, 1):
+        ds, truth, injected, _ = bench.contaminated(regime, "eye_in_hand", seed)
+        res = solve(ds, method)
+        assert [n for n, _ in res.outliers] == [ds.captures[injected[0]].name]
+        assert len(res.captures) == 24
+        assert nees12(truth, res) < 3.0
+
+
+@pytest.mark.parametrize("setup", ["eye_in_hand", "eye_to_hand"])
+def test_a_capture_with_its_corner_order_reversed_is_dropped(setup):
+    """Issue 12.3: one capture's corners listed in reverse order made every capture disagree (the
+    noise-model warning, nothing flagged, drop no help). The robust fit's capture kernel stops it
+    pulling the fit, the capture is named by its corners, and the default drops it."""
+    for seed in (0, 1):
+        ds, truth, injected, _ = bench.contaminated("corner order reversed", setup, seed)
+        res = solve(ds)
+        assert [n for n, _ in res.outliers] == [ds.captures[injected[0]].name]
+        assert res.outliers[0][1].startswith("dropped: board detection inconsistent (corner RMS ")
+        assert not any("disagree with the noise model" in w for w in res.warnings)
+        assert nees12(truth, res) < 3.0
+
+
+def test_the_capture_kernel_leaves_good_captures_their_full_weight():
+    from rwhe.solve import capture_kernel, corner_chi2_limit
+    for corners in (4, 20, 88):
+        n = 2 * corners
+        k = capture_kernel(n, 6.0)
+        tau = math.sqrt(corner_chi2_limit(n, 6.0))
+        assert k.weight(math.sqrt(n + 5 * math.sqrt(2 * n))) == 1.0 and k.weight(tau * (1 - 1e-9)) == 1.0
+        assert k.weight(10 * tau) == pytest.approx(0.01)
+        assert k.loss(tau) == pytest.approx(0.5 * tau * tau)
+
+
+def test_flag_and_drop_name_the_same_captures():
+    """Issue 12.7: three moderate robot errors (0.1-0.3 deg, 1-3 mm) smeared by the plain fit
+    below 6 sigma: flag (robust test only when the plain fit had suspects) named none, drop
+    (robust test always) named all three. One decision now serves both modes."""
+    ds, truth = simulate("eye_in_hand", n_captures=20, seed=2, noise=NOISE, outlier_fraction=0.15,
+                         outlier_rotation_deg=(0.1, 0.3), outlier_translation_m=(0.001, 0.003))
+    injected = {ds.captures[i].name for i in truth.outliers}
+    flagged = {n for n, _ in solve(ds, outliers="flag").outliers}
+    dropped = {n for n, _ in solve(ds, outliers="drop").outliers}
+    assert flagged == dropped == injected
+
+
+def test_session_finish_applies_the_same_default_as_the_batch_solve():
+    ds, truth = simulate("eye_in_hand", n_captures=20, seed=1, noise=NOISE, outlier_fraction=0.1)
+    batch, inc = solve(ds), calibrate_incremental(ds)
+    assert len(inc.captures) == len(batch.captures) == 18
+    assert inc.outliers == batch.outliers and np.abs(inc.X - batch.X).max() < 1e-6
+    flag = calibrate_incremental(ds, SolveOptions(outliers="flag"))
+    assert len(flag.captures) == 20 and flag.warnings[0].startswith("the estimate and its covariance INCLUDE")
+
+
+@pytest.mark.parametrize("regime", bench.REGIMES)
+def test_bench_regimes_quick(regime):
+    """A few seeds of each bench regime under the default options: the named set is the injected
+    one, every block within 2x its clean-data bound (1.5x over 50 trials in the bench; a few trials
+    scatter more), and NEES within the 99 % interval of the trials' mean."""
+    rows = [bench.trial((s, k, regime)) for s in bench.SETUPS for k in (0, 1)]
+    for s in bench.summarise(rows).values():
+        assert s["exact"] == 1.0
+        assert max(s["ratios"]) < 2.0
+        lo, hi = bench.nees_range(s["n"])
+        assert lo <= s["nees"] <= hi
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("regime", bench.REGIMES)
+def test_bench_regimes(regime):
+    rows = [bench.trial((s, k, regime)) for s in bench.SETUPS for k in range(20)]
+    for s in bench.summarise(rows).values():
+        assert s["exact"] >= 0.95 and max(s["ratios"]) <= 1.5
+        lo, hi = bench.nees_range(s["n"])
+        assert lo <= s["nees"] <= hi
