@@ -1,6 +1,7 @@
 """Outlier captures under the DEFAULT options: ``rwhe.solve(ds)``, no outlier arguments.
 
     python bench/outliers.py [--trials 50] [--workers 2] [--no-write]
+    python bench/outliers.py --real [--shared ../shared/datasets] [--no-write]
 
 Per trial (seed = trial index), eye-in-hand and eye-to-hand, robot noise 0.05 deg / 0.2 mm,
 corners 0.3 px, board poses 0.1 deg / 1 mm. Regimes (``REGIMES``):
@@ -20,6 +21,11 @@ captures (bench/crb.py), per block; and NEES, the mean over trials of e^T C^-1 e
 99 % interval of the mean of the trials' chi-square(12) is printed beside it). Acceptance: >= 95 %
 exact, every block <= 1.5x the bound, NEES/12 in [0.8, 1.25]. Writes the section "Outliers
 (issue 3, 12)" of docs/benchmarks.md.
+
+``--real``: the public datasets (bench/real_datasets.py's cases) under the default options, with
+``outliers="flag"`` and with ``estimate_noise=True``: how many captures each names and drops, so a
+default that drops can be seen not to throw away good data on real robots. Writes the section
+"Outliers on the public datasets".
 """
 
 from __future__ import annotations
@@ -133,12 +139,45 @@ def passes(s) -> bool:
     return s["exact"] >= 0.95 and max(s["ratios"]) <= 1.5 and lo <= s["nees"] <= hi
 
 
+def real(shared: Path, write: bool) -> int:
+    from real_datasets import CASES
+
+    from rwhe.datasets import public
+
+    lines = ["| dataset | captures | default (drop): dropped | flag: named | estimate_noise: dropped |",
+             "|---|---|---|---|---|"]
+    for label, folder, kw in CASES:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            ds = public.load_public(shared / folder, **kw)
+            cells = []
+            for opts in ({}, {"outliers": "flag"}, {"estimate_noise": True}):
+                r = solve(ds, **opts)
+                names = ", ".join(n for n, _ in r.outliers) or "none"
+                note = " (noise model does not fit: none)" if any("disagree with the noise model" in w
+                                                                  for w in r.warnings) else ""
+                cells.append(f"{len(r.outliers)}: {names}{note}")
+        lines.append(f"| {label} | {len(ds)} | " + " | ".join(cells) + " |")
+        print(lines[-1], flush=True)
+    if write:
+        head = "## Outliers on the public datasets"
+        write_section(head, f"{head}\n\nProduced by `python bench/outliers.py --real`: each public dataset solved "
+                      "with the default options (outliers dropped), with `outliers=\"flag\"` (named, kept) and "
+                      "with `estimate_noise=True` (dropped, judged by the estimated noise). Each cell: how many "
+                      "captures are named, and which.\n\n" + "\n".join(lines) + "\n")
+    return 0
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--trials", type=int, default=50)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--no-write", action="store_true")
+    ap.add_argument("--real", action="store_true", help="the public datasets instead of the simulation")
+    ap.add_argument("--shared", type=Path, default=Path(__file__).resolve().parents[1] / ".." / "shared" / "datasets")
     args = ap.parse_args()
+    if args.real:
+        return real(args.shared, not args.no_write)
     tasks = [(s, k, g) for g in REGIMES for s in SETUPS for k in range(args.trials)]
     with get_context("spawn").Pool(args.workers) as pool:
         rows = pool.map(trial, tasks)
