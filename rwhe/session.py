@@ -709,8 +709,10 @@ def calibrate_incremental(dataset: Dataset, options=None, *, rrd: str | None = N
             names = {n for n, _ in dropped}
             if names:
                 dataset = dataset.replace(captures=tuple(c for c in dataset.captures if c.name not in names))
+        # drop: the batch test above has dropped them already (it repeats until it names no more)
         sopts = SessionOptions(init=so.init, robust=so.robust, robust_threshold=so.robust_threshold, fix=so.fix,
-                               max_iterations=so.max_iterations, min_error=so.min_error, outliers=so.outliers)
+                               max_iterations=so.max_iterations, min_error=so.min_error,
+                               outliers=None if so.outliers == "drop" else so.outliers)
     else:
         sopts = options
     sopts = replace(sopts, rrd=rrd or sopts.rrd, spawn=spawn or sopts.spawn,

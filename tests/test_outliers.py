@@ -17,7 +17,7 @@ from rwhe import Noise, solve
 from rwhe.cli import main
 from rwhe.datasets.synthetic import simulate
 from rwhe.poses import se3_log
-from rwhe.session import SessionOptions, calibrate_incremental
+from rwhe.session import Session, SessionOptions, calibrate_incremental
 from rwhe.setups import invert
 from rwhe.solve import SolveOptions, _Problem, flag_outliers
 
@@ -210,6 +210,13 @@ def test_session_finish_applies_the_same_default_as_the_batch_solve():
     assert inc.outliers == batch.outliers and np.abs(inc.X - batch.X).max() < 1e-6
     flag = calibrate_incremental(ds, SolveOptions(outliers="flag"))
     assert len(flag.captures) == 20 and flag.warnings[0].startswith("the estimate and its covariance INCLUDE")
+    assert flag.outliers == solve(ds, outliers="flag").outliers
+    session = Session.from_dataset_header(ds)             # Session's own default, without the replay helper
+    for c in ds.captures:
+        session.add_capture(c.tool_pose, corners=c.corners, name=c.name)
+    res = session.finish()
+    assert len(res.captures) == 18 and res.outliers == batch.outliers
+    assert np.abs(res.X - batch.X).max() < 1e-6
 
 
 @pytest.mark.parametrize("regime", bench.REGIMES)
