@@ -20,7 +20,7 @@ captures (bench/crb.py), per block; and NEES, the mean over trials of e^T C^-1 e
 12-vector error of (X, Z) and C the reported covariance (1 when the covariance is honest; the
 99 % interval of the mean of the trials' chi-square(12) is printed beside it). Acceptance: >= 95 %
 exact, every block <= 1.5x the bound, NEES/12 in [0.8, 1.25]. Writes the section "Outliers
-(issue 3, 12)" of docs/benchmarks.md.
+(issue 3)" of docs/benchmarks.md.
 
 ``--real``: the public datasets (bench/real_datasets.py's cases) under the default options, with
 ``outliers="flag"`` and with ``estimate_noise=True``: how many captures each names and drops, so a
@@ -198,7 +198,7 @@ def main():
           f"[{NEES_RANGE[0]}, {NEES_RANGE[1]}]; 99 % interval of the mean of {args.trials} chi-square(12) "
           f"/ 12: [{lo:.2f}, {hi:.2f}])")
     if not args.no_write:
-        head = "## Outliers (issue 3, 12)"
+        head = "## Outliers (issue 3)"
         write_section(head, f"{head}\n\nProduced by `python bench/outliers.py --trials {args.trials}`, the DEFAULT "
                       "options: `rwhe.solve(ds)` (outliers dropped), with `estimate_noise=True` in the second regime. "
                       "Robot noise 0.05 deg / 0.2 mm, corners 0.3 px, board poses 0.1 deg / 1 mm. Regimes: 20 "

@@ -240,3 +240,18 @@ def test_bench_regimes(regime):
         assert s["exact"] >= 0.95 and max(s["ratios"]) <= 1.5
         lo, hi = bench.nees_range(s["n"])
         assert lo <= s["nees"] <= hi
+
+
+def test_a_recording_of_a_dropped_result_shows_the_kept_captures(tmp_path):
+    """With drop the default, ``--rrd`` records a result with fewer captures than the dataset:
+    each step must show its own capture (it paired capture i of the dataset with capture i of
+    the result, so the dropped captures were shown and the last ones lost)."""
+    rr = pytest.importorskip("rerun")
+    from rwhe.viz import record_result
+    ds, truth = simulate("eye_in_hand", n_captures=12, seed=0, noise=NOISE, outlier_fraction=0.1)
+    res = solve(ds)
+    assert len(res.captures) == 11
+    record_result(res, ds, tmp_path / "r.rrd")
+    tools = {ch.entity_path.rsplit("/", 1)[1] for ch in rr.chunk.RrdReader(str(tmp_path / "r.rrd")).stream()
+             if ch.entity_path.startswith("/world/base/tools/")}
+    assert tools == {c.name for c in res.captures}

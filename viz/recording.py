@@ -306,8 +306,12 @@ def record_result(result, dataset, path=None, *, spawn: bool = False) -> None:
     Step k shows capture k at the final estimate, and the covariance the
     first k captures give at that estimate (how the uncertainty fell as
     captures were added); the final covariance comes on the step after the
-    last capture.
+    last capture.  Captures the result dropped as outliers are not shown (the
+    result's warnings name them).
     """
+    kept = {c.name for c in result.captures}
+    if len(kept) < len(dataset.captures):
+        dataset = dataset.replace(captures=tuple(c for c in dataset.captures if c.name in kept))
     rec = Recorder(result.setup, dataset.camera, dataset.board, path=path, spawn=spawn)
     try:
         _record_steps(rec, result, dataset)
