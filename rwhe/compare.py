@@ -204,8 +204,11 @@ def _scored(dataset: Dataset, A: np.ndarray, name: str, kind: str, X, Z, seconds
     dt, dr = chain_errors(dataset.setup, X, Z, B, A)
     own = None
     if result is not None and result.method == "stochastic":
-        B_corr = np.stack([c.T_base_tool_corrected for c in result.captures])
-        own = _reprojection_rms(dataset, X, Z, B_corr, camera or dataset.camera)
+        # over the captures the result kept (it drops outliers by default), with their corrected poses
+        corrected = {c.name: c.T_base_tool_corrected for c in result.captures}
+        kept = dataset.replace(captures=tuple(c for c in dataset.captures if c.name in corrected))
+        B_corr = np.stack([corrected[c.name] for c in kept.captures])
+        own = _reprojection_rms(kept, X, Z, B_corr, camera or dataset.camera)
     return Row(name, kind, X, Z, seconds,
                chain_translation_rms_m=float(np.sqrt(np.mean(dt ** 2))),
                chain_rotation_rms_deg=math.degrees(float(np.sqrt(np.mean(dr ** 2)))),

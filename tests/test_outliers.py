@@ -255,3 +255,13 @@ def test_a_recording_of_a_dropped_result_shows_the_kept_captures(tmp_path):
     tools = {ch.entity_path.rsplit("/", 1)[1] for ch in rr.chunk.RrdReader(str(tmp_path / "r.rrd")).stream()
              if ch.entity_path.startswith("/world/base/tools/")}
     assert tools == {c.name for c in res.captures}
+
+
+def test_compare_scores_a_result_that_dropped_captures():
+    """rwhe compare's graph rows drop outliers now (the default): their own reprojection RMS is
+    over the kept captures with their corrected poses (it indexed the corrected poses by the
+    dataset's capture numbers: IndexError)."""
+    from rwhe.compare import compare
+    ds, truth = simulate("eye_in_hand", n_captures=20, seed=0, noise=NOISE, outlier_fraction=0.1)
+    row = next(r for r in compare(ds, methods=["stochastic"]).rows if r.name == "stochastic")
+    assert row.reprojection_rms_px_own == pytest.approx(solve(ds).errors.reprojection_rms_px, rel=1e-6)
