@@ -192,14 +192,8 @@ def neighbour_correlation(tool_poses: np.ndarray, corrected: np.ndarray, robot_s
     depend smoothly on where the robot is (kinematic errors, a bent or
     mis-modelled link) give neighbours similar corrections.
     """
-    from .poses import se3_log
-    from .setups import invert
-
     B = np.asarray(tool_poses, float)
-    C = np.asarray(corrected, float)
-    xi = se3_log(invert(B) @ C) / np.asarray(robot_sigmas, float)
-    R = B[:, :3, :3]
-    z = np.concatenate([np.einsum("nij,nj->ni", R, xi[:, :3]), np.einsum("nij,nj->ni", R, xi[:, 3:])], axis=1)
+    z = robot_corrections(B, corrected, robot_sigmas)
     nn = _nearest_neighbours(B[:, :3, 3])
     a = z - z.mean(axis=0)
     b = a[nn]
@@ -212,14 +206,35 @@ def neighbour_correlation(tool_poses: np.ndarray, corrected: np.ndarray, robot_s
 
 def _nearest_neighbours(p: np.ndarray, block: int = 512) -> np.ndarray:
     """Index of each point's nearest other point, in blocks of rows (memory O(block n), not O(n^2))."""
+    return nearest_neighbours(p, 1, block)[:, 0]
+
+
+def nearest_neighbours(p: np.ndarray, k: int, block: int = 512) -> np.ndarray:
+    """Indices (n x k) of each point's ``k`` nearest other points, nearest first, in blocks of
+    rows (memory O(block n), not O(n^2)); ``k`` must be below the number of points."""
+    p = np.asarray(p, float)
     n = len(p)
     sq = np.sum(p * p, axis=1)
-    out = np.empty(n, dtype=int)
+    out = np.empty((n, k), dtype=int)
     for s in range(0, n, block):
         d2 = sq[s:s + block, None] + sq[None, :] - 2.0 * p[s:s + block] @ p.T
         d2[np.arange(len(d2)), np.arange(s, s + len(d2))] = np.inf
-        out[s:s + block] = d2.argmin(axis=1)
+        part = np.argpartition(d2, k - 1, axis=1)[:, :k] if k < n - 1 else np.argsort(d2, axis=1)[:, :k]
+        order = np.take_along_axis(d2, part, axis=1).argsort(axis=1)
+        out[s:s + block] = np.take_along_axis(part, order, axis=1)
     return out
+
+
+def robot_corrections(tool_poses: np.ndarray, corrected: np.ndarray, robot_sigmas: np.ndarray) -> np.ndarray:
+    """Each capture's robot correction ``Log(inv(B_reported) B_corrected)`` in sigmas, turned into the
+    base frame: n x 6, ``[wx wy wz vx vy vz]`` (its norm is the whitened correction's)."""
+    from .poses import se3_log
+    from .setups import invert
+
+    B = np.asarray(tool_poses, float)
+    xi = se3_log(invert(B) @ np.asarray(corrected, float)) / np.asarray(robot_sigmas, float)
+    R = B[:, :3, :3]
+    return np.concatenate([np.einsum("nij,nj->ni", R, xi[:, :3]), np.einsum("nij,nj->ni", R, xi[:, 3:])], axis=1)
 
 
 def systematic_robot_errors(tool_poses, corrected, robot_sigmas) -> str:

@@ -386,9 +386,13 @@ def _check_fit(dataset: Dataset, result: Result) -> Result:
                                              ": check the pose format, units and Euler order (rwhe check)"))
 
 
-def _robust_flags(pb: _Problem) -> list[tuple[int, str]]:
+def _robust_flags(pb: _Problem, shared: list | None = None) -> list[tuple[int, str]]:
     """Outlier captures found under a Cauchy loss on every robot prior and
-    board observation, so that the outliers do not bias the fit that finds them."""
+    board observation, so that the outliers do not bias the fit that finds them.
+
+    A robot reading that fails only because its neighbours' readings fail the same way is
+    not an outlier but part of a systematic error (:func:`_shared_with_neighbours`): it is
+    not returned but appended to ``shared``, if given."""
     import gtsam
 
     dataset, options = pb.dataset, pb.options
@@ -399,6 +403,11 @@ def _robust_flags(pb: _Problem) -> list[tuple[int, str]]:
         graph, _ = _stochastic_graph(rpb, dataset.noise, _robot_sigmas(pb, dataset.noise), robust_capture=True)
         values, _ = _lm(graph, _initial_values(rpb), robust_opts)
         B_corr = np.stack([values.atPose3(kb(i)).matrix() for i in range(len(dataset.captures))])
+        flags = flag_outliers(rpb, values.atPose3(kx).matrix(), values.atPose3(kz).matrix(), B_corr)
+        common = _shared_with_neighbours(pb, flags, B_corr)
+        if shared is not None:
+            shared.extend((i, why) for i, why in flags if i in common)
+        return [(i, why) for i, why in flags if i not in common]
     else:
         graph = _pose_error_graph(rpb, robust=True)
         values = gtsam.Values()
@@ -410,11 +419,47 @@ def _robust_flags(pb: _Problem) -> list[tuple[int, str]]:
 
 
 OUTLIER_ROUNDS = 3
+NEIGHBOURS = 4              # spatial neighbours a robot reading's correction is compared with
+NEIGHBOURS_MIN_CAPTURES = 12
 
 
-def name_outliers(pb: _Problem) -> tuple[list[tuple[int, str]], str | None]:
-    """The one outlier test of both modes: ``([(capture index, reason)], None)``, or
-    ``([], warning)`` when too many captures fail for them to be outliers.
+def _shared_with_neighbours(pb: _Problem, flags, B_corr) -> set[int]:
+    """The flagged captures that fail only by their robot reading, in data whose robot errors
+    are systematic, and whose robot correction is within twice the outlier threshold of the
+    median correction of its ``NEIGHBOURS`` nearest captures (tool position; base frame, sigmas).
+
+    A gross error in one reading (a wrong pose sent, a stale reading) is its own; a kinematic
+    error is shared by neighbouring poses, and the readings where it is largest fail the
+    independent-noise model without being outliers.  Dropping them would fit the estimate to
+    the rest of the workspace (on Tabb's robot, with the noise estimated, the held-out
+    prediction got worse: docs/benchmarks.md).  Systematic means: the corrections of the
+    readings that pass correlate with their nearest neighbours' as
+    :func:`rwhe.diagnose.systematic_robot_errors` tests; with independent errors nothing is
+    spared, and a reading far beyond its neighbours is still an outlier."""
+    from .diagnose import SYSTEMATIC_RHO, nearest_neighbours, neighbour_correlation, robot_corrections
+
+    n = len(pb.dataset.captures)
+    robot_only = [i for i, why in flags if why.startswith("robot pose inconsistent") and ";" not in why]
+    if not robot_only or n < NEIGHBOURS_MIN_CAPTURES or pb.dataset.setup.scara:
+        return set()
+    B = pb.dataset.tool_poses
+    sig = _robot_sigmas(pb, pb.dataset.noise)
+    passed = np.array([i for i in range(n) if i not in dict(flags)])
+    if len(passed) < NEIGHBOURS_MIN_CAPTURES:
+        return set()
+    rho = float(neighbour_correlation(B[passed], B_corr[passed], sig)[6])
+    if rho <= max(SYSTEMATIC_RHO, 2.0 / math.sqrt(len(passed))):
+        return set()
+    z = robot_corrections(B, B_corr, sig)
+    nn = nearest_neighbours(B[:, :3, 3], NEIGHBOURS)
+    thr = pb.options.outlier_threshold
+    return {i for i in robot_only if np.linalg.norm(z[i] - np.median(z[nn[i]], axis=0)) <= 2 * thr}
+
+
+def name_outliers(pb: _Problem) -> tuple[list[tuple[int, str]], str | None, list[tuple[int, str]]]:
+    """The one outlier test of both modes: ``([(capture index, reason)], None, shared)``, or
+    ``([], warning, shared)`` when too many captures fail for them to be outliers; ``shared``
+    lists the robot readings that fail as their neighbours do (a systematic error, kept).
 
     A robust fit (:func:`_robust_flags`) names the captures that disagree with the
     rest; it is repeated on the remaining captures (up to ``OUTLIER_ROUNDS`` fits, only
@@ -425,29 +470,44 @@ def name_outliers(pb: _Problem) -> tuple[list[tuple[int, str]], str | None]:
     n = len(pb.dataset.captures)
     keep = list(range(n))
     named: dict[int, str] = {}
+    shared: dict[int, str] = {}
     for _ in range(OUTLIER_ROUNDS):
-        found = [(keep[j], why) for j, why in _robust_flags(_subproblem(pb, keep))]
+        common: list = []
+        found = [(keep[j], why) for j, why in _robust_flags(_subproblem(pb, keep), common)]
+        shared.update((keep[j], why) for j, why in common)
         if not found:
             break
         named.update(found)
-        if _too_many_outliers(named, n):
-            return [], _noise_model_warning(named, n, pb.options)
+        failing = {**shared, **named}       # the readings a systematic error explains fail the model too
+        if _too_many_outliers(failing, n):
+            return [], _noise_model_warning(failing, n, pb.options), []
         keep = [i for i in keep if i not in named]
         if len(keep) < 3:
             break
-    return sorted(named.items()), None
+    return sorted(named.items()), None, sorted((i, w) for i, w in shared.items() if i not in named)
+
+
+def _shared_warning(dataset, shared) -> tuple[str, ...]:
+    if not shared:
+        return ()
+    names = ", ".join(dataset.captures[i].name for i, _ in shared)
+    return (f"{len(shared)} robot reading(s) disagree with the noise model as their neighbours' do ({names}): "
+            "a systematic robot error, not outliers, so they are kept; the covariance, which assumes "
+            "independent errors, understates the uncertainty there (--split-check measures it)",)
 
 
 def with_outlier_decision(pb: _Problem, plain) -> Result:
     """Apply ``pb.options.outliers`` ("drop" or "flag") to the captures :func:`name_outliers`
     names; ``plain()`` gives the fit on all captures without the outlier test."""
     dataset, options = pb.dataset, pb.options
-    named, too_many = name_outliers(pb)
+    named, too_many, shared = name_outliers(pb)
+    kept = _shared_warning(dataset, shared)
     if too_many is not None:
         result = plain()
-        return replace(result, warnings=(too_many,) + result.warnings)
+        return replace(result, warnings=(too_many,) + kept + result.warnings)
     if not named:
-        return plain()
+        result = plain()
+        return replace(result, warnings=kept + result.warnings) if kept else result
     names = [c.name for c in dataset.captures]
     if options.outliers == "drop":
         keep = [i for i in range(len(names)) if i not in dict(named)]
@@ -457,7 +517,7 @@ def with_outlier_decision(pb: _Problem, plain) -> Result:
         result = solve(sub, options=replace(options, outliers=None))
         dropped = tuple((names[i], f"dropped: {why}") for i, why in named)
         warn = tuple(f"capture {n} {why}" for n, why in dropped)
-        return replace(result, outliers=dropped, warnings=warn + result.warnings)
+        return replace(result, outliers=dropped, warnings=warn + kept + result.warnings)
     result = plain()
     why = dict(named)
     caps = tuple(replace(c, outlier=i in why, outlier_reason=why.get(i)) for i, c in enumerate(result.captures))
@@ -467,7 +527,7 @@ def with_outlier_decision(pb: _Problem, plain) -> Result:
             "(--outliers drop, the default) to leave them out")
     warn = tuple(f"capture {names[i]}: {w}" for i, w in named)
     return replace(result, captures=caps, outliers=tuple((names[i], w) for i, w in named),
-                   warnings=(head,) + warn + result.warnings)
+                   warnings=(head,) + warn + kept + result.warnings)
 
 
 def _noise_from_estimate(noise: Noise, est: dict) -> Noise:

@@ -268,3 +268,25 @@ def test_compare_scores_a_result_that_dropped_captures():
     ds, truth = simulate("eye_in_hand", n_captures=20, seed=0, noise=NOISE, outlier_fraction=0.1)
     row = next(r for r in compare(ds, methods=["stochastic"]).rows if r.name == "stochastic")
     assert row.reprojection_rms_px_own == pytest.approx(solve(ds).errors.reprojection_rms_px, rel=1e-6)
+
+
+def test_a_systematic_error_is_kept_and_a_gross_reading_inside_it_dropped():
+    """Readings that fail the independent-noise model as their neighbours' do are a kinematic error,
+    not outliers: kept, with one warning naming them (dropping them made Tabb's held-out prediction
+    worse). A gross error in one reading inside the same field (4 deg, 3.7 cm) is still dropped."""
+    from dataclasses import replace as dc_replace
+
+    from rwhe.datasets.synthetic import with_error_field
+    from rwhe.poses import se3_exp
+
+    ds, truth = simulate("eye_in_hand", n_captures=40, seed=1)
+    field = with_error_field(ds, truth, np.random.default_rng(1))
+    caps = list(field.captures)
+    caps[5] = dc_replace(caps[5], tool_pose=caps[5].tool_pose @ se3_exp(np.r_[np.radians([4, -3, 2]), 0.02, -0.03, 0.01]))
+    r = solve(field.replace(captures=tuple(caps)))
+    assert [n for n, _ in r.outliers] == [caps[5].name] and len(r.captures) == 39
+    kept = [w for w in r.warnings if "disagree with the noise model as their neighbours' do" in w]
+    assert len(kept) == 1 and kept[0].startswith("8 robot reading(s)") and "not outliers, so they are kept" in kept[0]
+    assert not any(w.startswith(f"capture {c.name} dropped") for c in caps if c is not caps[5] for w in r.warnings)
+    same = solve(field.replace(captures=tuple(caps)), outliers="flag")
+    assert [n for n, _ in same.outliers] == [caps[5].name]
