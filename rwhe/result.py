@@ -85,6 +85,8 @@ class Result:
     fixed: tuple[str, ...] = ()                    # held components, e.g. "T_base_board.tz"
     outliers: tuple[tuple[str, str], ...] = ()     # (capture name, reason); dropped ones say so
     diagnosis: object | None = None                # rwhe.diagnose.Diagnosis
+    noise: object | None = None                    # rwhe.Noise the final solve used (after any estimation)
+    options: dict | None = None                    # the SolveOptions, as written to the file
     source: str | None = None
     extra: dict = field(default_factory=dict)
 
@@ -158,6 +160,10 @@ class Result:
                                                 self.intrinsics_sigma.tolist()))
         if self.noise_estimated is not None:
             d["noise_estimated"] = dict(self.noise_estimated)
+        if self.noise is not None:
+            d["noise"] = noise_to_dict(self.noise)
+        if self.options is not None:
+            d["options"] = dict(self.options)
         d["captures"] = [{
             "name": c.name,
             "reprojection_rms_px": c.reprojection_rms_px,
@@ -175,6 +181,49 @@ class Result:
     def write(self, path: str | os.PathLike) -> None:
         """Write atomically as JSON (YAML where the name ends in .yaml/.yml)."""
         write_atomic(path, dumps_result(self.to_dict(), yaml_out=str(path).endswith((".yaml", ".yml"))))
+
+
+def noise_to_dict(noise) -> dict:
+    """The noise a solve used, in the file's units (deg, m, px)."""
+    return {"robot_rotation_deg": math.degrees(noise.robot_rotation_rad),
+            "robot_translation_m": noise.robot_translation_m, "pixel_px": noise.pixel_px,
+            "board_rotation_deg": math.degrees(noise.board_rotation_rad),
+            "board_translation_m": noise.board_translation_m}
+
+
+def noise_from_dict(d, *, source: str | None = None):
+    """The inverse of :func:`noise_to_dict`; InputError naming ``noise.<key>`` for a bad value."""
+    from .errors import InputError
+    from .problem import Noise
+
+    if not isinstance(d, dict):
+        raise InputError("expected a mapping", file=source, field="noise")
+    kw = {}
+    for key, name, scale in (("robot_rotation_deg", "robot_rotation_rad", math.pi / 180),
+                             ("robot_translation_m", "robot_translation_m", 1.0), ("pixel_px", "pixel_px", 1.0),
+                             ("board_rotation_deg", "board_rotation_rad", math.pi / 180),
+                             ("board_translation_m", "board_translation_m", 1.0)):
+        v = d.get(key)
+        if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or v <= 0:
+            raise InputError(f"must be a positive number, got {v!r}", file=source, field=f"noise.{key}")
+        kw[name] = v * scale
+    return Noise(**kw)
+
+
+def options_to_dict(options) -> dict:
+    """SolveOptions as plain data: scalars as they are, ``fix`` as [name, value] pairs,
+    ``start`` by name (the 4x4 start poses are not kept)."""
+    from dataclasses import fields
+
+    out = {}
+    for f in fields(options):
+        v = getattr(options, f.name)
+        if f.name == "fix":
+            v = [[str(n), None if x is None else float(x)] for n, x in v]
+        elif f.name == "start":
+            v = [str(n) for n, _ in v]
+        out[f.name] = v
+    return out
 
 
 def _clean(o):
@@ -241,6 +290,10 @@ def result_from_dict(d: dict, *, source: str | None = None) -> Result:
                                    rotation_error_deg=c.get("rotation_error_deg", 0.0),
                                    outlier=bool(c.get("outlier", False)), outlier_reason=c.get("outlier_reason"))
                      for c in d.get("captures", []))
+        noise = noise_from_dict(d["noise"], source=source) if "noise" in d else None
+        options = d.get("options")
+        if options is not None and not isinstance(options, dict):
+            raise InputError("expected a mapping", file=source, field="options")
         cam = None
         if "camera" in d:
             c = d["camera"]
@@ -255,7 +308,8 @@ def result_from_dict(d: dict, *, source: str | None = None) -> Result:
                   init_method=str(d.get("init_method", "")), camera_refined=cam,
                   fixed=tuple(d.get("fixed", ())),
                   outliers=tuple((o["name"], o["reason"]) for o in d.get("outliers", [])),
-                  warnings=tuple(d.get("warnings", ())), source=source)
+                  warnings=tuple(d.get("warnings", ())), source=source, noise=noise, options=options,
+                  noise_estimated=d.get("noise_estimated"))
 
 
 def load_result(path):

@@ -1070,8 +1070,25 @@ def _make_result(pb: _Problem, X, Z, B_used, cov, history, *, diagnosis: Diagnos
         w = systematic_robot_errors(B_rep, B_used, sigmas)
         if w:
             warnings.append(w)
+    from .result import options_to_dict
+    used = _noise_used(dataset.noise, noise_estimated, robot_sigmas)
     return Result(setup=setup, method=options.method, X=X, Z=Z, covariance=cov, errors=errors,
                   captures=caps, iterations=history, init_method=pb.init.method, errors_corrected=errors_corr,
                   camera_refined=camera_refined, intrinsics_sigma=intr_sigma, source=dataset.source,
                   fixed=tuple(f.name for f in pb.fixed), diagnosis=diagnosis, warnings=tuple(warnings),
-                  noise_estimated=noise_estimated)
+                  noise_estimated=noise_estimated, noise=used, options=options_to_dict(options))
+
+
+def _noise_used(noise: Noise, estimated: dict | None, robot_sigmas: np.ndarray | None) -> Noise:
+    """The priors the final solve used: the dataset's, with the estimated sigmas where it estimated them.
+    (The robot's from the final ``robot_sigmas``: rz and tx, which SCARA's held rx, ry leave alone.)"""
+    est = estimated or {}
+    ch = {}
+    if robot_sigmas is not None:
+        ch.update(robot_rotation_rad=float(robot_sigmas[2]), robot_translation_m=float(robot_sigmas[3]))
+    if "pixel_px" in est:
+        ch["pixel_px"] = est["pixel_px"]
+    if "board_rotation_deg" in est:
+        ch.update(board_rotation_rad=math.radians(est["board_rotation_deg"]),
+                  board_translation_m=est["board_translation_m"])
+    return replace(noise, **ch)

@@ -66,19 +66,22 @@ class Prediction:
 
 
 def robot_sigmas(result, noise: Noise | None = None) -> np.ndarray:
-    """The robot sigmas ``[rx ry rz (rad), tx ty tz (m)]`` the result used.
+    """The robot sigmas ``[rx ry rz (rad), tx ty tz (m)]`` for predicting with ``result``.
 
-    Its estimate (``noise_estimated``) where it made one, else ``noise``
-    (the dataset's priors).  SCARA robots do not tilt: their rx, ry are 0.
+    ``noise`` where given (an override); else the noise the result says its
+    solve used (``Result.noise``, results since it was recorded); else, for
+    older results, its estimate (``noise_estimated``).  SCARA robots do not
+    tilt: their rx, ry are 0.
     """
+    used = noise if noise is not None else getattr(result, "noise", None)
     est = getattr(result, "noise_estimated", None)
-    if est and "robot_rotation_deg" in est:
+    if used is not None:
+        s = used.robot_sigmas()
+    elif est and "robot_rotation_deg" in est:
         s = np.r_[np.full(3, math.radians(est["robot_rotation_deg"])), np.full(3, est["robot_translation_m"])]
-    elif noise is not None:
-        s = noise.robot_sigmas()
     else:
-        raise ValueError("the result did not estimate the robot noise: give the noise it was solved with "
-                         "(noise=dataset.noise)")
+        raise ValueError("the result does not say which robot noise it used (a result file from before "
+                         "rwhe recorded it): give the noise it was solved with (noise=dataset.noise)")
     if Setup.parse(result.setup).scara:
         s[:2] = 0.0
     return s
@@ -105,8 +108,8 @@ def predict(result, tool_poses, camera: Camera | None = None, *, noise: Noise | 
     """Predicted ``T_camera_board`` and its covariance at each robot reading.
 
     ``tool_poses``: the controller's ``T_base_tool`` (4, 4) or (n, 4, 4), metres.
-    ``noise``: the priors the result was solved with, needed for the robot
-    noise when the result did not estimate it (see :func:`robot_sigmas`).
+    ``noise``: overrides the robot noise the result records it used (needed
+    only for old result files that record none; see :func:`robot_sigmas`).
     Without a covariance in the result (degenerate data) the covariance is NaN.
     """
     B = np.asarray(tool_poses, dtype=float)
@@ -216,7 +219,10 @@ def _rms(v) -> float:
 
 
 def _used_noise(result, noise: Noise) -> Noise:
-    """The dataset's noise with the result's estimated pixel and board sigmas, where it estimated them."""
+    """The noise the result's solve used; for results that do not record it, the dataset's
+    with the result's estimated pixel and board sigmas, where it estimated them."""
+    if getattr(result, "noise", None) is not None:
+        return result.noise
     est = result.noise_estimated or {}
     ch = {}
     if "pixel_px" in est:
@@ -234,7 +240,8 @@ def held_out_errors(result, dataset: Dataset, indices, fold: int = 0) -> list[He
 
     idx = [int(i) for i in indices]
     caps = [dataset.captures[i] for i in idx]
-    pred = predict(result, np.stack([c.tool_pose for c in caps]), dataset.camera, noise=dataset.noise)
+    pred = predict(result, np.stack([c.tool_pose for c in caps]), dataset.camera,
+                   noise=None if getattr(result, "noise", None) is not None else dataset.noise)
     cam = pred.camera
     obs_noise = _used_noise(result, dataset.noise)
     pts = dataset.board.points if dataset.board is not None else np.zeros((1, 3))

@@ -1,6 +1,7 @@
 """Held-out prediction (rwhe.validation): folds, the predicted T_camera_board and its covariance."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -129,17 +130,23 @@ def test_predicted_covariance_matches_the_scatter(setup):
     assert 0.8 <= calib <= 1.25
 
 
-def test_prediction_needs_the_noise_the_result_used():
+def test_prediction_uses_the_noise_the_result_used():
     ds, _ = simulate("eye_in_hand", n_captures=12, seed=1, noise_free=True)
     res = rwhe.solve(ds)
-    with pytest.raises(ValueError, match=r"^the result did not estimate the robot noise: give the noise it "
-                                         r"was solved with \(noise=dataset.noise\)$"):
-        predict(res, ds.tool_poses)
-    # with an estimated noise, the estimate is used
+    assert np.array_equal(robot_sigmas(res), ds.noise.robot_sigmas())       # recorded by the solve
+    # a result that records no noise (an old file) needs it given
+    old = replace(res, noise=None)
+    with pytest.raises(ValueError, match=r"^the result does not say which robot noise it used \(a result file "
+                                         r"from before rwhe recorded it\): give the noise it was solved with "
+                                         r"\(noise=dataset.noise\)$"):
+        predict(old, ds.tool_poses)
+    # with an estimated noise, the estimate is used, and an explicit noise overrides it
     est = rwhe.solve(simulate("eye_in_hand", n_captures=20, seed=1)[0], estimate_noise=True)
     s = robot_sigmas(est)
     assert s[0] == pytest.approx(math.radians(est.noise_estimated["robot_rotation_deg"]))
     assert s[3] == pytest.approx(est.noise_estimated["robot_translation_m"])
+    assert s[3] != pytest.approx(ds.noise.robot_translation_m)
+    assert np.array_equal(robot_sigmas(est, ds.noise), ds.noise.robot_sigmas())
 
 
 def test_robot_noise_dominates_the_prediction_where_the_calibration_is_sharp():
