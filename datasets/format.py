@@ -201,7 +201,7 @@ def _load_yaml(text: str, file: str) -> Any:
 # --------------------------------------------------------------------------- reading
 
 
-def read_dataset(path: str | os.PathLike, *, detect: bool = True, log=None) -> Dataset:
+def read_dataset(path: str | os.PathLike, *, detect: bool = True, log=None, robot_only: bool = False) -> Dataset:
     """Read an ``rwhe-dataset/1`` file, or a folder holding one or a public dataset.
 
     A capture folder (one with ``journal.jsonl``, written by a
@@ -213,7 +213,11 @@ def read_dataset(path: str | os.PathLike, *, detect: bool = True, log=None) -> D
     :func:`rwhe.vision.detect_captures`; without it they stay
     ``Capture(image=path, corners=None)``.  ``log`` (a callable taking one
     line) receives the detection summary (how many came from the cache).
+    ``robot_only`` reads only the robot readings (``rwhe predict``): see :func:`parse_dataset`.
     """
+    if robot_only:
+        return parse_dataset(read_document(path), source=str(path), base_dir=Path(path).resolve().parent,
+                             robot_only=True)
     return read_dataset_document(path, detect=detect, log=log)[0]
 
 
@@ -242,7 +246,7 @@ def read_document(path: str | os.PathLike) -> Any:
 
 
 def parse_dataset(doc: Any, *, source: str, base_dir: Path, detect: bool = True,
-                  min_captures: int = 3, bad_images: str = "error", log=None) -> Dataset:
+                  min_captures: int = 3, bad_images: str = "error", log=None, robot_only: bool = False) -> Dataset:
     """Build a :class:`Dataset` from a parsed document (a dict as ``yaml.safe_load`` gives).
 
     ``source`` names the file in messages; relative image paths resolve against
@@ -252,9 +256,13 @@ def parse_dataset(doc: Any, *, source: str, base_dir: Path, detect: bool = True,
     :func:`rwhe.vision.detect_captures` ("error": an undecodable image is an
     input error; "skip": dropped with a warning naming it).  Detections are
     cached beside the file (:mod:`rwhe.detection_cache`); ``log`` receives
-    the detection summary line.
+    the detection summary line.  ``robot_only``: each capture's tool_pose (or
+    joints) alone, any corners, image or board pose ignored and not checked,
+    at least one capture (robot readings to predict at: ``rwhe predict``).
     """
     ctx = _Ctx(source, Path(base_dir))
+    if robot_only:
+        min_captures, detect = 1, False
     if not isinstance(doc, dict):
         raise ctx.error(f"the top level must be a mapping, got {_kind(doc)}", field="document")
     ctx.keys(doc, _TOP_KEYS, "")
@@ -297,7 +305,7 @@ def parse_dataset(doc: Any, *, source: str, base_dir: Path, detect: bool = True,
             raise ctx.error(f"a capture must be a mapping, got {_kind(c)}", capture=i,
                             field="captures")
         ctx.keys(c, _CAPTURE_KEYS, "", capture=i)
-    kinds = [ctx.observation(c, i) for i, c in enumerate(raw_caps)]
+    kinds = [ctx.observation(c, i, robot_only) for i, c in enumerate(raw_caps)]
     needs_camera = any(k in ("corners", "image") for k in kinds)
 
     camera = ctx.read_camera(doc["camera"]) if doc.get("camera") is not None else None
@@ -321,7 +329,7 @@ def parse_dataset(doc: Any, *, source: str, base_dir: Path, detect: bool = True,
     ds = Dataset(setup=setup, captures=tuple(captures), camera=camera, board=board, noise=noise,
                  source=source, units=(ctx.length_unit, ctx.angle_unit),
                  pose_format=ctx.pose_format, euler_order=ctx.euler_order, image_size=ctx.image_size)
-    if formulation == "motion_pairs":
+    if formulation == "motion_pairs" and not robot_only:
         from rwhe.motion import as_motion_pairs
         ds = as_motion_pairs(ds, pairs or "consecutive")
     if detect and "image" in kinds:
@@ -604,7 +612,7 @@ class _Ctx:
         raise self.error(f"a sigma of {si / scale:.6g} {unit} is outside {lo / scale:.6g} .. {hi / scale:.6g} {unit}",
                          field=field)
 
-    def observation(self, c: dict, i: int) -> str:
+    def observation(self, c: dict, i: int, robot_only: bool = False) -> str:
         if c.get("tool_pose") is not None and c.get("joints") is not None:
             raise self.error("give tool_pose or joints, not both", capture=i, field="joints")
         if c.get("joints") is not None and self.kinematics is None:
@@ -613,6 +621,8 @@ class _Ctx:
         if c.get("tool_pose") is None and c.get("joints") is None:
             raise self.error("missing key 'tool_pose'" + (" (or 'joints')" if self.kinematics else ""),
                              capture=i, field="tool_pose")
+        if robot_only:
+            return "robot"
         given = [k for k in _OBSERVATIONS if c.get(k) is not None]
         if len(given) != 1:
             what = "none" if not given else " and ".join(given)
@@ -740,6 +750,8 @@ class _Ctx:
                            name=name)
         if kind == "image":
             return Capture(tool_pose=tool, image=self.image(c["image"], i), name=name)
+        if kind == "robot":
+            return Capture(tool_pose=tool, name=name)
         assert board is not None
         return Capture(tool_pose=tool, corners=self.corners(c["corners"], i, camera, board),
                        name=name)

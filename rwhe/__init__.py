@@ -15,7 +15,7 @@ __version__ = "0.1.0"
 __all__ = [
     "Board", "Camera", "Capture", "Corners", "Dataset", "Noise", "Setup",
     "RwheError", "InputError", "DegenerateError", "DetectionError",
-    "solve", "SolveOptions", "Result", "load", "Session",
+    "solve", "SolveOptions", "Result", "load", "Session", "Calibration", "cross_validate",
 ]
 
 
@@ -30,4 +30,10 @@ def __getattr__(name):
     if name == "load":
         from .datasets import load
         return load
+    if name == "Calibration":
+        from .locate import Calibration
+        return Calibration
+    if name == "cross_validate":
+        from .validation import cross_validate
+        return cross_validate
     raise AttributeError(f"module 'rwhe' has no attribute {name!r}")

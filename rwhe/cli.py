@@ -242,7 +242,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 # Modules that add subcommands through register(subparsers); none imports cv2 or rerun at import.
 COMMAND_MODULES = ("scara_cmd", "markers", "viz", "exchange", "boards", "detect_cmd", "intrinsics", "plan",
-                   "compare", "study", "locate", "check")
+                   "compare", "study", "locate", "check", "predict_cmd")
 
 
 # What each subcommand writes (attribute, option, kind) and reads: checked before any work.
@@ -260,6 +260,7 @@ OUTPUTS = {
     "intrinsics": (("out", "--out", "file"), ("json", "--json", "file")),
     "compare": (("json", "--json", "file"),),
     "convert": (("output", "output", "any"),),
+    "predict": (("out", "--out", "file"),),
 }
 INPUTS = ("dataset", "result", "measurement", "markers", "hand_eye", "image", "images", "board", "board_file",
           "camera", "input", "validate")

@@ -96,12 +96,51 @@ class Calibration:
 
     @property
     def robot_cov_default(self) -> np.ndarray:
-        """diag of [rx ry rz (rad), tx ty tz (m)]: the result's estimated robot sigmas, else rwhe's defaults."""
-        est = getattr(self.result, "noise_estimated", None) or {}
-        n = Noise()
-        r = math.radians(est["robot_rotation_deg"]) if "robot_rotation_deg" in est else n.robot_rotation_rad
-        t = est.get("robot_translation_m", n.robot_translation_m)
-        return np.diag(np.r_[np.full(3, r), np.full(3, t)] ** 2)
+        """diag of [rx ry rz (rad), tx ty tz (m)]: the robot noise the result's solve used
+        (:func:`rwhe.validation.robot_sigmas`), else (an old file that records none) rwhe's defaults."""
+        from .validation import robot_sigmas
+
+        try:
+            s = robot_sigmas(self.result)
+        except ValueError:
+            s = Noise().robot_sigmas()
+        return np.diag(s ** 2)
+
+    def predict(self, tool_pose=None, *, joints=None, kinematics=None, joint_unit: str = "rad",
+                noise: Noise | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The board pose the calibration predicts at a robot pose: ``T_camera_board`` (4, 4, metres)
+        and its covariance (6, 6, right tangent of ``T_camera_board``, [w rad, v m]).
+
+        ``tool_pose``: the controller's ``T_base_tool`` (4, 4) or several (n, 4, 4); or ``joints``
+        (dof,) or (n, dof) through ``kinematics`` (a model name such as ``"UR5e"`` or a
+        :class:`rwhe.kinematics.Kinematics`; revolute joints in ``joint_unit``).  The robot noise is
+        the one the result's solve used; ``noise`` overrides it (and is needed for a result file that
+        records none).  The same prediction as ``rwhe predict`` (:func:`rwhe.validation.predict`).
+        """
+        from .validation import predict
+
+        if (tool_pose is None) == (joints is None):
+            raise InputError("give exactly one of tool_pose and joints", field="tool_pose")
+        if np.shape(self.result.covariance) != (12, 12):
+            raise InputError("the result has no board pose (a motion-pair result): nothing to predict "
+                             "T_camera_board with", file=self.result.source, field="covariance")
+        if joints is not None:
+            if kinematics is None:
+                raise InputError("joints need kinematics (a model name such as 'UR5e', or a Kinematics)",
+                                 field="kinematics")
+            from .kinematics import forward
+            B = forward(kinematics, joints, joint_unit)
+        else:
+            B = np.asarray(tool_pose, float)
+        if noise is None and getattr(self.result, "noise", None) is None:
+            noise = Noise(*np.sqrt(np.diag(self.robot_cov_default))[[2, 3]])
+        try:
+            p = predict(self.result, B, self.camera, noise=noise)
+        except ValueError as e:
+            raise InputError(str(e), field="joints" if joints is not None else "tool_pose") from None
+        if B.ndim == 2:
+            return p.T_camera_board[0], p.covariance[0]
+        return p.T_camera_board, p.covariance
 
     def jacobians(self, T_camera_object: np.ndarray) -> tuple[np.ndarray | None, np.ndarray, np.ndarray]:
         """``d T_base_object / d [robot, X, observation]`` (each 6x6, right tangents; robot None eye-to-hand)."""

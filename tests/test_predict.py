@@ -59,3 +59,111 @@ def test_session_finish_result_carries_the_noise():
     res = s.finish()
     np.testing.assert_array_equal(res.noise.robot_sigmas(), ds.noise.robot_sigmas())
     assert res.options is not None
+
+
+# --------------------------------------------------------------------------- rwhe predict / Calibration.predict
+
+RWHE = [sys.executable, "-m", "rwhe.cli"]
+
+
+def _robot_file(path, ds, tool_poses=None, drop_key=None, **top):
+    """A dataset file of ``ds``'s robot readings alone (no corners)."""
+    import yaml
+
+    from rwhe.datasets.format import write_dataset
+
+    if tool_poses is not None:
+        ds = ds.replace(captures=tuple(rwhe.Capture(tool_pose=T, name=f"p{i}") for i, T in enumerate(tool_poses)))
+    write_dataset(ds, path)
+    d = yaml.safe_load(open(path))
+    for c in d["captures"]:
+        for k in ("corners", "board_pose", "image") + ((drop_key,) if drop_key else ()):
+            c.pop(k, None)
+    d.update(top)
+    with open(path, "w") as f:
+        yaml.safe_dump(d, f)
+    return path
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    from rwhe.datasets.format import write_dataset
+
+    tmp = tmp_path_factory.mktemp("pred")
+    ds, truth = simulate("eye_in_hand", n_captures=25, seed=11, noise_free=True)
+    train = ds.replace(captures=ds.captures[:20])
+    write_dataset(train, tmp / "train.yaml")
+    r = subprocess.run(RWHE + ["calibrate", str(tmp / "train.yaml"), "--out", str(tmp / "r.json")],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    return tmp, ds, truth
+
+
+def test_predict_cli_round_trip_equals_the_truth_on_noise_free_data(trained):
+    from rwhe.setups import camera_board
+
+    tmp, ds, truth = trained
+    f = _robot_file(tmp / "robot.yaml", ds.replace(captures=ds.captures[20:]))
+    r = subprocess.run(RWHE + ["predict", str(tmp / "r.json"), str(f), "--out", str(tmp / "pred.json")],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads((tmp / "pred.json").read_text())
+    assert list(doc) == ["format", "camera", "captures"] and doc["format"] == "rwhe-prediction/1"
+    assert list(doc["camera"]) == ["K", "dist"]
+    np.testing.assert_allclose(doc["camera"]["K"], ds.camera.K)
+    assert [c["name"] for c in doc["captures"]] == [c.name for c in ds.captures[20:]]     # capture order
+    true = camera_board(ds.setup, truth.tool_poses[20:], truth.X, truth.Z)
+    for c, T in zip(doc["captures"], true):
+        assert list(c) == ["name", "T_camera_board", "covariance"]
+        np.testing.assert_allclose(c["T_camera_board"], T, atol=1e-9, rtol=0)
+        P = np.asarray(c["covariance"])
+        assert P.shape == (6, 6) and np.all(np.linalg.eigvalsh(P) > 0)
+    # the same numbers from the library, through the file
+    cal = rwhe.Calibration.load(tmp / "r.json")
+    T, P = cal.predict(tool_pose=ds.captures[20].tool_pose)
+    np.testing.assert_allclose(T, doc["captures"][0]["T_camera_board"], atol=1e-12)
+    np.testing.assert_allclose(P, doc["captures"][0]["covariance"], rtol=1e-9, atol=1e-20)
+
+
+def test_calibration_predict_from_joints_equals_from_the_tool_pose(trained):
+    from rwhe.kinematics import forward
+
+    tmp, ds, truth = trained
+    cal = rwhe.Calibration.load(tmp / "r.json")
+    q = np.array([[0.1, -1.2, 1.3, -1.6, -1.5, 0.2], [0.3, -1.0, 1.1, -1.7, -1.4, 0.0]])
+    T, P = cal.predict(joints=q, kinematics="UR5e")
+    T2, P2 = cal.predict(tool_pose=forward("UR5e", q))
+    assert T.shape == (2, 4, 4) and P.shape == (2, 6, 6)
+    np.testing.assert_array_equal(T, T2)
+    np.testing.assert_array_equal(P, P2)
+    # the CLI reads joints through the file's kinematics
+    d = {"format": "rwhe-dataset/1", "setup": "eye_in_hand", "kinematics": {"model": "UR5e"},
+         "units": {"length": "m", "angle": "rad"},
+         "captures": [{"name": f"q{i}", "joints": qi.tolist()} for i, qi in enumerate(q)]}
+    (tmp / "joints.yaml").write_text(json.dumps(d))
+    r = subprocess.run(RWHE + ["predict", str(tmp / "r.json"), str(tmp / "joints.yaml"), "--out",
+                               str(tmp / "pj.json")], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads((tmp / "pj.json").read_text())
+    np.testing.assert_allclose([c["T_camera_board"] for c in doc["captures"]], T, atol=1e-12)
+    with pytest.raises(rwhe.InputError, match=r"^kinematics: joints need kinematics"):
+        cal.predict(joints=q)
+    with pytest.raises(rwhe.InputError, match=r"^tool_pose: give exactly one of tool_pose and joints$"):
+        cal.predict()
+
+
+def test_predict_cli_bad_inputs_one_line_exit_2(trained):
+    tmp, ds, truth = trained
+    other, _ = simulate("eye_to_hand", n_captures=4, seed=1, noise_free=True)
+    f = _robot_file(tmp / "e2h.yaml", other)
+    r = subprocess.run(RWHE + ["predict", str(tmp / "r.json"), str(f), "--out", str(tmp / "x.json")],
+                       capture_output=True, text=True)
+    assert r.returncode == 2
+    assert r.stderr == (f"rwhe: error: {f}: setup: the result is eye_in_hand, the dataset eye_to_hand: predict "
+                        "with the setup the result was calibrated in\n")
+    f = _robot_file(tmp / "notool.yaml", ds.replace(captures=ds.captures[:3]), drop_key="tool_pose")
+    r = subprocess.run(RWHE + ["predict", str(tmp / "r.json"), str(f), "--out", str(tmp / "x.json")],
+                       capture_output=True, text=True)
+    assert r.returncode == 2
+    assert r.stderr == f"rwhe: error: {f}: capture 0: tool_pose: missing key 'tool_pose'\n"
+    assert not (tmp / "x.json").exists()
