@@ -91,10 +91,19 @@ def cmd_calibrate(args) -> int:
         w = split.warning()
         result = replace(result, warnings=result.warnings + ((w,) if w else ()),
                          extra={**result.extra, "split_check": split.to_dict()})
+    if args.cross_validate and not result.degenerate:
+        from dataclasses import replace
+
+        from .validation import cross_validation_summary, format_cross_validation
+        progress.stage("cross-validating")
+        cv = cross_validation_summary(dataset, options)
+        result = replace(result, extra={**result.extra, "cross_validation": cv})
     progress.stage("reporting")
     print(format_result(result))
     if args.split_check and not result.degenerate:
         print(split.format())
+    if args.cross_validate and not result.degenerate:
+        print(format_cross_validation(cv, result))
     stop = result.extra.get("incremental", {}).get("stop_at")
     if stop is not None:
         n = result.extra["incremental"].get("captures", len(dataset.captures))
@@ -205,6 +214,10 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--split-check", action="store_true",
                    help="also solve halves of the workspace (split at the median tool position along base x, y, "
                         "z, and interleaved) and test that they agree within their sigmas (docs/design.md)")
+    c.add_argument("--cross-validate", action="store_true",
+                   help="also predict each capture from its robot pose alone by solves on the others: random and "
+                        "blocked 5-fold held-out RMS (px, mm at the board, deg) and the mean NEES/dof, printed and "
+                        "written to the result file (docs/predict.md; costs 10 more solves)")
     _add_solve_options(c)
     c.set_defaults(func=cmd_calibrate)
 

@@ -300,5 +300,44 @@ def cross_validate(dataset: Dataset, options=None, k: int = 5, folds: str = "ran
     return CrossValidation(folds, k, seed, tuple(rows), tuple(failed))
 
 
+def cross_validation_summary(dataset: Dataset, options=None, k: int = 5, seed: int = 0) -> dict:
+    """Random and blocked k-fold :func:`cross_validate` of ``dataset``, as the result file's
+    ``cross_validation`` entry: ``{"k", "seed", "random": summary, "blocked": summary}`` (see
+    :meth:`CrossValidation.summary`; failed folds with their messages).  Fewer than 2k captures:
+    k drops to ``n // 2`` (at least 2 per fold)."""
+    n = len(dataset.captures)
+    k = max(2, min(k, n // 2))
+    out = {"k": k, "seed": seed}
+    for kind in FOLD_KINDS:
+        cv = cross_validate(dataset, options, k=k, folds=kind, seed=seed)
+        out[kind] = {**cv.summary(), "failed": [{"fold": f, "message": m} for f, m in cv.failed]}
+    return out
+
+
+def format_cross_validation(cv: dict, result=None) -> str:
+    """The printed table of :func:`cross_validation_summary`, beside the result's own largest sigmas."""
+    lines = [f"held-out prediction ({cv['k']}-fold; each capture predicted from its robot pose alone by a solve "
+             "on the others):",
+             f"  {'folds':8s} {'held out':>8s} {'px':>8s} {'mm':>8s} {'deg':>8s} {'NEES/dof':>9s}"]
+
+    def num(v, f):
+        return f"{v:{f}}" if v is not None and np.isfinite(v) else "-"
+
+    for kind in FOLD_KINDS:
+        s = cv[kind]
+        lines.append(f"  {kind:8s} {s['held_out']:8d} {num(s['rms_px'], '8.3f')} {num(s['rms_mm'], '8.3f')} "
+                     f"{num(s['rms_deg'], '8.4f')} {num(s['mean_nees_dof'], '9.2f')}"
+                     + (f"  ({s['failed_folds']} fold(s) failed)" if s["failed_folds"] else ""))
+    if result is not None and result.covariance is not None:
+        sig = result.sigmas()
+        parts = [f"{name} {1e3 * float(np.max(v[3:])):.3f} mm, {math.degrees(float(np.max(v[:3]))):.4f} deg"
+                 for name, v in sig.items()]
+        lines.append("  largest sigmas: " + "; ".join(parts))
+    lines.append("  mm: RMS 3D error of the board's points in the camera (where a gripper would go); NEES/dof near "
+                 "1: the sigmas predict the held-out errors, above 1: they are optimistic by about its square root")
+    return "\n".join(lines)
+
+
 __all__ = ["Prediction", "predict", "robot_sigmas", "chain_jacobians", "make_folds", "HeldOut",
-           "CrossValidation", "held_out_errors", "cross_validate"]
+           "CrossValidation", "held_out_errors", "cross_validate", "cross_validation_summary",
+           "format_cross_validation"]

@@ -167,3 +167,39 @@ def test_predict_cli_bad_inputs_one_line_exit_2(trained):
     assert r.returncode == 2
     assert r.stderr == f"rwhe: error: {f}: capture 0: tool_pose: missing key 'tool_pose'\n"
     assert not (tmp / "x.json").exists()
+
+
+# --------------------------------------------------------------------------- rwhe calibrate --cross-validate
+
+def test_calibrate_cross_validate_prints_and_records_the_held_out_figures(tmp_path):
+    from rwhe.datasets.format import write_dataset
+    from rwhe.validation import cross_validate
+
+    ds, _ = simulate("eye_in_hand", n_captures=15, seed=4)
+    write_dataset(ds, tmp_path / "d.yaml")
+    r = subprocess.run(RWHE + ["calibrate", str(tmp_path / "d.yaml"), "--cross-validate", "--out",
+                               str(tmp_path / "r.json")], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    cv = json.loads((tmp_path / "r.json").read_text())["cross_validation"]
+    assert cv["k"] == 5 and set(cv) == {"k", "seed", "random", "blocked"}
+    lines = r.stdout.splitlines()
+    head = lines.index("held-out prediction (5-fold; each capture predicted from its robot pose alone by a solve "
+                       "on the others):")
+    from rwhe.datasets.format import read_dataset
+    back = read_dataset(tmp_path / "d.yaml")
+    for j, kind in enumerate(("random", "blocked")):
+        ref = cross_validate(back, k=5, folds=kind).summary()
+        s = cv[kind]
+        assert s["held_out"] == 15 and s["failed"] == []
+        for key in ("rms_px", "rms_mm", "rms_deg", "mean_nees_dof"):
+            assert s[key] == pytest.approx(ref[key], rel=1e-9), key
+        assert lines[head + 2 + j].split() == [kind, "15", f"{ref['rms_px']:.3f}", f"{ref['rms_mm']:.3f}",
+                                               f"{ref['rms_deg']:.4f}", f"{ref['mean_nees_dof']:.2f}"]
+    assert lines[head + 4].startswith("  largest sigmas: T_tool_camera ")
+
+
+def test_cross_validate_at_package_level_is_lazy():
+    r = subprocess.run([sys.executable, "-c", "import sys, rwhe; assert 'rwhe.validation' not in sys.modules; "
+                        "from rwhe.validation import cross_validate; assert rwhe.cross_validate is cross_validate"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
