@@ -74,6 +74,10 @@ NOT_RUN = {
                            "pose-chain errors against PnP board poses, reprojection with the robot poses as read "
                            "(own: with the stochastic solve's corrected robot poses); sigma = sqrt(trace) of the "
                            "covariance block"): "program output",
+    ("docs/predict.md", "{"): "the rwhe-prediction/1 layout with elided values; tests/test_predict.py checks the "
+                              "written file's keys exactly",
+    ("docs/predict.md", '"cross_validation": {"k": 5, "seed": 0,'):
+        "a result file's entry with elided values; tests/test_predict.py checks the written one",
     ("docs/capture-folder.md", "FOLDER/journal.jsonl   append-only: a header line, then one JSON line per capture"):
         "a folder listing",
     ("docs/check.md", "rwhe check DATASET [--ratio 10]"): "the synopsis",
@@ -167,7 +171,7 @@ def _placeholders(file: str, a) -> dict[str, list[str]]:
     common = {"DATASET": [str(d / "d.yaml")], ("detect", "DATASET"): [str(d / "images.yaml")],
               "RESULT": [str(d / "result.json")], "IMAGES...": [str(d / f"view{i}.png") for i in range(4)],
               "IMAGE": [str(d / "marker.png")],
-              "IN": [str(d / "result.json")], "OUT": ["out.yml"]}
+              "IN": [str(d / "result.json")], "OUT": ["out.yml"], "CAPTURES.yaml": [str(d / "d.yaml")]}
     return {**common, **{"docs/study.md": {"tabb_ds1": [str(d / "d.yaml")], "cell.yaml": [str(d / "d.yaml")],
                                            "measured.json": [str(d / "result.json")]}}.get(file, {})}
 
