@@ -1081,11 +1081,15 @@ def _make_result(pb: _Problem, X, Z, B_used, cov, history, *, diagnosis: Diagnos
 
 def _noise_used(noise: Noise, estimated: dict | None, robot_sigmas: np.ndarray | None) -> Noise:
     """The priors the final solve used: the dataset's, with the estimated sigmas where it estimated them.
-    (The robot's from the final ``robot_sigmas``: rz and tx, which SCARA's held rx, ry leave alone.)"""
+    (The robot's from the final ``robot_sigmas`` where given: rz and tx, which SCARA's held rx, ry
+    leave alone; else from ``estimated``.)"""
     est = estimated or {}
     ch = {}
     if robot_sigmas is not None:
         ch.update(robot_rotation_rad=float(robot_sigmas[2]), robot_translation_m=float(robot_sigmas[3]))
+    elif "robot_rotation_deg" in est:
+        ch.update(robot_rotation_rad=math.radians(est["robot_rotation_deg"]),
+                  robot_translation_m=est["robot_translation_m"])
     if "pixel_px" in est:
         ch["pixel_px"] = est["pixel_px"]
     if "board_rotation_deg" in est:

@@ -220,17 +220,12 @@ def _rms(v) -> float:
 
 def _used_noise(result, noise: Noise) -> Noise:
     """The noise the result's solve used; for results that do not record it, the dataset's
-    with the result's estimated pixel and board sigmas, where it estimated them."""
+    with the result's estimated sigmas, where it estimated them."""
+    from .solve import _noise_used
+
     if getattr(result, "noise", None) is not None:
         return result.noise
-    est = result.noise_estimated or {}
-    ch = {}
-    if "pixel_px" in est:
-        ch["pixel_px"] = est["pixel_px"]
-    if "board_rotation_deg" in est:
-        ch["board_rotation_rad"] = math.radians(est["board_rotation_deg"])
-        ch["board_translation_m"] = est["board_translation_m"]
-    return replace(noise, **ch) if ch else noise
+    return _noise_used(noise, result.noise_estimated, None)
 
 
 def held_out_errors(result, dataset: Dataset, indices, fold: int = 0) -> list[HeldOut]:

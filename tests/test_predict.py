@@ -203,3 +203,12 @@ def test_cross_validate_at_package_level_is_lazy():
                         "from rwhe.validation import cross_validate; assert rwhe.cross_validate is cross_validate"],
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
+
+
+def test_locate_object_uses_the_robot_noise_the_result_used(tmp_path):
+    # a dataset whose robot prior is not rwhe's default: locate-object's default robot noise follows the result
+    noise = rwhe.Noise(robot_rotation_rad=math.radians(0.2), robot_translation_m=0.002)
+    ds, _ = simulate("eye_in_hand", n_captures=15, seed=2, noise=noise)
+    rwhe.solve(ds).write(tmp_path / "r.json")
+    cal = rwhe.Calibration.load(tmp_path / "r.json")
+    np.testing.assert_allclose(np.sqrt(np.diag(cal.robot_cov_default)), noise.robot_sigmas(), rtol=1e-12)
