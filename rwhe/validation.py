@@ -66,19 +66,22 @@ class Prediction:
 
 
 def robot_sigmas(result, noise: Noise | None = None) -> np.ndarray:
-    """The robot sigmas ``[rx ry rz (rad), tx ty tz (m)]`` the result used.
+    """The robot sigmas ``[rx ry rz (rad), tx ty tz (m)]`` for predicting with ``result``.
 
-    Its estimate (``noise_estimated``) where it made one, else ``noise``
-    (the dataset's priors).  SCARA robots do not tilt: their rx, ry are 0.
+    ``noise`` where given (an override); else the noise the result says its
+    solve used (``Result.noise``, results since it was recorded); else, for
+    older results, its estimate (``noise_estimated``).  SCARA robots do not
+    tilt: their rx, ry are 0.
     """
+    used = noise if noise is not None else getattr(result, "noise", None)
     est = getattr(result, "noise_estimated", None)
-    if est and "robot_rotation_deg" in est:
+    if used is not None:
+        s = used.robot_sigmas()
+    elif est and "robot_rotation_deg" in est:
         s = np.r_[np.full(3, math.radians(est["robot_rotation_deg"])), np.full(3, est["robot_translation_m"])]
-    elif noise is not None:
-        s = noise.robot_sigmas()
     else:
-        raise ValueError("the result did not estimate the robot noise: give the noise it was solved with "
-                         "(noise=dataset.noise)")
+        raise ValueError("the result does not say which robot noise it used (a result file from before "
+                         "rwhe recorded it): give the noise it was solved with (noise=dataset.noise)")
     if Setup.parse(result.setup).scara:
         s[:2] = 0.0
     return s
@@ -105,8 +108,8 @@ def predict(result, tool_poses, camera: Camera | None = None, *, noise: Noise | 
     """Predicted ``T_camera_board`` and its covariance at each robot reading.
 
     ``tool_poses``: the controller's ``T_base_tool`` (4, 4) or (n, 4, 4), metres.
-    ``noise``: the priors the result was solved with, needed for the robot
-    noise when the result did not estimate it (see :func:`robot_sigmas`).
+    ``noise``: overrides the robot noise the result records it used (needed
+    only for old result files that record none; see :func:`robot_sigmas`).
     Without a covariance in the result (degenerate data) the covariance is NaN.
     """
     B = np.asarray(tool_poses, dtype=float)
@@ -216,15 +219,13 @@ def _rms(v) -> float:
 
 
 def _used_noise(result, noise: Noise) -> Noise:
-    """The dataset's noise with the result's estimated pixel and board sigmas, where it estimated them."""
-    est = result.noise_estimated or {}
-    ch = {}
-    if "pixel_px" in est:
-        ch["pixel_px"] = est["pixel_px"]
-    if "board_rotation_deg" in est:
-        ch["board_rotation_rad"] = math.radians(est["board_rotation_deg"])
-        ch["board_translation_m"] = est["board_translation_m"]
-    return replace(noise, **ch) if ch else noise
+    """The noise the result's solve used; for results that do not record it, the dataset's
+    with the result's estimated sigmas, where it estimated them."""
+    from .solve import _noise_used
+
+    if getattr(result, "noise", None) is not None:
+        return result.noise
+    return _noise_used(noise, result.noise_estimated, None)
 
 
 def held_out_errors(result, dataset: Dataset, indices, fold: int = 0) -> list[HeldOut]:
@@ -234,7 +235,8 @@ def held_out_errors(result, dataset: Dataset, indices, fold: int = 0) -> list[He
 
     idx = [int(i) for i in indices]
     caps = [dataset.captures[i] for i in idx]
-    pred = predict(result, np.stack([c.tool_pose for c in caps]), dataset.camera, noise=dataset.noise)
+    pred = predict(result, np.stack([c.tool_pose for c in caps]), dataset.camera,
+                   noise=None if getattr(result, "noise", None) is not None else dataset.noise)
     cam = pred.camera
     obs_noise = _used_noise(result, dataset.noise)
     pts = dataset.board.points if dataset.board is not None else np.zeros((1, 3))
@@ -293,5 +295,44 @@ def cross_validate(dataset: Dataset, options=None, k: int = 5, folds: str = "ran
     return CrossValidation(folds, k, seed, tuple(rows), tuple(failed))
 
 
+def cross_validation_summary(dataset: Dataset, options=None, k: int = 5, seed: int = 0) -> dict:
+    """Random and blocked k-fold :func:`cross_validate` of ``dataset``, as the result file's
+    ``cross_validation`` entry: ``{"k", "seed", "random": summary, "blocked": summary}`` (see
+    :meth:`CrossValidation.summary`; failed folds with their messages).  Fewer than 2k captures:
+    k drops to ``n // 2`` (at least 2 per fold)."""
+    n = len(dataset.captures)
+    k = max(2, min(k, n // 2))
+    out = {"k": k, "seed": seed}
+    for kind in FOLD_KINDS:
+        cv = cross_validate(dataset, options, k=k, folds=kind, seed=seed)
+        out[kind] = {**cv.summary(), "failed": [{"fold": f, "message": m} for f, m in cv.failed]}
+    return out
+
+
+def format_cross_validation(cv: dict, result=None) -> str:
+    """The printed table of :func:`cross_validation_summary`, beside the result's own largest sigmas."""
+    lines = [f"held-out prediction ({cv['k']}-fold; each capture predicted from its robot pose alone by a solve "
+             "on the others):",
+             f"  {'folds':8s} {'held out':>8s} {'px':>8s} {'mm':>8s} {'deg':>8s} {'NEES/dof':>9s}"]
+
+    def num(v, f):
+        return f"{v:{f}}" if v is not None and np.isfinite(v) else "-"
+
+    for kind in FOLD_KINDS:
+        s = cv[kind]
+        lines.append(f"  {kind:8s} {s['held_out']:8d} {num(s['rms_px'], '8.3f')} {num(s['rms_mm'], '8.3f')} "
+                     f"{num(s['rms_deg'], '8.4f')} {num(s['mean_nees_dof'], '9.2f')}"
+                     + (f"  ({s['failed_folds']} fold(s) failed)" if s["failed_folds"] else ""))
+    if result is not None and result.covariance is not None:
+        sig = result.sigmas()
+        parts = [f"{name} {1e3 * float(np.max(v[3:])):.3f} mm, {math.degrees(float(np.max(v[:3]))):.4f} deg"
+                 for name, v in sig.items()]
+        lines.append("  largest sigmas: " + "; ".join(parts))
+    lines.append("  mm: RMS 3D error of the board's points in the camera (where a gripper would go); NEES/dof near "
+                 "1: the sigmas predict the held-out errors, above 1: they are optimistic by about its square root")
+    return "\n".join(lines)
+
+
 __all__ = ["Prediction", "predict", "robot_sigmas", "chain_jacobians", "make_folds", "HeldOut",
-           "CrossValidation", "held_out_errors", "cross_validate"]
+           "CrossValidation", "held_out_errors", "cross_validate", "cross_validation_summary",
+           "format_cross_validation"]
