@@ -53,12 +53,7 @@ def _options(args):
     return SolveOptions(method=args.method, init=args.init, max_iterations=args.max_iterations,
                         min_error=args.min_error, refine_intrinsics=args.refine_intrinsics, robust=args.robust,
                         estimate_noise=args.estimate_noise,
-                        outliers=None if args.outliers == "off" else args.outliers, fix=_parse_fix(args.fix))
-
-
-def _parse_fix(items):
-    """The ``--fix`` items, already (name, metres or radians or None) through rwhe.units.fix_arg."""
-    return tuple(items)
+                        outliers=None if args.outliers == "off" else args.outliers, fix=tuple(args.fix))
 
 
 def cmd_calibrate(args) -> int:
@@ -96,7 +91,7 @@ def cmd_calibrate(args) -> int:
 
         from .validation import cross_validation_summary, format_cross_validation
         progress.stage("cross-validating")
-        cv = cross_validation_summary(dataset, options)
+        cv = cross_validation_summary(dataset, options, exclude=[n for n, _ in result.outliers])
         result = replace(result, extra={**result.extra, "cross_validation": cv})
     progress.stage("reporting")
     print(format_result(result))

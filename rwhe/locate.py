@@ -132,8 +132,6 @@ class Calibration:
             B = forward(kinematics, joints, joint_unit)
         else:
             B = np.asarray(tool_pose, float)
-        if noise is None and getattr(self.result, "noise", None) is None:
-            noise = Noise(*np.sqrt(np.diag(self.robot_cov_default))[[2, 3]])
         try:
             p = predict(self.result, B, self.camera, noise=noise)
         except ValueError as e:

@@ -696,6 +696,8 @@ def calibrate_incremental(dataset: Dataset, options=None, *, rrd: str | None = N
     """
     from .solve import SolveOptions, solve, validate
     dropped: tuple = ()
+    decided: tuple = ()
+    so = None
     if options is None or isinstance(options, SolveOptions):
         so = options or SolveOptions()
         validate(dataset, so)
@@ -706,6 +708,8 @@ def calibrate_incremental(dataset: Dataset, options=None, *, rrd: str | None = N
         if so.outliers == "drop":
             batch = solve(dataset, options=so)
             dropped = tuple((n, why) for n, why in batch.outliers if why.startswith("dropped"))
+            # what the outlier test says of the whole set (too many failing, or a systematic error kept)
+            decided = tuple(w for w in batch.warnings if "disagree with the noise model" in w)
             names = {n for n, _ in dropped}
             if names:
                 dataset = dataset.replace(captures=tuple(c for c in dataset.captures if c.name not in names))
@@ -743,4 +747,9 @@ def calibrate_incremental(dataset: Dataset, options=None, *, rrd: str | None = N
         inc["dropped"] = [n for n, _ in dropped]
         result = replace(result, outliers=dropped + result.outliers,
                          warnings=tuple(f"capture {n} {why}" for n, why in dropped) + result.warnings)
+    if decided:
+        result = replace(result, warnings=decided + result.warnings)
+    if so is not None:              # the options the user gave, not the replay's (outliers off after a drop)
+        from .result import options_to_dict
+        result = replace(result, options=options_to_dict(so))
     return replace(result, extra={**result.extra, "incremental": inc})

@@ -48,7 +48,7 @@ from .init import METHODS as INIT_CLOSED_FORMS, Initial, initialise, motion_advi
 from .poses import check_transform, rotation_angle
 from .problem import SIGMA_BOUNDS, Camera, Dataset, Noise
 from .progress import track
-from .result import CaptureResult, Errors, Result
+from .result import CaptureResult, Errors, Result, options_to_dict
 from .setups import Setup, invert
 
 METHODS = ("linear", "nonlinear", "stochastic")
@@ -87,7 +87,13 @@ class SolveOptions:
     the estimate and its covariance then still include them (the result's
     first warning says so); None skips the test.  More than 30 % of the
     captures named is not an outlier problem: none is dropped or flagged, and
-    a warning says the noise model does not fit.
+    a warning says the noise model does not fit.  Where the robot's errors are
+    systematic (the corrections of the passing readings correlate with their
+    neighbours'), a reading that fails by its robot pose alone and lies within
+    ``2 * outlier_threshold`` sigmas of the median correction of its four
+    nearest passing readings is part of that error, not an outlier: it is
+    kept and named in one warning (a gross error of a few sigma more than its
+    neighbours' can then stay in; :func:`_shared_with_neighbours`).
     """
 
     method: str = "stochastic"
@@ -421,6 +427,7 @@ def _robust_flags(pb: _Problem, shared: list | None = None) -> list[tuple[int, s
 OUTLIER_ROUNDS = 3
 NEIGHBOURS = 4              # spatial neighbours a robot reading's correction is compared with
 NEIGHBOURS_MIN_CAPTURES = 12
+SHARED_FACTOR = 2.0         # a reading within this many outlier thresholds of its neighbours' correction shares it
 
 
 def _shared_with_neighbours(pb: _Problem, flags, B_corr) -> set[int]:
@@ -436,7 +443,7 @@ def _shared_with_neighbours(pb: _Problem, flags, B_corr) -> set[int]:
     readings that pass correlate with their nearest neighbours' as
     :func:`rwhe.diagnose.systematic_robot_errors` tests; with independent errors nothing is
     spared, and a reading far beyond its neighbours is still an outlier."""
-    from .diagnose import SYSTEMATIC_RHO, nearest_neighbours, neighbour_correlation, robot_corrections
+    from .diagnose import SYSTEMATIC_RHO, neighbour_correlation, robot_corrections
 
     n = len(pb.dataset.captures)
     robot_only = [i for i, why in flags if why.startswith("robot pose inconsistent") and ";" not in why]
@@ -451,9 +458,14 @@ def _shared_with_neighbours(pb: _Problem, flags, B_corr) -> set[int]:
     if rho <= max(SYSTEMATIC_RHO, 2.0 / math.sqrt(len(passed))):
         return set()
     z = robot_corrections(B, B_corr, sig)
-    nn = nearest_neighbours(B[:, :3, 3], NEIGHBOURS)
+    P = B[:, :3, 3]
     thr = pb.options.outlier_threshold
-    return {i for i in robot_only if np.linalg.norm(z[i] - np.median(z[nn[i]], axis=0)) <= 2 * thr}
+    shared = set()
+    for i in robot_only:        # its nearest readings among those that pass: two bad ones cannot vouch for each other
+        near = passed[np.argsort(np.linalg.norm(P[passed] - P[i], axis=1))[:NEIGHBOURS]]
+        if np.linalg.norm(z[i] - np.median(z[near], axis=0)) <= SHARED_FACTOR * thr:
+            shared.add(i)
+    return shared
 
 
 def name_outliers(pb: _Problem) -> tuple[list[tuple[int, str]], str | None, list[tuple[int, str]]]:
@@ -498,7 +510,12 @@ def _shared_warning(dataset, shared) -> tuple[str, ...]:
 
 def with_outlier_decision(pb: _Problem, plain) -> Result:
     """Apply ``pb.options.outliers`` ("drop" or "flag") to the captures :func:`name_outliers`
-    names; ``plain()`` gives the fit on all captures without the outlier test."""
+    names; ``plain()`` gives the fit on all captures without the outlier test.  The result
+    records ``pb.options`` (its inner solves ran without the test)."""
+    return replace(_outlier_decision(pb, plain), options=options_to_dict(pb.options))
+
+
+def _outlier_decision(pb: _Problem, plain) -> Result:
     dataset, options = pb.dataset, pb.options
     named, too_many, shared = name_outliers(pb)
     kept = _shared_warning(dataset, shared)
@@ -801,9 +818,11 @@ def _solve_pose_error(pb: _Problem) -> Result:
     X = values.atPose3(kx).matrix()
     Z = values.atPose3(kz).matrix()
     cov, diag = _covariance_and_diagnosis(graph, values, pb, False) if options.covariance else (None, None)
+    note = None
     if options.method == "linear" and cov is not None:
-        cov = _closed_form_covariance(pb, cov)
-    return _make_result(pb, X, Z, B, cov, history, diagnosis=diag)
+        cov, note = _closed_form_covariance(pb, cov)
+    result = _make_result(pb, X, Z, B, cov, history, diagnosis=diag)
+    return replace(result, warnings=result.warnings + (note,)) if note else result
 
 
 #: Directions of the input space the linear method's covariance is propagated along
@@ -811,7 +830,7 @@ def _solve_pose_error(pb: _Problem) -> Result:
 LINEAR_COVARIANCE_DIRECTIONS = 96
 
 
-def _closed_form_covariance(pb: _Problem, model_cov: np.ndarray) -> np.ndarray:
+def _closed_form_covariance(pb: _Problem, model_cov: np.ndarray) -> tuple[np.ndarray, str | None]:
     """Covariance of the closed form's own estimate: the input covariances (robot
     readings with the robot noise, observations with theirs) carried to first order
     through the closed form that gave it, ``cov = J S J^T`` (12x12, X then Z, GTSAM Pose3
@@ -824,15 +843,19 @@ def _closed_form_covariance(pb: _Problem, model_cov: np.ndarray) -> np.ndarray:
     ``sqrt(inputs / directions)`` give an unbiased estimate (about
     ``sqrt(2 / directions)`` = 14 % relative scatter per variance at 96).  Where
     there is no closed form to differentiate (start poses, held components) or it fails
-    near the estimate, the covariance of the nonlinear model at the estimate stays.
+    near the estimate, the covariance of the nonlinear model at the estimate stays, and the
+    second value says so (a warning for the result; None when the propagation was made).
     """
     from .init import closed_form, scara_closed_form
     from .poses import se3_exp, se3_log
 
     setup, init = pb.dataset.setup, pb.init
     name = init.method
+    fallback = ("the linear method's covariance is that of the nonlinear model at the closed-form estimate, "
+                "not of the closed form itself ({}): the closed form's own sigmas are usually larger")
     if pb.options.fix or name not in INIT_CLOSED_FORMS + ("scara",):
-        return model_cov
+        why = "held components" if pb.options.fix else "start poses given"
+        return model_cov, fallback.format(why)
     B, A = pb.dataset.tool_poses, pb.A
 
     def estimate(Bp, Ap):
@@ -860,11 +883,11 @@ def _closed_form_covariance(pb: _Problem, model_cov: np.ndarray) -> np.ndarray:
             g = (estimate(B @ se3_exp(eps * db), A @ se3_exp(eps * da)) - f0) / eps
             cov += np.outer(g, g)
     except Exception:                               # noqa: BLE001 - a closed form that breaks down nearby
-        return model_cov
+        return model_cov, fallback.format(f"{name} cannot be differentiated at these data")
     cov *= scale
     if not np.all(np.isfinite(cov)):
-        return model_cov
-    return 0.5 * (cov + cov.T)
+        return model_cov, fallback.format(f"{name} cannot be differentiated at these data")
+    return 0.5 * (cov + cov.T), None
 
 
 def capture_factors(setup: Setup, i: int, capture, board, noise: Noise, robot_sigmas: np.ndarray,
@@ -1130,7 +1153,6 @@ def _make_result(pb: _Problem, X, Z, B_used, cov, history, *, diagnosis: Diagnos
         w = systematic_robot_errors(B_rep, B_used, sigmas)
         if w:
             warnings.append(w)
-    from .result import options_to_dict
     used = _noise_used(dataset.noise, noise_estimated, robot_sigmas)
     return Result(setup=setup, method=options.method, X=X, Z=Z, covariance=cov, errors=errors,
                   captures=caps, iterations=history, init_method=pb.init.method, errors_corrected=errors_corr,

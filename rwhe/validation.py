@@ -214,7 +214,9 @@ class CrossValidation:
 
 
 def _rms(v) -> float:
+    """RMS over the finite values (a held-out capture whose observation failed has NaN errors)."""
     v = np.asarray(v, dtype=float)
+    v = v[np.isfinite(v)]
     return float(np.sqrt(np.mean(v ** 2))) if v.size else float("nan")
 
 
@@ -268,12 +270,16 @@ def held_out_errors(result, dataset: Dataset, indices, fold: int = 0) -> list[He
 
 
 def cross_validate(dataset: Dataset, options=None, k: int = 5, folds: str = "random", seed: int = 0,
-                   **overrides) -> CrossValidation:
+                   exclude=(), **overrides) -> CrossValidation:
     """k-fold held-out prediction of ``dataset`` under ``options`` (rwhe.SolveOptions; keywords override).
 
     Each fold's captures are predicted from their robot readings alone by a
     solve on the other folds.  A fold whose training solve fails (the rest
     cannot determine the unknowns, say) is listed in ``failed``, not hidden.
+    ``exclude`` names captures that are not scored (e.g. those the calibration
+    of all captures dropped as outliers: no model predicts a gross error); they
+    still take part in the training folds, where the solve's own outlier test
+    meets them.
     """
     from .solve import SolveOptions, solve
 
@@ -290,21 +296,23 @@ def cross_validate(dataset: Dataset, options=None, k: int = 5, folds: str = "ran
         except RwheError as e:
             failed.append((f, str(e)))
             continue
-        rows += held_out_errors(res, dataset, test, f)
+        skip = set(exclude)
+        rows += [r for r in held_out_errors(res, dataset, test, f) if r.name not in skip]
     rows.sort(key=lambda r: r.index)
     return CrossValidation(folds, k, seed, tuple(rows), tuple(failed))
 
 
-def cross_validation_summary(dataset: Dataset, options=None, k: int = 5, seed: int = 0) -> dict:
+def cross_validation_summary(dataset: Dataset, options=None, k: int = 5, seed: int = 0, exclude=()) -> dict:
     """Random and blocked k-fold :func:`cross_validate` of ``dataset``, as the result file's
-    ``cross_validation`` entry: ``{"k", "seed", "random": summary, "blocked": summary}`` (see
-    :meth:`CrossValidation.summary`; failed folds with their messages).  Fewer than 2k captures:
-    k drops to ``n // 2`` (at least 2 per fold)."""
+    ``cross_validation`` entry: ``{"k", "seed", "excluded", "random": summary, "blocked": summary}``
+    (see :meth:`CrossValidation.summary`; failed folds with their messages).  Fewer than 2k
+    captures: k drops to ``n // 2`` (at least 2 per fold).  ``exclude``: capture names not scored
+    (the outliers of the calibration of all captures)."""
     n = len(dataset.captures)
     k = max(2, min(k, n // 2))
-    out = {"k": k, "seed": seed}
+    out = {"k": k, "seed": seed, "excluded": sorted(exclude)}
     for kind in FOLD_KINDS:
-        cv = cross_validate(dataset, options, k=k, folds=kind, seed=seed)
+        cv = cross_validate(dataset, options, k=k, folds=kind, seed=seed, exclude=exclude)
         out[kind] = {**cv.summary(), "failed": [{"fold": f, "message": m} for f, m in cv.failed]}
     return out
 
@@ -316,13 +324,16 @@ def format_cross_validation(cv: dict, result=None) -> str:
              f"  {'folds':8s} {'held out':>8s} {'px':>8s} {'mm':>8s} {'deg':>8s} {'NEES/dof':>9s}"]
 
     def num(v, f):
-        return f"{v:{f}}" if v is not None and np.isfinite(v) else "-"
+        return f"{v:{f}}" if v is not None and np.isfinite(v) else f"{'-':>{f.split('.')[0]}s}"
 
     for kind in FOLD_KINDS:
         s = cv[kind]
         lines.append(f"  {kind:8s} {s['held_out']:8d} {num(s['rms_px'], '8.3f')} {num(s['rms_mm'], '8.3f')} "
                      f"{num(s['rms_deg'], '8.4f')} {num(s['mean_nees_dof'], '9.2f')}"
                      + (f"  ({s['failed_folds']} fold(s) failed)" if s["failed_folds"] else ""))
+    if cv.get("excluded"):
+        lines.append(f"  not scored: {len(cv['excluded'])} capture(s) the calibration dropped as outliers "
+                     f"({', '.join(cv['excluded'])})")
     if result is not None and result.covariance is not None:
         sig = result.sigmas()
         parts = [f"{name} {1e3 * float(np.max(v[3:])):.3f} mm, {math.degrees(float(np.max(v[:3]))):.4f} deg"

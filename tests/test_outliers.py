@@ -290,3 +290,29 @@ def test_a_systematic_error_is_kept_and_a_gross_reading_inside_it_dropped():
     assert not any(w.startswith(f"capture {c.name} dropped") for c in caps if c is not caps[5] for w in r.warnings)
     same = solve(field.replace(captures=tuple(caps)), outliers="flag")
     assert [n for n, _ in same.outliers] == [caps[5].name]
+
+
+def test_the_result_records_the_outlier_option_it_was_solved_with():
+    """The inner solves run without the test; the result must still say drop or flag (review of 12.1)."""
+    ds, _ = simulate("eye_in_hand", n_captures=20, seed=1, noise=NOISE, outlier_fraction=0.1)
+    assert solve(ds).options["outliers"] == "drop"
+    assert solve(ds, outliers="flag").options["outliers"] == "flag"
+    assert calibrate_incremental(ds).options["outliers"] == "drop"
+
+
+def test_incremental_keeps_what_the_outlier_test_says_of_the_whole_set():
+    """A prior five times too tight: the batch result warns that the noise model does not fit; the
+    incremental replay (which drops through the batch test) must say it too, not swallow it."""
+    true = Noise(robot_rotation_rad=math.radians(0.25), robot_translation_m=0.001, pixel_px=0.3)
+    ds, _ = simulate("eye_in_hand", n_captures=20, seed=3, noise=true)
+    ds = ds.replace(noise=NOISE)
+    batch = [w for w in solve(ds).warnings if "disagree with the noise model" in w]
+    inc = [w for w in calibrate_incremental(ds).warnings if "disagree with the noise model" in w]
+    assert len(batch) == 1 and inc == batch
+
+
+def test_linear_says_when_its_sigmas_are_the_nonlinear_models():
+    ds, _ = simulate("eye_in_hand", n_captures=8, seed=2, noise=NOISE)
+    held = solve(ds, method="linear", fix={"T_tool_camera.tz": None})
+    assert any("not of the closed form itself (held components)" in w for w in held.warnings)
+    assert not any("not of the closed form itself" in w for w in solve(ds, method="linear").warnings)

@@ -181,7 +181,7 @@ def test_calibrate_cross_validate_prints_and_records_the_held_out_figures(tmp_pa
                                str(tmp_path / "r.json")], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     cv = json.loads((tmp_path / "r.json").read_text())["cross_validation"]
-    assert cv["k"] == 5 and set(cv) == {"k", "seed", "random", "blocked"}
+    assert cv["k"] == 5 and set(cv) == {"k", "seed", "excluded", "random", "blocked"} and cv["excluded"] == []
     lines = r.stdout.splitlines()
     head = lines.index("held-out prediction (5-fold; each capture predicted from its robot pose alone by a solve "
                        "on the others):")
@@ -212,3 +212,19 @@ def test_locate_object_uses_the_robot_noise_the_result_used(tmp_path):
     rwhe.solve(ds).write(tmp_path / "r.json")
     cal = rwhe.Calibration.load(tmp_path / "r.json")
     np.testing.assert_allclose(np.sqrt(np.diag(cal.robot_cov_default)), noise.robot_sigmas(), rtol=1e-12)
+
+
+def test_calibration_predict_needs_the_noise_of_a_result_that_records_none():
+    """rwhe predict and Calibration.predict must give the same numbers; for an old result file without
+    a noise section the API used rwhe's default noise silently (review)."""
+    from dataclasses import replace
+
+    from rwhe.errors import InputError
+
+    ds, _ = simulate("eye_in_hand", n_captures=12, seed=4)
+    old = replace(rwhe.solve(ds), noise=None)
+    cal = rwhe.Calibration(old)
+    with pytest.raises(InputError, match="noise"):
+        cal.predict(tool_pose=ds.tool_poses[0])
+    T, C = cal.predict(tool_pose=ds.tool_poses[0], noise=ds.noise)
+    assert T.shape == (4, 4) and C.shape == (6, 6)

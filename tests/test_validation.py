@@ -179,3 +179,27 @@ def test_cross_validation_on_board_poses_and_noisy_corners():
     cv = cross_validate(ds)
     assert cv.rms_px > 0.3 and all(r.n_corners > 0 for r in cv.rows)
     assert cv.summary()["held_out"] == len(ds)
+
+
+def test_cross_validation_does_not_score_the_dropped_outliers():
+    """A gross robot error cannot be predicted from its reading; scored, it made a clean calibration's
+    held-out NEES/dof 515 (review of the --cross-validate table). The summary leaves out what the
+    calibration of all captures dropped, and says which."""
+    from rwhe.validation import cross_validation_summary, format_cross_validation
+
+    ds, truth = simulate("eye_in_hand", n_captures=20, seed=3, outlier_fraction=0.1)
+    res = rwhe.solve(ds)
+    dropped = [n for n, _ in res.outliers]
+    assert sorted(dropped) == sorted(ds.captures[i].name for i in truth.outliers)
+    cv = cross_validation_summary(ds, exclude=dropped)
+    assert cv["excluded"] == sorted(dropped)
+    for kind in ("random", "blocked"):
+        assert cv[kind]["held_out"] == len(ds) - len(dropped)
+        assert cv[kind]["mean_nees_dof"] < 3 and cv[kind]["rms_mm"] < 3
+    assert "not scored: 2 capture(s) the calibration dropped as outliers" in format_cross_validation(cv, res)
+
+
+def test_an_rms_ignores_captures_without_an_observation():
+    from rwhe.validation import _rms
+    assert _rms([3.0, float("nan"), 4.0]) == pytest.approx(math.sqrt(12.5))
+    assert math.isnan(_rms([float("nan")]))
