@@ -93,3 +93,25 @@ def test_view_command():
     with pytest.raises(InputError, match="no such recording") as e:
         args.func(args)
     assert e.value.file == "missing.rrd"
+
+
+def test_recorded_sigmas_are_the_results_after_estimate_noise(tmp_path):
+    """The recording's per-capture sigmas use the noise the result used (issue 13's defect: it
+    rebuilt the graph with the dataset's prior, 5x too tight here); with all captures they
+    are the result's own sigmas."""
+    import math
+    true = rwhe.Noise(robot_rotation_rad=math.radians(0.25), robot_translation_m=0.001, pixel_px=0.3)
+    ds, _ = simulate("eye_in_hand", n_captures=12, seed=4, noise=true)
+    ds = ds.replace(noise=rwhe.Noise(robot_rotation_rad=math.radians(0.05), robot_translation_m=0.0002,
+                                     pixel_px=0.3))
+    res = rwhe.solve(ds, estimate_noise=True, outliers=None)
+    record_path = tmp_path / "est.rrd"
+    from rwhe.viz import record_result
+    record_result(res, ds, record_path)
+    e = read_steps(record_path)
+    n = len(ds.captures)
+    sd = np.sqrt(np.diag(res.covariance))
+    for ent, k, scale in (("T_tool_camera/tx", 3, 1000.0), ("T_tool_camera/rz", 2, 180 / np.pi),
+                          ("T_base_board/ty", 10, 1000.0)):
+        got = e[f"/plots/sigma/{ent}"][n - 1][0]["Scalars:scalars"][0]     # all captures, before the final step
+        assert got == pytest.approx(scale * sd[k], rel=1e-6), ent

@@ -263,16 +263,19 @@ class Recorder:
 
 def _prefix_covariances(result, dataset) -> list:
     """Covariance of (X, Z) from the first k captures at the final estimate, for each k
-    (None while the captures leave a component undetermined)."""
+    (None while the captures leave a component undetermined), under the noise the result used."""
     import gtsam
 
     from rwhe.diagnose import diagnose, reduced_information
-    from rwhe.solve import _keys, capture_factors
+    from rwhe.solve import _keys, _noise_from_estimate, capture_factors
     from rwhe.factors.priors import COMPONENTS as PC, FIX_SIGMA, component_factor
 
     setup = dataset.setup
     kx, kz, kb, _ = _keys()
-    sig = dataset.noise.robot_sigmas()
+    noise = dataset.noise            # the noise the result used: the estimated one where it estimated it
+    if result.noise_estimated is not None:
+        noise = _noise_from_estimate(noise, result.noise_estimated)
+    sig = noise.robot_sigmas()
     if setup.scara:
         sig[:2] = FIX_SIGMA
     intr = dataset.camera.intrinsics_vector() if dataset.camera is not None else None
@@ -289,7 +292,7 @@ def _prefix_covariances(result, dataset) -> list:
     out = []
     for i, (c, cr) in enumerate(zip(dataset.captures, result.captures)):
         g = gtsam.NonlinearFactorGraph()
-        for f, _ in capture_factors(setup, i, c, dataset.board, dataset.noise, sig, intr):
+        for f, _ in capture_factors(setup, i, c, dataset.board, noise, sig, intr):
             g.add(f)
         v = gtsam.Values(values)
         v.insert(kb(i), gtsam.Pose3(cr.T_base_tool_corrected))
