@@ -163,14 +163,14 @@ def test_spawn_and_view_without_a_display(tmp_path, data, capsys, monkeypatch, n
 def test_interrupted_recording_leaves_the_old_one(tmp_path, data, capsys, monkeypatch, incremental):
     from rwhe.viz.recording import Recorder
     calls = []
-    real = Recorder.log_step
+    real = Recorder.log_capture_frame          # called once a capture, by the batch and the session
 
-    def log_step(self, *a, **k):
+    def log_capture_frame(self, *a, **k):
         calls.append(1)
         if len(calls) == 4:
             raise KeyboardInterrupt
         return real(self, *a, **k)
-    monkeypatch.setattr(Recorder, "log_step", log_step)
+    monkeypatch.setattr(Recorder, "log_capture_frame", log_capture_frame)
     rrd = tmp_path / "run.rrd"
     rrd.write_text("OLD")
     argv = ["calibrate", str(data), "--rrd", str(rrd)] + (["--incremental"] if incremental else [])

@@ -142,17 +142,11 @@ class Recorder:
         (estimated where known); ``X``, ``Z`` the current estimate (None before
         there is one); ``B_est`` the pose used for the reprojection."""
         rr, rec, p = self.rr, self.rec, self.p
-        rec.set_time(TIMELINE, sequence=step)
-        rec.log(f"{p['tools']}/{name}", _transform(rr, tool), rr.TransformAxes3D(0.04))
+        self.log_capture_frame(step, name, tool, image)
         rec.log(p["tool"], _transform(rr, tool), rr.TransformAxes3D(0.06))
         if X is not None:
             rec.log(p["camera"], _transform(rr, X), rr.TransformAxes3D(0.05))
             rec.log(p["board"], _transform(rr, Z), rr.TransformAxes3D(0.08))
-        if image is not None:
-            if isinstance(image, (str, os.PathLike)):
-                rec.log(p["image"], rr.EncodedImage(path=os.fspath(image)))
-            else:
-                rec.log(p["image"], rr.Image(np.asarray(image)))
         if corners is not None:
             rec.log(f"{p['image']}/detected", rr.Points2D(corners.uv, radii=2.0, colors=[40, 200, 40]))
             if X is not None and self.camera is not None:
@@ -169,13 +163,42 @@ class Recorder:
         self._bars.append(float("nan") if capture_rms_px is None else capture_rms_px)
         rec.log(p["bars"], rr.BarChart(np.nan_to_num(np.asarray(self._bars)), color=[90, 140, 230]))
 
+    def log_capture_frame(self, step: int, name: str, tool: np.ndarray, image=None) -> None:
+        """What only capture ``step`` has: its own tool frame and its image (sets the time)."""
+        rr, rec, p = self.rr, self.rec, self.p
+        rec.set_time(TIMELINE, sequence=step)
+        rec.log(f"{p['tools']}/{name}", _transform(rr, tool), rr.TransformAxes3D(0.04))
+        if image is not None:
+            if isinstance(image, (str, os.PathLike)):
+                rec.log(p["image"], rr.EncodedImage(path=os.fspath(image)))
+            else:
+                rec.log(p["image"], rr.Image(np.asarray(image)))
+
+    def send_steps(self, entity: str, steps, columns) -> None:
+        """Columns of one entity, one row per step (Rerun's columnar API: one call, not one a step)."""
+        if len(steps):
+            self.rec.send_columns(entity, indexes=[self.rr.TimeColumn(TIMELINE, sequence=np.asarray(steps))],
+                                  columns=columns)
+
     def _covariance(self, cov: np.ndarray) -> None:
         rr, rec, p = self.rr, self.rec, self.p
-        s = np.sqrt(np.clip(np.diag(cov), 0, None))
-        for o, n, ent in ((0, self.setup.camera_name, p["camera"]), (6, self.setup.board_name, p["board"])):
-            for k, c in enumerate(COMPONENTS):
-                v = math.degrees(s[o + k]) if k < 3 else 1000.0 * s[o + k]
+        sig, ells = self._uncertainty(cov)
+        for n, vals in sig.items():
+            for c, v in zip(COMPONENTS, vals):
                 rec.log(f"{p['sigma']}/{n}/{c}", rr.Scalars(v))
+        for ent, (half, quat, label) in ells.items():
+            rec.log(f"{ent}/uncertainty",
+                    rr.Ellipsoids3D(half_sizes=[half], quaternions=[quat], colors=[80, 200, 255],
+                                    fill_mode="MajorWireframe", labels=[label]))
+
+    def _uncertainty(self, cov: np.ndarray):
+        """``({unknown: sigmas (deg, mm)}, {entity: (half sizes, quaternion xyzw, label)})`` of a
+        covariance of (X, Z); the first one fixes the ellipsoids' magnification."""
+        p = self.p
+        s = np.sqrt(np.clip(np.diag(cov), 0, None))
+        sig, ells = {}, {}
+        for o, n, ent in ((0, self.setup.camera_name, p["camera"]), (6, self.setup.board_name, p["board"])):
+            sig[n] = [math.degrees(s[o + k]) if k < 3 else 1000.0 * s[o + k] for k in range(len(COMPONENTS))]
             C = cov[o + 3:o + 6, o + 3:o + 6]
             w, V = np.linalg.eigh(0.5 * (C + C.T))
             if self._scale is None:       # ... by a round factor, fixed for the whole recording
@@ -184,11 +207,10 @@ class Recorder:
                                            key=lambda f: abs(math.log10(f) - e)))
             if np.linalg.det(V) < 0:
                 V[:, 0] *= -1
-            rec.log(f"{ent}/uncertainty",
-                    rr.Ellipsoids3D(half_sizes=[3.0 * self._scale * np.sqrt(np.clip(w, 0, None))],
-                                    quaternions=[matrix_to_quat(V, "xyzw")],   # Rerun wants x y z w
-                                    colors=[80, 200, 255], fill_mode="MajorWireframe",
-                                    labels=[f"{n} position, 3 sigma x{self._scale:g}"]))
+            ells[ent] = (3.0 * self._scale * np.sqrt(np.clip(w, 0, None)),
+                         matrix_to_quat(V, "xyzw"),                  # Rerun wants x y z w
+                         f"{n} position, 3 sigma x{self._scale:g}")
+        return sig, ells
 
     def log_warning(self, message: str, level: str = "WARN") -> None:
         self.rec.log(self.p["log"], self.rr.TextLog(message, level=level))
@@ -325,16 +347,75 @@ def record_result(result, dataset, path=None, *, spawn: bool = False) -> None:
 
 
 def _record_steps(rec, result, dataset) -> None:
+    """The steps of :func:`record_result`, as :meth:`Recorder.log_step` would log them one by
+    one, but each time series sent as columns in one call (issue 16: the recording is cheap)."""
+    rr, p, setup = rec.rr, rec.p, rec.setup
     covs = _prefix_covariances(result, dataset)
+    caps = list(zip(dataset.captures, result.captures))
+    n = len(caps)
+    steps = np.arange(n)
     sq, cnt = 0.0, 0
-    for i, (cap, cr) in enumerate(zip(dataset.captures, result.captures)):
+    rms_steps, rms = [], []
+    B = np.stack([cr.T_base_tool_corrected for _, cr in caps]) if n else np.zeros((0, 4, 4))
+    det_steps, det_uv, pred_uv = [], [], []
+    k = rec.camera.intrinsics_vector() if rec.camera is not None else None
+    for i, (cap, cr) in enumerate(caps):
+        rec.log_capture_frame(i, cap.name or f"{i:03d}", cr.T_base_tool_corrected,
+                              cap.image if cap.image and os.path.exists(cap.image) else None)
+        if cr.outlier:
+            rec.log_warning(f"capture {cap.name}: outlier ({cr.outlier_reason or 'large residual'})")
+        if cap.corners is not None:
+            det_steps.append(i)
+            det_uv.append(cap.corners.uv)
+            if k is not None:
+                T, _, _ = evaluate([result.X, B[i], result.Z], [-1, setup.robot_sign, 1])
+                pts = dataset.board.lookup(cap.corners.ids)
+                pred_uv.append(project(pts @ T[:3, :3].T + T[:3, 3], k))
         if cr.reprojection_rms_px is not None:
             sq += cr.reprojection_rms_px ** 2 * len(cap.corners)
             cnt += len(cap.corners)
-        rec.log_step(i, name=cap.name or f"{i:03d}", tool=cr.T_base_tool_corrected, X=result.X, Z=result.Z,
-                     covariance=covs[i], image=cap.image if cap.image and os.path.exists(cap.image) else None,
-                     corners=cap.corners, rms_px=math.sqrt(sq / cnt) if cnt else None,
-                     capture_rms_px=cr.reprojection_rms_px)
-        if cr.outlier:
-            rec.log_warning(f"capture {cap.name}: outlier ({cr.outlier_reason or 'large residual'})")
+        if cnt:
+            rms_steps.append(i)
+            rms.append(math.sqrt(sq / cnt))
+        rec._bars.append(float("nan") if cr.reprojection_rms_px is None else cr.reprojection_rms_px)
+        rec.rec.log(p["bars"], rr.BarChart(np.nan_to_num(np.asarray(rec._bars)), color=[90, 140, 230]))
+
+    def every(cls, **kw):          # one value per step
+        return list(cls.columns(**{a: [v] * n for a, v in kw.items()}))
+
+    def axes(length):
+        return list(rr.TransformAxes3D.columns(axis_length=[length] * n))
+
+    rec.send_steps(p["tool"], steps, list(rr.Transform3D.columns(translation=B[:, :3, 3], mat3x3=B[:, :3, :3]))
+                   + axes(0.06))
+    for ent, T, length in ((p["camera"], result.X, 0.05), (p["board"], result.Z, 0.08)):
+        rec.send_steps(ent, steps, every(rr.Transform3D, translation=T[:3, 3], mat3x3=T[:3, :3]) + axes(length))
+    if det_steps:
+        lengths = [len(u) for u in det_uv]
+        m = len(det_steps)
+        img = p["image"]
+        rec.send_steps(f"{img}/detected", det_steps,
+                       list(rr.Points2D.columns(positions=np.concatenate(det_uv)).partition(lengths))
+                       + list(rr.Points2D.columns(radii=[2.0] * m, colors=[[40, 200, 40]] * m)))
+        if pred_uv:
+            pred = np.concatenate(pred_uv)
+            rec.send_steps(f"{img}/reprojected", det_steps,
+                           list(rr.Points2D.columns(positions=pred).partition(lengths))
+                           + list(rr.Points2D.columns(radii=[1.5] * m, colors=[[220, 40, 220]] * m)))
+            rec.send_steps(f"{img}/residuals", det_steps,
+                           list(rr.LineStrips2D.columns(strips=np.stack([np.concatenate(det_uv), pred], axis=1))
+                                .partition(lengths)) + list(rr.LineStrips2D.columns(colors=[[255, 80, 80]] * m)))
+    cov_steps = [i for i, c in enumerate(covs) if c is not None]
+    if cov_steps:
+        unc = [rec._uncertainty(covs[i]) for i in cov_steps]
+        for name in unc[0][0]:
+            for j, c in enumerate(COMPONENTS):
+                rec.send_steps(f"{p['sigma']}/{name}/{c}", cov_steps,
+                               rr.Scalars.columns(scalars=[u[0][name][j] for u in unc]))
+        m = len(cov_steps)
+        for ent in unc[0][1]:
+            rec.send_steps(f"{ent}/uncertainty", cov_steps, rr.Ellipsoids3D.columns(
+                half_sizes=[u[1][ent][0] for u in unc], quaternions=[u[1][ent][1] for u in unc],
+                colors=[[80, 200, 255]] * m, fill_mode=["MajorWireframe"] * m, labels=[u[1][ent][2] for u in unc]))
+    rec.send_steps(p["rms"], rms_steps, rr.Scalars.columns(scalars=rms))
     rec.log_final(result, dataset)
