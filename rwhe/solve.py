@@ -551,8 +551,8 @@ def _with_clean_noise_estimate(pb: _Problem) -> _Problem:
     captures, name the suspects under that, estimate again without them."""
     dataset, options = pb.dataset, pb.options
     plain = replace(options, outliers=None)
-    est = solve(dataset, options=plain).noise_estimated
-    pb1 = replace(pb, dataset=dataset.replace(noise=_noise_from_estimate(dataset.noise, est)))
+    first = _check_fit(dataset, _solve_plain(replace(pb, options=plain)))   # solve() without its set-up again
+    pb1 = replace(pb, dataset=dataset.replace(noise=_noise_from_estimate(dataset.noise, first.noise_estimated)))
     suspects = dict(_robust_flags(pb1))
     keep = [i for i in range(len(dataset.captures)) if i not in suspects]
     if suspects and len(keep) >= max(3, len(dataset.captures) // 2):

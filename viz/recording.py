@@ -289,14 +289,14 @@ def _prefix_covariances(result, dataset) -> list:
     import gtsam
 
     from rwhe.diagnose import diagnose, reduced_information
-    from rwhe.solve import _keys, _noise_from_estimate, capture_factors
+    from rwhe.solve import _keys, _noise_used, capture_factors
     from rwhe.factors.priors import COMPONENTS as PC, FIX_SIGMA, component_factor
 
     setup = dataset.setup
     kx, kz, kb, _ = _keys()
-    noise = dataset.noise            # the noise the result used: the estimated one where it estimated it
-    if result.noise_estimated is not None:
-        noise = _noise_from_estimate(noise, result.noise_estimated)
+    noise = result.noise              # the noise the result used: the estimated one where it estimated it
+    if noise is None:                 # a result made before results carried it
+        noise = _noise_used(dataset.noise, result.noise_estimated, None)
     sig = noise.robot_sigmas()
     if setup.scara:
         sig[:2] = FIX_SIGMA
