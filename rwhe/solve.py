@@ -759,9 +759,8 @@ def _robot_sigmas(pb: _Problem, noise: Noise) -> np.ndarray:
 
 def _robot_to_board_jacobian(setup, X, B_i, Z) -> np.ndarray:
     """d T_camera_board (right tangent) / d T_base_tool (right tangent), 6x6."""
-    signs = [-1, setup.robot_sign, 1]
-    _, _, right_T = evaluate([X, B_i, Z], signs)
-    return setup.robot_sign * _adjoint(invert(right_T[1]))
+    from .validation import chain_jacobians
+    return chain_jacobians(setup, X, B_i, Z)[3]
 
 
 def _covariance_and_diagnosis(graph, values, pb: _Problem, with_intrinsics: bool):
