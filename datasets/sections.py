@@ -293,8 +293,9 @@ class Sections(Fields):
                                     type=jtype))
         self.kinematics = kin.Kinematics(tuple(joints), convention, T)
 
-    def joints(self, v: Any, i: int) -> np.ndarray:
-        """``T_base_tool`` (4, 4, metres) of one capture's joint values through the kinematics."""
+    def joints(self, v: Any, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """``T_base_tool`` (4, 4, metres) of one capture's joint values through the kinematics, and
+        the joint values in SI (revolute rad, prismatic m)."""
         kin = self.kinematics
         q = self.array(v, (-1,), "joints", i)
         if q.size != kin.dof:
@@ -311,7 +312,9 @@ class Sections(Fields):
             k = int(np.flatnonzero(~prismatic)[np.argmax(turns)])
             raise self.error(f"joint {k} at {q[k]:.6g} {self.joint_unit} is beyond ten turns", capture=i,
                              field="joints")
-        return kin.forward(q, self.joint_unit)
+        q_si = q.copy()
+        q_si[~prismatic] *= JOINT_UNITS[self.joint_unit]
+        return kin.forward(q, self.joint_unit), q_si
 
     def read_capture(self, c: dict, i: int, kind: str, camera: Camera | None,
                      board: Board | None) -> Capture:
@@ -321,18 +324,21 @@ class Sections(Fields):
         if not isinstance(name, str) or not name:
             raise self.error(f"expected a non-empty string, got {describe(name)}", capture=i,
                              field="name")
-        tool = self.pose(c["tool_pose"], "tool_pose", i) if c.get("tool_pose") is not None \
-            else self.joints(c["joints"], i)
+        q = None
+        if c.get("tool_pose") is not None:
+            tool = self.pose(c["tool_pose"], "tool_pose", i)
+        else:
+            tool, q = self.joints(c["joints"], i)
         if kind == "board_pose":
             return Capture(tool_pose=tool, board_pose=self.pose(c["board_pose"], "board_pose", i),
-                           name=name)
+                           name=name, joints=q)
         if kind == "image":
-            return Capture(tool_pose=tool, image=self.image(c["image"], i), name=name)
+            return Capture(tool_pose=tool, image=self.image(c["image"], i), name=name, joints=q)
         if kind == "robot":
-            return Capture(tool_pose=tool, name=name)
+            return Capture(tool_pose=tool, name=name, joints=q)
         assert board is not None
         return Capture(tool_pose=tool, corners=self.corners(c["corners"], i, camera, board),
-                       name=name)
+                       name=name, joints=q)
 
     def image(self, v: Any, i: int) -> str:
         if not isinstance(v, str) or not v.strip():

@@ -8,11 +8,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from rwhe.errors import InputError
 from rwhe.setups import Setup
+
+if TYPE_CHECKING:
+    from rwhe.robot.chain import Chain
 
 MAX_PIXELS = 1e7        # focal lengths, principal point, image sides (px)
 MAX_DIST = 1e6          # distortion coefficients
@@ -215,7 +219,9 @@ class Capture:
 
     Exactly one of ``corners`` / ``board_pose`` is set once images are detected
     (``image`` keeps the source path for reports).  ``board_pose`` is
-    ``T_camera_board`` in metres.
+    ``T_camera_board`` in metres.  ``joints`` (dof,), when the file gave joint
+    angles, are the readings in SI (revolute rad, prismatic m); ``tool_pose`` is
+    then their forward kinematics through the dataset's nominal ``kinematics``.
     """
 
     tool_pose: np.ndarray
@@ -223,9 +229,12 @@ class Capture:
     board_pose: np.ndarray | None = None
     image: str | None = None
     name: str = ""
+    joints: np.ndarray | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "tool_pose", np.asarray(self.tool_pose, dtype=float))
+        if self.joints is not None:
+            object.__setattr__(self, "joints", np.asarray(self.joints, dtype=float).reshape(-1))
         if self.board_pose is not None:
             object.__setattr__(self, "board_pose", np.asarray(self.board_pose, dtype=float))
 
@@ -276,6 +285,8 @@ class Dataset:
     (``camera=None``) a dataset with corners gets them from its own captures
     (:func:`rwhe.vision.intrinsics.with_estimated_camera`; ``camera_estimated``),
     and the stochastic solve then refines them with everything else.
+    ``kinematics`` (a :class:`rwhe.robot.chain.Chain`) is the robot's nominal
+    chain when the captures carry ``joints``.
     """
 
     setup: Setup
@@ -289,6 +300,7 @@ class Dataset:
     euler_order: str | None = None
     image_size: tuple[int, int] | None = None   # known size when the intrinsics are not
     camera_estimated: bool = False              # camera calibrated from these captures (Zhang)
+    kinematics: Chain | None = None             # the nominal chain of the captures' joints
 
     def __post_init__(self):
         object.__setattr__(self, "setup", Setup.parse(self.setup))

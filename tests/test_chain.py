@@ -109,3 +109,18 @@ def test_bad_joint_is_refused_with_the_field():
         ChainJoint(bad)
     with pytest.raises(InputError, match="expected 6 joint values, got shape"):
         from_dh(robot("UR5e")).forward(np.zeros(5))
+
+
+def test_dataset_keeps_the_joint_readings_in_si_and_the_nominal_chain(tmp_path):
+    import yaml
+
+    from rwhe.datasets.format import read_dataset
+
+    caps = [{"joints": [10 + i, 20, 30 * i, 40, 50, 60], "board_pose": np.eye(4).tolist()} for i in range(3)]
+    p = tmp_path / "j.yaml"
+    p.write_text(yaml.safe_dump({"format": "rwhe-dataset/1", "setup": "eye_in_hand",
+                                 "kinematics": {"model": "UR5e", "joint_unit": "deg"}, "captures": caps}))
+    ds = read_dataset(p)
+    np.testing.assert_allclose(ds.captures[2].joints, np.radians([12, 20, 60, 40, 50, 60]), rtol=1e-15)
+    for c in ds.captures:
+        np.testing.assert_allclose(ds.kinematics.forward(c.joints), c.tool_pose, atol=1e-15)
