@@ -63,7 +63,9 @@ class Fields:
         self.length, self.angle = 1.0, ANGLE_UNITS["deg"]
         self.pose_format, self.euler_order = "matrix", None
         self.image_size: tuple[int, int] | None = None
-        self.kinematics = None  # rwhe.robot.kinematics.Kinematics where the file has a kinematics section
+        self.kinematics = None  # rwhe.robot.chain.Chain where the file has a kinematics section
+        self.kinematics_table = None  # its rwhe.robot.kinematics.Kinematics where the form is a DH table
+        self.kinematics_form = None  # rwhe.robot.forms.KinematicsForm: the form it was read from
         self.joint_unit = "deg"
 
     def error(self, message: str, *, capture: int | None = None, field: str | None = None):

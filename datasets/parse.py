@@ -15,7 +15,6 @@ from rwhe.datasets.sections import Sections
 from rwhe.datasets.writer import FORMAT
 from rwhe.errors import InputError
 from rwhe.problem import Dataset
-from rwhe.robot.chain import from_dh
 from rwhe.setups import Setup
 
 TOP_KEYS = ("format", "setup", "formulation", "pairs", "units", "camera", "board", "robot", "noise",
@@ -114,7 +113,7 @@ def parse_dataset(doc: Any, *, source: str, base_dir: Path, detect: bool = True,
     ds = Dataset(setup=setup, captures=tuple(captures), camera=camera, board=board, noise=noise,
                  source=source, units=(ctx.length_unit, ctx.angle_unit),
                  pose_format=ctx.pose_format, euler_order=ctx.euler_order, image_size=ctx.image_size,
-                 kinematics=None if ctx.kinematics is None else from_dh(ctx.kinematics))
+                 kinematics=ctx.kinematics)
     if formulation == "motion_pairs" and not robot_only:
         from rwhe.estimation.motion_data import as_motion_pairs
         ds = as_motion_pairs(ds, pairs or "consecutive")

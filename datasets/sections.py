@@ -17,6 +17,7 @@ import numpy as np
 
 from rwhe import poses
 from rwhe.datasets.fields import MAX_ID, Fields, describe
+from rwhe.datasets.kinematics_section import DH_KEYS, KINEMATICS_KEYS  # noqa: F401  (re-exported)
 from rwhe.errors import InputError
 from rwhe.problem import MAX_PIXELS, Board, Camera, Capture, Corners, Noise
 from rwhe.units import FILE_ANGLE_UNITS as ANGLE_UNITS
@@ -28,8 +29,6 @@ MAX_GRID = 1000  # board cols and rows
 UV_MARGIN_PX = 0.5
 MIN_BOARD_LENGTH_M = 1e-5              # a board square, marker, spacing: 10 um
 MAX_JOINT_RAD = 20 * math.pi          # a revolute joint: ten turns
-KINEMATICS_KEYS = ("model", "dh", "convention", "flange_to_tool", "joint_unit")
-DH_KEYS = ("a", "alpha", "d", "theta", "type")
 OBSERVATIONS = ("corners", "image", "board_pose")
 CAMERA_KEYS = ("K", "dist", "image_size")
 # Per board type: required keys, optional keys; lengths are scaled by units.length.
@@ -231,67 +230,13 @@ class Sections(Fields):
         return T
 
     def read_kinematics(self, k: Any) -> None:
-        """The ``kinematics`` section: a built-in ``model`` or a ``dh`` table.
+        """The ``kinematics`` section, any of its forms (:mod:`rwhe.datasets.kinematics_section`):
+        sets ``kinematics`` (the :class:`rwhe.robot.chain.Chain`), ``kinematics_table`` (the DH
+        table where the form is one: tool poses through it, as before the chain) and
+        ``kinematics_form`` (what ``rwhe convert`` writes back)."""
+        from rwhe.datasets.kinematics_section import read_kinematics_section
 
-        DH lengths (``a``, ``d``) are in ``units.length``, angles (``alpha``,
-        ``theta``) in ``units.angle``; ``flange_to_tool`` is a pose in
-        ``robot.pose_format``; ``joint_unit`` (default ``units.angle``) is the
-        unit of revolute joint values, prismatic ones are in ``units.length``.
-        """
-        from rwhe.robot import kinematics as kin
-
-        self.mapping(k, "kinematics")
-        self.keys(k, KINEMATICS_KEYS, "kinematics.")
-        model, dh = k.get("model"), k.get("dh")
-        if (model is None) == (dh is None):
-            raise self.error("give exactly one of model (e.g. UR5e) or dh (a table of joints)",
-                             field="kinematics")
-        unit = k.get("joint_unit", self.angle_unit)
-        if not isinstance(unit, str) or unit not in kin.JOINT_UNITS:
-            raise self.error(f"unknown joint unit {unit!r}; expected deg or rad", field="kinematics.joint_unit")
-        self.joint_unit = unit
-        T = np.eye(4)
-        if k.get("flange_to_tool") is not None:
-            T = self.pose(k["flange_to_tool"], "kinematics.flange_to_tool", None)
-        if model is not None:
-            if k.get("convention") not in (None, "standard"):
-                raise self.error(f"built-in models use the standard convention, got {k['convention']!r}",
-                                 field="kinematics.convention")
-            if not isinstance(model, str) or model.lower() not in {m.lower() for m in kin.MODELS}:
-                raise self.error(f"unknown robot model {model!r}; expected one of {', '.join(kin.MODELS)}",
-                                 field="kinematics.model")
-            self.kinematics = kin.robot(model, T)
-            return
-        convention = k.get("convention", "standard")
-        if convention not in kin.CONVENTIONS:
-            raise self.error(f"unknown convention {convention!r}; expected standard or modified",
-                             field="kinematics.convention")
-        if not isinstance(dh, list) or not dh:
-            raise self.error(f"expected a non-empty list of joints, got {describe(dh)}", field="kinematics.dh")
-        joints = []
-        for j, row in enumerate(dh):
-            f = f"kinematics.dh.{j}"
-            if isinstance(row, list):
-                v = self.array(row, (4,), f)
-                row = dict(zip(("a", "alpha", "d", "theta"), v.tolist()))
-            self.mapping(row, f)
-            self.keys(row, DH_KEYS, f + ".")
-            for key in ("a", "alpha", "d"):
-                if row.get(key) is None:
-                    raise self.error(f"missing key {key!r} (a DH row needs a, alpha, d; theta and type "
-                                     "are optional)", field=f"{f}.{key}")
-            jtype = row.get("type", "revolute")
-            if jtype not in kin.JOINT_TYPES:
-                raise self.error(f"unknown joint type {jtype!r}; expected revolute or prismatic",
-                                 field=f"{f}.type")
-            for key in ("a", "d"):
-                self.length_bound(abs(self.number(row[key], f"{f}.{key}")) * self.length, f"{f}.{key}")
-            joints.append(kin.Joint(a=self.number(row["a"], f"{f}.a") * self.length,
-                                    alpha=self.number(row["alpha"], f"{f}.alpha") * self.angle,
-                                    d=self.number(row["d"], f"{f}.d") * self.length,
-                                    theta=self.number(row.get("theta", 0), f"{f}.theta") * self.angle,
-                                    type=jtype))
-        self.kinematics = kin.Kinematics(tuple(joints), convention, T)
+        self.kinematics, self.kinematics_table, self.kinematics_form = read_kinematics_section(self, k)
 
     def joints(self, v: Any, i: int) -> tuple[np.ndarray, np.ndarray]:
         """``T_base_tool`` (4, 4, metres) of one capture's joint values through the kinematics, and
@@ -314,7 +259,9 @@ class Sections(Fields):
                              field="joints")
         q_si = q.copy()
         q_si[~prismatic] *= JOINT_UNITS[self.joint_unit]
-        return kin.forward(q, self.joint_unit), q_si
+        if self.kinematics_table is not None:
+            return self.kinematics_table.forward(q, self.joint_unit), q_si
+        return kin.forward(q_si), q_si
 
     def read_capture(self, c: dict, i: int, kind: str, camera: Camera | None,
                      board: Board | None) -> Capture:

@@ -172,7 +172,7 @@ def test_prismatic_joint_and_offsets():
 
 def test_bad_inputs():
     with pytest.raises(InputError, match=r"^kinematics.model: unknown robot model 'UR7'; expected one of "
-                                         r"UR3e, UR5e, UR10e, UR3, UR5, UR10$"):
+                                         r"UR3e, UR5e, UR10e, UR3, UR5, UR10, FR3, Panda$"):
         kin.robot("UR7")
     with pytest.raises(InputError, match=r"^joints: expected 6 joint values, got shape \(5,\)$"):
         kin.forward("UR5e", np.zeros(5))
@@ -219,9 +219,10 @@ def test_dataset_joints_become_tool_poses(tmp_path):
                                  r"kinematics\), got 5$"),
     ({"model": "UR5e"}, "none", r"^k.yaml: capture 0: tool_pose: missing key 'tool_pose' \(or 'joints'\)$"),
     ({"model": "KR6"}, "joints", r"^k.yaml: kinematics.model: unknown robot model 'KR6'; expected one of "
-                                 r"UR3e, UR5e, UR10e, UR3, UR5, UR10$"),
+                                 r"UR3e, UR5e, UR10e, UR3, UR5, UR10, FR3, Panda$"),
     ({"model": "UR5e", "dh": [[0, 0, 0, 0]]}, "joints",
-     r"^k.yaml: kinematics: give exactly one of model \(e.g. UR5e\) or dh \(a table of joints\)$"),
+     r"^k.yaml: kinematics: give exactly one of model \(e.g. UR5e, FR3\), dh \(a table of joints\), "
+     r"ur_calibration, urdf, poe, chain or file$"),
     ({"dh": [[0, 0, 0, 0]], "convention": "craig"}, "joints",
      r"^k.yaml: kinematics.convention: unknown convention 'craig'; expected standard or modified$"),
     ({"dh": [{"a": 0, "alpha": 0}]}, "joints",
@@ -231,10 +232,10 @@ def test_dataset_joints_become_tool_poses(tmp_path):
     ({"model": "UR5e", "joint_unit": "grad"}, "joints",
      r"^k.yaml: kinematics.joint_unit: unknown joint unit 'grad'; expected deg or rad$"),
     ({"model": "UR5e", "convention": "modified"}, "joints",
-     r"^k.yaml: kinematics.convention: built-in models use the standard convention, got 'modified'$"),
+     r"^k.yaml: kinematics.convention: built-in model UR5e uses the standard convention, got 'modified'$"),
     ({"model": "UR5e", "dof": 6}, "joints",
-     r"^k.yaml: kinematics.dof: unknown key 'dof'; expected one of model, dh, convention, flange_to_tool, "
-     r"joint_unit$"),
+     r"^k.yaml: kinematics.dof: unknown key 'dof'; expected one of model, dh, convention, ur_calibration, "
+     r"urdf, base, tool, poe, chain, file, flange_to_tool, joint_unit$"),
 ])
 def test_dataset_kinematics_errors(tmp_path, kinematics, caps, message):
     c = _board_pose_caps(np.zeros((3, 6)))

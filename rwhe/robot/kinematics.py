@@ -21,6 +21,17 @@ kinematics and dynamics", universal-robots.com) for UR3e, UR5e, UR10e and the
 CB-series UR3, UR5, UR10.  Their base frame is the controller's ``Base`` frame
 and their flange frame the controller's tool flange (the TCP with a zero TCP
 offset); joint values are those the controller reports (``actual_q``).
+
+Beside them, Franka Robotics' FR3 and Panda (:data:`MODEL_CONVENTION` ``modified``):
+the one modified-DH (Craig) table Franka publish for both arms ("Robot and
+interface specifications", Denavit-Hartenberg parameters), with the flange
+``Tz(0.107 m)`` (:data:`MODEL_FLANGE`) after joint 7.  Their base frame is
+``fr3_link0`` / ``panda_link0`` and their flange frame ``link8`` (libfranka's
+flange ``F``; the Franka Hand's default EE frame is a further
+``Rz(-45 deg) Tz(0.1034 m)``, to be given as ``flange_to_tool``).  Every other
+model module (Universal Robots' calibration files, URDF chains, products of
+exponentials) reads into :class:`rwhe.robot.chain.Chain` instead; :mod:`rwhe.robot.forms`
+is the facade.
 """
 
 from __future__ import annotations
@@ -64,7 +75,14 @@ def _ur(d1, a2, a3, d4, d5, d6) -> tuple[Joint, ...]:
             Joint(0.0, h, d4), Joint(0.0, -h, d5), Joint(0.0, 0.0, d6))
 
 
-# Universal Robots' published standard DH parameters (metres): d1, a2, a3, d4, d5, d6.
+def _franka() -> tuple[Joint, ...]:
+    """Franka's modified-DH rows (a_{i-1}, alpha_{i-1}, d_i), no joint offsets."""
+    h = math.pi / 2
+    return (Joint(0.0, 0.0, 0.333), Joint(0.0, -h, 0.0), Joint(0.0, h, 0.316), Joint(0.0825, h, 0.0),
+            Joint(-0.0825, -h, 0.384), Joint(0.0, h, 0.0), Joint(0.088, h, 0.0))
+
+
+# Universal Robots' published standard DH parameters (metres): d1, a2, a3, d4, d5, d6; Franka's table.
 MODELS: dict[str, tuple[Joint, ...]] = {
     "UR3e": _ur(0.15185, -0.24355, -0.2132, 0.13105, 0.08535, 0.0921),
     "UR5e": _ur(0.1625, -0.425, -0.3922, 0.1333, 0.0997, 0.0996),
@@ -72,7 +90,15 @@ MODELS: dict[str, tuple[Joint, ...]] = {
     "UR3": _ur(0.1519, -0.24365, -0.21325, 0.11235, 0.08535, 0.0819),
     "UR5": _ur(0.089159, -0.425, -0.39225, 0.10915, 0.09465, 0.0823),
     "UR10": _ur(0.1273, -0.612, -0.5723, 0.163941, 0.1157, 0.0922),
+    "FR3": _franka(),
+    "Panda": _franka(),
 }
+#: Convention of each built-in table that is not ``standard``.
+MODEL_CONVENTION: dict[str, str] = {"FR3": "modified", "Panda": "modified"}
+_F = np.eye(4)
+_F[2, 3] = 0.107
+#: Fixed flange transform after the last row of a built-in table (4, 4, m), where it is not the identity.
+MODEL_FLANGE: dict[str, np.ndarray] = {"FR3": _F, "Panda": _F}
 
 
 @dataclass(frozen=True, eq=False)
@@ -144,13 +170,17 @@ def _link(convention: str, a: float, alpha: float, d: np.ndarray, theta: np.ndar
 
 
 def robot(model: str, T_flange_tool=None) -> Kinematics:
-    """The built-in kinematics of ``model`` (a key of :data:`MODELS`, case-insensitive)."""
+    """The built-in kinematics of ``model`` (a key of :data:`MODELS`, case-insensitive);
+    ``T_flange_tool`` (4, 4, m) follows the model's flange."""
     names = {k.lower(): k for k in MODELS}
     key = names.get(str(model).lower())
     if key is None:
         raise InputError(f"unknown robot model {model!r}; expected one of {', '.join(MODELS)}",
                          field="kinematics.model")
-    return Kinematics(MODELS[key], "standard", np.eye(4) if T_flange_tool is None else T_flange_tool, key)
+    tool = np.eye(4) if T_flange_tool is None else np.asarray(T_flange_tool, dtype=float)
+    if key in MODEL_FLANGE:
+        tool = MODEL_FLANGE[key] @ tool
+    return Kinematics(MODELS[key], MODEL_CONVENTION.get(key, "standard"), tool, key)
 
 
 def forward(model: str | Kinematics, q, unit: str = "rad") -> np.ndarray:
