@@ -25,9 +25,11 @@ observation is PnP of the capture's corners or its given board pose.
 
 Images are read from the derived corner files where the dataset has them
 (tabb_ds1, kuka_1, kuka_3: no detection, and kuka's cover all 30 / 29
-captures where only 13 images are copied).  Two datasets that the readers
-in rwhe.datasets.public do not know are read here: franka_fr3_philnad
-(T_base_tcp, board poses = inv(camera_poses)) and
+captures where only 13 images are copied).  The two sets with joint angles
+come through rwhe.datasets.public's readers too: franka_fr3_philnad (tool
+poses by the nominal FR3 chain at the flange, board poses = inv(camera_poses);
+the controller's TCP, which this page read before, is the same forward
+kinematics turned 45 deg about the flange z, to 0.06 mm) and
 positioner_industrial_calibration (eye-to-hand: T_base_tool by the nominal
 classical-DH chain of nominal_kinematics.yaml, T_camera_target measured).
 """
@@ -43,14 +45,12 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
 from benchdoc import write_section
 from real_datasets import CASES, CV_METHODS
 
-from rwhe import Capture, Dataset, Setup, SolveOptions
+from rwhe import Dataset, SolveOptions
 from rwhe.datasets import public
 from rwhe.estimation.validation import cross_validate
-from rwhe.poses import quat_to_matrix
 
 ROOT = Path(__file__).resolve().parents[1]
 MIN_CAPTURES = 12
@@ -58,61 +58,8 @@ EXACT = dict(robot_rotation_rad=math.radians(0.001), robot_translation_m=1e-5)
 VARIANTS = ("rwhe default", "previous default (outliers=flag)", "estimate_noise", "robot exact (Tabb)")
 
 
-# --------------------------------------------------------------------------- the two extra readers
-
-def _csv_rows(path: Path) -> np.ndarray:
-    return np.loadtxt(path, delimiter=",", skiprows=1)[:, 1:]
-
-
-def _rows_3x4(a: np.ndarray) -> np.ndarray:
-    T = np.tile(np.eye(4), (len(a), 1, 1))
-    T[:, :3, :] = a.reshape(-1, 3, 4)
-    return T
-
-
-def load_franka(folder: Path) -> Dataset:
-    """franka_fr3_philnad: eye-in-hand, T_base_tcp and T_camera_board = inv(T_board_camera)."""
-    from rwhe.setups import invert
-
-    B = _rows_3x4(_csv_rows(folder / "tcp_poses.csv"))
-    A = invert(_rows_3x4(_csv_rows(folder / "camera_poses.csv")))
-    caps = [Capture(tool_pose=B[i], board_pose=A[i], name=f"{i:03d}") for i in range(len(B))]
-    return Dataset(Setup.EYE_IN_HAND, caps, source=str(folder))
-
-
-def _dh(d, theta, r, alpha):
-    """Classical DH: TransZ(d) RotZ(theta) TransX(r) RotX(alpha)."""
-    ct, st, ca, sa = math.cos(theta), math.sin(theta), math.cos(alpha), math.sin(alpha)
-    return np.array([[ct, -st * ca, st * sa, r * ct], [st, ct * ca, -ct * sa, r * st],
-                     [0, sa, ca, d], [0, 0, 0, 1.0]])
-
-
-def load_positioner(folder: Path) -> Dataset:
-    """positioner_industrial_calibration: eye-to-hand, the nominal two-axis chain as the 'robot'."""
-    import yaml
-
-    kin = yaml.safe_load((folder / "nominal_kinematics.yaml").read_text())["target_chain"]
-    b = kin["base_transform"]
-    base = np.eye(4)
-    base[:3, :3] = quat_to_matrix([b["qw"], b["qx"], b["qy"], b["qz"]], "wxyz")
-    base[:3, 3] = [b["x"], b["y"], b["z"]]
-    meas = yaml.safe_load((folder / "measurements.yaml").read_text())
-    caps = []
-    for key in sorted(meas):
-        m = meas[key]
-        T = base.copy()
-        for q, j in zip(m["target_joints"], kin["dh_transforms"]):
-            T = T @ _dh(j["d"], j["theta"] + q, j["r"], j["alpha"])
-        p = m["pose"]
-        A = np.eye(4)
-        A[:3, :3] = quat_to_matrix([p["qw"], p["qx"], p["qy"], p["qz"]], "wxyz")
-        A[:3, 3] = [p["x"], p["y"], p["z"]]
-        caps.append(Capture(tool_pose=T, board_pose=A, name=str(key)))
-    return Dataset(Setup.EYE_TO_HAND, caps, source=str(folder))
-
-
-EXTRA = [("franka_fr3 (board poses, nominal TCP)", "franka_fr3_philnad", load_franka),
-         ("positioner (target poses, nominal DH)", "positioner_industrial_calibration", load_positioner)]
+EXTRA = [("franka_fr3 (board poses, nominal TCP)", "franka_fr3_philnad", public.load_franka_fr3),
+         ("positioner (target poses, nominal DH)", "positioner_industrial_calibration", public.load_positioner)]
 
 
 def cases(shared: Path):

@@ -34,8 +34,10 @@ from rwhe.datasets.public_more import (  # noqa: F401
     KOIDE_SESSIONS,
     load_camodocal,
     load_ethz,
+    load_franka_fr3,
     load_koide,
     load_open3dv,
+    load_positioner,
     load_ur5e_visp,
     ur5e_published,
 )
@@ -46,7 +48,8 @@ from rwhe.setups import Setup, invert
 
 __all__ = [
     "load_public", "load_tabb", "tabb_published", "load_kuka", "load_koide",
-    "load_open3dv", "load_ur5e_visp", "ur5e_published", "load_ethz", "load_camodocal",
+    "load_open3dv", "load_ur5e_visp", "ur5e_published", "load_ethz", "load_camodocal", "load_franka_fr3",
+    "load_positioner",
 ]
 
 
@@ -256,5 +259,9 @@ def load_public(folder, **kw) -> Dataset:
         return load_ethz(f, **pose_only)
     if (f / "TransformPairsInput.yml").exists():
         return load_camodocal(f, **pose_only)
+    if (f / "joint_positions.csv").exists() and (f / "camera_poses.csv").exists():
+        return load_franka_fr3(f, **pose_only)
+    if (f / "measurements.yaml").exists() and (f / "nominal_kinematics.yaml").exists():
+        return load_positioner(f, **pose_only)
     raise InputError("not a known public dataset folder (tabb, kuka, koide, open3dv, ur5e_visp, "
-                     "ethz, camodocal)", file=str(f))
+                     "ethz, camodocal, franka_fr3, positioner)", file=str(f))

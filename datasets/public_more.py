@@ -1,6 +1,8 @@
 """Readers of the public datasets whose robots report poses their own way: koide3/st_handeye_graph,
-Open3DV, the UR5e ViSP set, ETH ASL's hand_eye_calibration, camodocal's example (the others and
-the dispatch: :mod:`rwhe.datasets.public`)."""
+Open3DV, the UR5e ViSP set, ETH ASL's hand_eye_calibration, camodocal's example, and the two sets
+with joint angles (the FR3 of PhilNad/robot-arm-kinematic-calibration, industrial_calibration's
+two-axis positioner), whose captures keep their ``joints`` and the dataset its nominal chain
+(the others and the dispatch: :mod:`rwhe.datasets.public`)."""
 
 from __future__ import annotations
 
@@ -291,5 +293,123 @@ def load_camodocal(folder) -> Dataset:
     return Dataset(Setup.EYE_TO_HAND, caps, noise=NOISE["camodocal"], source=str(path.parent))
 
 
+# --------------------------------------------------------------------------
+# The two sets with joint angles
+# --------------------------------------------------------------------------
+
+def _csv_table(path: Path, columns: int) -> tuple[list[str], np.ndarray]:
+    """A header line and rows ``capture, v1 ... v{columns}`` of numbers: (capture names, values)."""
+    lines = [ln for ln in require(path, path.name).read_text().splitlines() if ln.strip()]
+    names, rows = [], []
+    for n, ln in enumerate(lines[1:], 2):
+        cells = ln.split(",")
+        if len(cells) != columns + 1:
+            raise InputError(f"line {n}: expected {columns + 1} columns, got {len(cells)}", file=str(path))
+        try:
+            rows.append([float(v) for v in cells[1:]])
+        except ValueError:
+            raise InputError(f"line {n}: not a number", file=str(path)) from None
+        names.append(cells[0].strip())
+    if not rows or not np.all(np.isfinite(rows)):
+        raise InputError("no rows, or NaN / inf", file=str(path))
+    return names, np.array(rows)
+
+
+def load_franka_fr3(folder) -> Dataset:
+    """franka_fr3_philnad: Franka Research 3, eye-in-hand, 114 captures, poses only (no images).
+
+    ``joint_positions.csv``: the seven measured joint angles (rad) per capture;
+    ``camera_poses.csv``: the top three rows of ``T_board_camera`` (the camera in the board
+    frame, FrankaReal.py's ``X_C_B``), row-major, metres: inverted here to
+    ``T_camera_board``.  The tool frame is the flange (``link8``): tool poses are the nominal
+    FR3 chain (Franka's modified-DH table, :func:`rwhe.robot.kinematics.robot`) at the joints,
+    and ``Dataset.kinematics`` is that chain.  The controller's ``tcp_poses.csv`` is that same
+    forward kinematics turned by +45 deg about the flange z (NOTES.md), so it is not read.
+    """
+    from rwhe.robot.chain import from_dh
+    from rwhe.robot.kinematics import robot
+
+    folder = Path(folder).resolve()
+    names, q = _csv_table(folder / "joint_positions.csv", 7)
+    cam_names, M = _csv_table(folder / "camera_poses.csv", 12)
+    if cam_names != names:
+        raise InputError(f"{len(cam_names)} camera poses for {len(names)} joint readings, or other capture "
+                         "names", file=str(folder / "camera_poses.csv"))
+    chain = from_dh(robot("FR3"))
+    tool = chain.forward(q)
+    caps = []
+    for i, (name, row) in enumerate(zip(names, M)):
+        T_board_camera = rigid(np.vstack([row.reshape(3, 4), [0, 0, 0, 1.0]]), file=folder / "camera_poses.csv",
+                               capture=name, field="camera_pose")
+        caps.append(Capture(tool_pose=tool[i], board_pose=invert(T_board_camera), name=f"{int(name):03d}"
+                            if name.isdigit() else name, joints=q[i]))
+    return Dataset(Setup.EYE_IN_HAND, caps, source=str(folder), kinematics=chain)
+
+
+def positioner_chain(folder):
+    """The nominal chain of industrial_calibration's two-axis positioner (``nominal_kinematics.yaml``,
+    ``target_chain``): its classical DH rows ``TransZ(d) RotZ(theta + q) TransX(r) RotX(alpha)``
+    (= standard DH with a = r; ``type`` 1 revolute, 0 linear) after ``base_transform`` (x y z,
+    qw qx qy qz), which becomes the first joint's origin."""
+    from rwhe.poses import quat_to_matrix
+    from rwhe.robot.chain import Chain, ChainJoint, from_dh
+    from rwhe.robot.kinematics import Joint, Kinematics
+
+    path = require(Path(folder).resolve() / "nominal_kinematics.yaml", "nominal_kinematics.yaml")
+    try:
+        kin = read_document(path)["target_chain"]
+        b = kin["base_transform"]
+        base = np.eye(4)
+        base[:3, :3] = quat_to_matrix([b["qw"], b["qx"], b["qy"], b["qz"]], "wxyz")
+        base[:3, 3] = [b["x"], b["y"], b["z"]]
+        rows = tuple(Joint(a=j["r"], alpha=j["alpha"], d=j["d"], theta=j["theta"],
+                           type="revolute" if j["type"] == 1 else "prismatic") for j in kin["dh_transforms"])
+    except (KeyError, TypeError) as e:
+        raise InputError(f"not the target_chain of a DHChain ({type(e).__name__}: {e})", file=str(path),
+                         field="target_chain") from None
+    chain = from_dh(Kinematics(rows, "standard"))
+    j0 = chain.joints[0]
+    first = ChainJoint(base @ j0.origin, j0.axis, j0.offset, j0.type, kin["dh_transforms"][0].get("joint_name"))
+    rest = tuple(ChainJoint(j.origin, j.axis, j.offset, j.type, d.get("joint_name"))
+                 for j, d in zip(chain.joints[1:], kin["dh_transforms"][1:]))
+    return Chain((first,) + rest, chain.T_flange_tool, "two-axis positioner")
+
+
+def load_positioner(folder) -> Dataset:
+    """positioner_industrial_calibration: a two-axis part positioner carrying the target, seen by
+    a static 6-DOF sensor: eye-to-hand, 205 captures, poses only.
+
+    ``measurements.yaml`` (entries in timestamp order): ``target_joints`` (rad) and ``pose``
+    (x y z in m, qw qx qy qz) = the upstream ``camera_to_target``, i.e. ``T_camera_target`` =
+    the board pose as given.  The "robot" is the positioner: tool poses are
+    :func:`positioner_chain` at the joints, and ``Dataset.kinematics`` is that chain.
+    """
+    from rwhe.poses import quat_to_matrix
+
+    folder = Path(folder).resolve()
+    chain = positioner_chain(folder)
+    path = require(folder / "measurements.yaml", "measurements.yaml")
+    meas = read_document(path)
+    if not isinstance(meas, dict) or not meas:
+        raise InputError("expected a mapping of timestamped measurements", file=str(path))
+    caps = []
+    for key in sorted(meas):
+        m = meas[key]
+        try:
+            q = np.array(m["target_joints"], dtype=float)
+            p = m["pose"]
+            A = np.eye(4)
+            A[:3, :3] = quat_to_matrix([p["qw"], p["qx"], p["qy"], p["qz"]], "wxyz")
+            A[:3, 3] = [p["x"], p["y"], p["z"]]
+        except (KeyError, TypeError, ValueError) as e:
+            raise InputError(f"expected target_joints and pose {{x, y, z, qw, qx, qy, qz}} ({e})", file=str(path),
+                             capture=str(key)) from None
+        if q.shape != (chain.dof,):
+            raise InputError(f"expected {chain.dof} joint values, got {q.size}", file=str(path), capture=str(key),
+                             field="target_joints")
+        caps.append(Capture(tool_pose=chain.forward(q), board_pose=A, name=str(key), joints=q))
+    return Dataset(Setup.EYE_TO_HAND, caps, source=str(folder), kinematics=chain)
+
+
 __all__ = ["KOIDE_SESSIONS", "load_koide", "load_open3dv", "load_ur5e_visp", "ur5e_published", "load_ethz",
-           "load_camodocal"]
+           "load_camodocal", "load_franka_fr3", "load_positioner", "positioner_chain"]

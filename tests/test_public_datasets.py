@@ -413,7 +413,7 @@ def test_unknown_folder_names_it(tmp_path):
     with pytest.raises(InputError) as e:
         public.load_public(tmp_path)
     assert str(e.value) == (f"{tmp_path}: not a known public dataset folder (tabb, kuka, koide, open3dv, "
-                            "ur5e_visp, ethz, camodocal)")
+                            "ur5e_visp, ethz, camodocal, franka_fr3, positioner)")
 
 
 def test_unknown_source_and_session():
