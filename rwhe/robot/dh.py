@@ -7,7 +7,8 @@ normal, where along two parallel axes their normal sits, and the frame after the
 joint.  ``like`` (the table the chain came from, e.g. the model's nominal one) settles them
 so that a table read, converted and written comes back as it was; without it the common
 normal points along ``z_i x z_{i+1}``, parallel axes keep the previous origin's height, and
-the last frame is the tool's.
+the last frame is the tool's.  The last row takes as much of the way to that frame as its
+parameters can (``flange_to_tool`` the rest).
 
 What no table can hold is refused with one :class:`~rwhe.errors.InputError`: standard DH
 needs joint 1 on the base z axis (pointing +z, through the origin); modified DH needs it
@@ -134,7 +135,7 @@ def dh_of_chain(chain: Chain, convention: str = "standard", like: Kinematics | N
             o, z = meet, U[i]
         if i < n - 1:
             c1, xi, c2 = _normal(P[i], U[i], P[i + 1], U[i + 1], o, hint_x, hint_o, x)
-        else:       # after the last joint: the template's frame (or the tool's), on the last axis
+        else:       # after the last joint: the template's last frame (or the tool's)
             target = tool0 if tmpl is None else tmpl[i]
             c1 = P[i] + ((target[:3, 3] - P[i]) @ U[i]) * U[i]
             xi = _perp(target[:3, 0], U[i])
@@ -150,8 +151,10 @@ def dh_of_chain(chain: Chain, convention: str = "standard", like: Kinematics | N
         if i < n - 1:
             a_i, alpha_i = float((c2 - c1) @ xi), _angle(U[i], U[i + 1], xi)
             o, x, z = c2, xi, U[i + 1]
-        else:
-            a_i, alpha_i = (0.0, 0.0) if like is None else (like.joints[i].a, like.joints[i].alpha)
+        else:       # Tx(a_n) Rx(alpha_n) as far as they carry the frame onto the target
+            a_i = float((target[:3, 3] - c1) @ xi)
+            tz = _perp(target[:3, 2], xi)
+            alpha_i = 0.0 if tz is None else _angle(U[i], tz, xi)
             T = _frame(c1, xi, U[i])
             o, x, z = c1 + a_i * xi, xi, T[:3, :3] @ np.array([0.0, -math.sin(alpha_i), math.cos(alpha_i)])
         rows.append(Joint(a_i, alpha_i, d_i, theta_i, jtype))

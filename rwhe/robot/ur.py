@@ -183,6 +183,9 @@ def calibration_conf_text(chain: Chain, model: str) -> str:
     key = _model(model)
     nominal = Kinematics(MODELS[key], "standard", np.eye(4), key)
     kin = dh_of_chain(chain, "standard", like=nominal)
+    if np.abs(kin.T_flange_tool - np.eye(4)).max() > 1e-9:
+        raise InputError("the chain's flange is not the last DH frame of a calibration.conf (its flange_to_tool "
+                         "would be lost); write it as a UR kinematics YAML or URDF", field="kinematics.chain")
     cols = {"delta_theta": [r.theta - n.theta for r, n in zip(kin.joints, nominal.joints)],
             "delta_a": [r.a - n.a for r, n in zip(kin.joints, nominal.joints)],
             "delta_d": [r.d - n.d for r, n in zip(kin.joints, nominal.joints)],
