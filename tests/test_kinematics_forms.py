@@ -24,7 +24,7 @@ from scipy.linalg import expm
 from rwhe.errors import InputError
 from rwhe.robot import dh, poe, ur, urdf
 from rwhe.robot.chain import Chain, ChainJoint, from_dh
-from rwhe.robot.frames import matrix_to_rpy, rpy_to_matrix, with_axes
+from rwhe.robot.frames import matrix_to_rpy, rpy_to_matrix, with_axes, xyz_rpy_to_pose
 from rwhe.robot.kinematics import Kinematics, robot
 
 h, pi = math.pi / 2, math.pi
@@ -317,3 +317,22 @@ def test_urdf_links_are_checked():
 def test_kinematics_table_of_another_size_is_refused():
     with pytest.raises(InputError, match="the table to follow has 6 joints, the chain 7"):
         dh.dh_of_chain(from_dh(robot("FR3")), "modified", like=Kinematics(robot("UR5e").joints))
+
+
+def test_a_dh_chain_goes_into_forms_that_end_at_the_flange():
+    # from_dh leaves the last row's Tz(d6) in flange_to_tool: it turns with joint 6, so it folds into its origin
+    chain = _perturbed(from_dh(robot("UR5e")))
+    doc, _ = ur.ur_yaml_document(chain)
+    _same_fk(ur.ur_yaml_chain(doc), chain)
+    text = _ur_urdf(UR5E_YAML)
+    out, notes = urdf.urdf_text(chain, text, "base_link_inertia", "tool0")
+    assert notes == []
+    _same_fk(urdf.urdf_chain(out, "base_link_inertia", "tool0"), chain)
+    # a tool off the last axis: the URDF's first fixed joint after it carries it; a UR file cannot
+    off = Chain(chain.joints, chain.T_flange_tool @ xyz_rpy_to_pose([0.01, 0, 0], [0, 0.1, 0]))
+    out, notes = urdf.urdf_text(off, text, "base_link_inertia", "tool0")
+    assert notes == ["fixed joint wrist_3-flange rewritten too: the chain's tool is not where the URDF's was"]
+    _same_fk(urdf.urdf_chain(out, "base_link_inertia", "tool0"), off)
+    with pytest.raises(InputError, match=r"^kinematics.flange_to_tool: a Universal Robots kinematics file ends at "
+                                         r"the flange"):
+        ur.ur_yaml_document(off)

@@ -14,6 +14,7 @@ block included, is run.  Long ones run with the tiny trial counts of their docum
 
 from __future__ import annotations
 
+import json
 import re
 import shlex
 import subprocess
@@ -203,6 +204,8 @@ def _names(file: str, a, cwd: Path) -> dict:
         from rwhe.datasets.multi import write_multi_dataset
         from rwhe.datasets.synthetic_multi import stereo_rig
         write_multi_dataset(stereo_rig(0, n_captures=8)[0], cwd / "rig.yaml")
+    if file == "docs/kinematics.md":
+        _kinematics_files(cwd)
     if file == "docs/check.md":
         _copy(a["dir"] / "d.yaml", cwd / "cell3" / "dataset.yaml")
     if file == "docs/exchange.md":
@@ -316,6 +319,60 @@ def check_halcon_pose_file(block: Block, a, cwd: Path) -> None:
     assert read_halcon_pose(cwd / "tool_in_cam_pose.dat")[:3, 3].tolist() == [0.280164, 0.150644, 1.7554]
 
 
+def _kinematics_files(cwd: Path) -> None:
+    """The files docs/kinematics.md and dataset-format.md name: a UR5e as UR YAML, calibration.conf and
+    URDF, a Panda URDF, a result holding a calibrated chain, kinematics files, a dataset file."""
+    from test_kinematics_forms import UR5E_YAML, _panda_urdf, _ur_urdf
+
+    from rwhe.robot.chain import from_dh
+    from rwhe.robot.kinematics import robot
+    from rwhe.robot.ur import DELTA_KEYS
+
+    p = np.zeros(42)
+    p[20:27] = [1e-4, 0, 0, 2e-4, 0, 1e-4, 1e-3]
+    chain = from_dh(robot("UR5e")).perturbed(p).to_dict()
+    files = {"my_robot_calibration.yaml": yaml.safe_dump(UR5E_YAML), "robot.urdf": _ur_urdf(UR5E_YAML),
+             "calibration.conf": "[mounting]\n" + "".join(f"{k} = [0, 0, 0, 0, 0, 0]\n" for k in DELTA_KEYS),
+             "panda.urdf": _panda_urdf(),
+             "result.json": json.dumps({"format": "rwhe-result/1", "kinematics": chain}),
+             "calibrated.json": json.dumps({"format": "rwhe-result/1", "kinematics": chain}),
+             "kinematics.yaml": yaml.safe_dump({"units": {"length": "m"}, "kinematics": {"chain": chain}}),
+             "fr3_calibrated.yaml": yaml.safe_dump({"kinematics": {"model": "FR3"}}),
+             "dataset.yaml": yaml.safe_dump({"kinematics": {"model": "UR5e"}})}
+    for name, text in files.items():
+        if not (cwd / name).exists():
+            (cwd / name).write_text(text)
+
+
+def check_kinematics_doc(block: Block, a, cwd: Path) -> None:
+    """A kinematics sample: a UR YAML or calibration.conf file read as such, else each kinematics
+    section (one per line where every line is one) read into a chain, the files it names present."""
+    from rwhe.robot.chain import Chain
+    from rwhe.robot.kinematics import robot
+    from rwhe.robot.ur import read_calibration_conf, read_ur_yaml
+
+    _kinematics_files(cwd)
+    if block.first.startswith("# my_robot_calibration.yaml"):
+        (cwd / "sample.yaml").write_text(block.text)
+        q = np.random.default_rng(0).uniform(-3, 3, (20, 6))
+        assert np.abs(read_ur_yaml(cwd / "sample.yaml").forward(q) - robot("UR5e").forward(q)).max() < 1e-9
+        return
+    if block.first == "[mounting]":
+        (cwd / "sample.conf").write_text(block.text)
+        assert read_calibration_conf(cwd / "sample.conf", "UR5").joints[1].d > 100
+        return
+    lines = [ln for ln in block.text.splitlines() if ln.strip()]
+    docs = [yaml.safe_load(ln) for ln in lines] if all(ln.startswith("kinematics:") for ln in lines) \
+        else [yaml.safe_load(block.text)]
+    for frag in docs:
+        base = _base_doc(a)
+        base.update({k: v for k, v in frag.items() if k in ("units", "robot")})
+        base["units"] = {**base.get("units", {}), **frag.get("units", {})}
+        ds = _parse({**base, "kinematics": frag["kinematics"]}, cwd)
+        assert isinstance(ds.kinematics, Chain) and np.all(np.isfinite(ds.kinematics.forward(
+            np.zeros(ds.kinematics.dof))))
+
+
 CHECKS = {
     ("docs/dataset-format.md", "format: rwhe-dataset/1"): check_dataset_file,
     ("docs/dataset-format.md", "board: {type: chessboard, cols: 9, rows: 6, square: 0.025}"): check_board_lines,
@@ -324,7 +381,11 @@ CHECKS = {
     ("docs/markers.md", "dictionary: DICT_4X4_50            # OpenCV predefined dictionary the markers were "
                         "printed from"): check_markers_file,
     ("docs/exchange.md", "# Used representation type:"): check_halcon_pose_file,
+    ("docs/dataset-format.md", "kinematics: {ur_calibration: my_robot_calibration.yaml}       # "
+                               "ur_calibration's kinematics YAML"): check_kinematics_doc,
 }
+CHECKS.update({("docs/kinematics.md", b.first): check_kinematics_doc for b in blocks("docs/kinematics.md")
+               if b.lang in ("yaml", "ini")})
 # files whose blocks read what a later block of theirs writes: that block first
 FIRST = {"docs/dataset-format.md": "format: rwhe-dataset/1"}
 

@@ -5,6 +5,8 @@
 - :func:`with_axes`: the same chain re-expressed so that every joint turns (or slides)
   about a given axis of its own frame with a zero offset; the forms whose joints have no
   offset (URDF, Universal Robots' YAML) are written from it.
+- :func:`fold_tool`: the flange-to-tool difference moved into the last joint's origin, where it
+  turns about and slides along that joint's axis (forms that end at the flange are written from it).
 - :func:`joint_frames`: each joint's frame in the base at the zero joint values.
 """
 
@@ -90,6 +92,20 @@ def with_axes(chain: Chain, axes=None) -> Chain:
     return Chain(tuple(joints), tool, chain.name)
 
 
+def fold_tool(chain: Chain, T_target: np.ndarray, tol: float = 1e-12) -> Chain | None:
+    """The same forward kinematics with ``T_flange_tool = T_target``, the difference
+    ``D = T_flange_tool @ inv(T_target)`` moved into the last joint's origin; possible where ``D``
+    turns about and slides along the last joint's axis (it then commutes with the joint's motion).
+    None where it does not."""
+    D = chain.T_flange_tool @ np.linalg.inv(T_target)
+    last = chain.joints[-1]
+    M = joint_motion(last, 1.0)
+    if np.abs(M @ D - D @ M).max() > tol:
+        return None
+    joints = chain.joints[:-1] + (ChainJoint(last.origin @ D, last.axis, last.offset, last.type, last.name),)
+    return Chain(joints, np.asarray(T_target, dtype=float).copy(), chain.name)
+
+
 def joint_frames(chain: Chain) -> list[np.ndarray]:
     """Each joint's frame (4, 4) in the base at zero joint values (offsets applied), before its motion:
     ``G_i = prod_{k<i} (origin_k M_k(offset_k)) @ origin_i``."""
@@ -101,5 +117,5 @@ def joint_frames(chain: Chain) -> list[np.ndarray]:
     return out
 
 
-__all__ = ["Z_AXIS", "joint_frames", "matrix_to_rpy", "pose_to_xyz_rpy", "rotation_between", "rpy_to_matrix",
-           "with_axes", "xyz_rpy_to_pose"]
+__all__ = ["Z_AXIS", "fold_tool", "joint_frames", "matrix_to_rpy", "pose_to_xyz_rpy", "rotation_between",
+           "rpy_to_matrix", "with_axes", "xyz_rpy_to_pose"]

@@ -33,7 +33,7 @@ import numpy as np
 
 from rwhe.errors import InputError
 from rwhe.robot.chain import Chain, ChainJoint, from_dh
-from rwhe.robot.frames import pose_to_xyz_rpy, with_axes, xyz_rpy_to_pose
+from rwhe.robot.frames import fold_tool, pose_to_xyz_rpy, with_axes, xyz_rpy_to_pose
 from rwhe.robot.kinematics import MODEL_CONVENTION, MODELS, Joint, Kinematics
 
 SEGMENTS = ("shoulder", "upper_arm", "forearm", "wrist_1", "wrist_2", "wrist_3")
@@ -93,18 +93,18 @@ def ur_yaml_document(chain: Chain) -> tuple[dict, list[str]]:
     if chain.dof != 6 or any(j.type != "revolute" for j in chain.joints):
         raise InputError(f"a Universal Robots kinematics file holds six revolute joints; this chain has "
                          f"{chain.dof} ({', '.join(j.type for j in chain.joints)})", field="kinematics.chain")
-    c = with_axes(chain)
+    c = fold_tool(with_axes(chain), np.eye(4))
+    if c is None:
+        raise InputError("a Universal Robots kinematics file ends at the flange (wrist_3_link, which turns with "
+                         "joint 6): this chain's flange_to_tool is not a turn about and a shift along joint 6's "
+                         "axis; give the rest as the TCP, or write URDF", field="kinematics.flange_to_tool")
     out, values = {}, []
     for seg, j in zip(SEGMENTS, c.joints):
         xyz, rpy = pose_to_xyz_rpy(j.origin)
         out[seg] = dict(zip(SEGMENT_KEYS, xyz + rpy))
         values += xyz + rpy
     out["hash"] = ur_hash(values)
-    notes = []
-    if np.abs(c.T_flange_tool - np.eye(4)).max() > 1e-12:
-        notes.append("the chain's flange_to_tool is not part of a UR kinematics file (it ends at the flange, "
-                     "wrist_3_link): give it as the TCP")
-    return {"kinematics": out}, notes
+    return {"kinematics": out}, []
 
 
 def write_ur_yaml(path, chain: Chain) -> list[str]:

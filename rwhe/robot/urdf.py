@@ -27,7 +27,7 @@ import numpy as np
 
 from rwhe.errors import InputError
 from rwhe.robot.chain import Chain, ChainJoint
-from rwhe.robot.frames import pose_to_xyz_rpy, with_axes, xyz_rpy_to_pose
+from rwhe.robot.frames import fold_tool, pose_to_xyz_rpy, with_axes, xyz_rpy_to_pose
 
 MAX_BYTES = 32 << 20
 MOVING = {"revolute": "revolute", "continuous": "revolute", "prismatic": "prismatic"}
@@ -182,21 +182,30 @@ def urdf_text(chain: Chain, template: str | None = None, base: str | None = None
         raise InputError(f"the chain's joints {', '.join(names)} are not the URDF's "
                          f"{', '.join(j.name for j in moving)}", file=source, field="urdf")
     c = with_axes(chain, [j.axis / np.linalg.norm(j.axis) for j in moving])
-    pending, k, trailing = np.eye(4), 0, np.eye(4)
+    after = path[path.index(moving[-1]) + 1:]            # the fixed joints after the last moving one
+    trailing = np.eye(4)
+    for j in after:
+        trailing = trailing @ j.origin
+    notes = []
+    folded = fold_tool(c, trailing)
+    if folded is not None:
+        c = folded
+    elif after:     # the tool moved off the last axis: the first fixed joint after it carries the change
+        rest = np.eye(4)
+        for j in after[1:]:
+            rest = rest @ j.origin
+        _set_origin(after[0].element, c.T_flange_tool @ np.linalg.inv(rest))
+        notes.append(f"fixed joint {after[0].name} rewritten too: the chain's tool is not where the URDF's was")
+    else:
+        raise InputError(f"the chain's flange_to_tool is not a turn about and a shift along {moving[-1].name}'s axis, "
+                         f"and no fixed joint follows it in the URDF to carry it", file=source, field="urdf")
+    pending, k = np.eye(4), 0
     for j in path:
         if j.type == "fixed":
             pending = pending @ j.origin
             continue
         _set_origin(j.element, np.linalg.inv(pending) @ c.joints[k].origin)
         pending, k = np.eye(4), k + 1
-    trailing = pending
-    notes = []
-    diff = np.linalg.inv(trailing) @ c.T_flange_tool
-    if np.abs(diff - np.eye(4)).max() > 1e-12:
-        from rwhe.geometry import rotation_angle
-        notes.append(f"the chain's flange_to_tool differs from the URDF's fixed joints after {moving[-1].name} by "
-                     f"{np.linalg.norm(diff[:3, 3]) * 1e3:.3g} mm / {np.degrees(rotation_angle(diff[:3, :3])):.3g} "
-                     "deg; not written (give it as the TCP)")
     return '<?xml version="1.0"?>\n' + ET.tostring(root, encoding="unicode") + "\n", notes
 
 
