@@ -336,3 +336,12 @@ def test_a_dh_chain_goes_into_forms_that_end_at_the_flange():
     with pytest.raises(InputError, match=r"^kinematics.flange_to_tool: a Universal Robots kinematics file ends at "
                                          r"the flange"):
         ur.ur_yaml_document(off)
+
+
+def test_forward_takes_a_chain_with_joint_units():
+    from rwhe.robot.kinematics import forward
+
+    chain = Chain((ChainJoint(np.eye(4)), ChainJoint(np.eye(4), [1, 0, 0], 0.0, "prismatic")))
+    T = forward(chain, [90.0, 0.25], "deg")
+    np.testing.assert_allclose(T[:3, :3], rpy_to_matrix(0, 0, h), atol=1e-15)
+    np.testing.assert_allclose(T[:3, 3], [0, 0.25, 0], atol=1e-15)

@@ -183,7 +183,18 @@ def robot(model: str, T_flange_tool=None) -> Kinematics:
     return Kinematics(MODELS[key], MODEL_CONVENTION.get(key, "standard"), tool, key)
 
 
-def forward(model: str | Kinematics, q, unit: str = "rad") -> np.ndarray:
-    """``T_base_tool`` (..., 4, 4) of joint values ``q`` (..., dof) for a model name or a Kinematics."""
+def forward(model, q, unit: str = "rad") -> np.ndarray:
+    """``T_base_tool`` (..., 4, 4) of joint values ``q`` (..., dof) for a model name, a Kinematics or a
+    :class:`rwhe.robot.chain.Chain` (revolute joints in ``unit``, prismatic ones in metres)."""
+    from rwhe.robot.chain import Chain
+
+    if isinstance(model, Chain):
+        if unit not in JOINT_UNITS:
+            raise InputError(f"unknown joint unit {unit!r}; expected rad or deg", field="kinematics.joint_unit")
+        q = np.array(q, dtype=float)
+        revolute = np.array([j.type == "revolute" for j in model.joints])
+        if q.ndim and q.shape[-1] == model.dof:
+            q[..., revolute] *= JOINT_UNITS[unit]
+        return model.forward(q)
     kin = model if isinstance(model, Kinematics) else robot(model)
     return kin.forward(q, unit)

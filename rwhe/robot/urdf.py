@@ -13,7 +13,10 @@ no place in a chain and are refused.
 
 :func:`urdf_text` writes a chain back: into a given URDF (the template) it rewrites the
 ``<origin>`` of the chain's moving joints, keeping every other element, the fixed joints and
-the axes; without a template it writes a minimal URDF of the chain alone.
+the axes (offsets fold into the origins).  Where the chain's ``flange_to_tool`` differs from the
+URDF's fixed joints after the last moving one, the difference folds into that joint's origin if
+it turns with the joint, else the first of those fixed joints is rewritten too (and said).
+Without a template it writes a minimal URDF of the chain alone.
 """
 
 from __future__ import annotations
