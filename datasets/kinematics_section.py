@@ -114,7 +114,10 @@ def _read(s, k: Any, nested: bool):
         return _with_tool(_chain(s, k["chain"]), T), None, KinematicsForm("chain", flange_to_tool=T)
     if nested:
         raise s.error("a kinematics file may not name another one", field="kinematics.file")
-    chain, table, inner = read_kinematics_file(_file(s, k["file"], "kinematics.file"))
+    from rwhe.io.documents import read_document
+
+    p = _file(s, k["file"], "kinematics.file")
+    chain, table, inner = read_kinematics_document(type(s)(str(p), p.parent), read_document(p))
     table = None if table is None else kin.Kinematics(table.joints, table.convention, table.T_flange_tool @ T,
                                                       table.name)
     return _with_tool(chain, T), table, KinematicsForm(inner.kind, inner.path, inner.model, inner.base,
@@ -218,15 +221,11 @@ def _chain(s, v: Any) -> Chain:
         raise InputError(f"not a chain ({type(e).__name__}: {e})", file=source, field="kinematics.chain") from None
 
 
-def read_kinematics_file(path):
-    """``(chain, dh_table or None, form)`` of a file holding ``units`` (optional), ``robot``
-    (optional) and ``kinematics`` sections (what ``rwhe convert`` writes for dh, mdh, poe, chain)."""
-    from rwhe.datasets.sections import Sections
-    from rwhe.io.documents import read_document
-
-    p = Path(path)
-    doc = read_document(p)
-    s = Sections(str(p), p.parent)
+def read_kinematics_document(s, doc: Any):
+    """``(chain, dh_table or None, form)`` of a parsed file holding ``units`` (optional), ``robot``
+    (optional) and ``kinematics`` sections (what ``rwhe convert`` writes for dh, mdh, poe, chain);
+    ``s`` is a fresh :class:`rwhe.datasets.sections.Sections` of that file
+    (:func:`rwhe.datasets.sections.read_kinematics_file` reads one from its path)."""
     if not isinstance(doc, dict) or doc.get("kinematics") is None:
         raise s.error("not a kinematics file: expected a 'kinematics' section", field="kinematics")
     s.read_units(doc.get("units"))
@@ -237,5 +236,5 @@ def read_kinematics_file(path):
     return read_kinematics_section(s, doc["kinematics"], nested=True)
 
 
-__all__ = ["DH_KEYS", "FORM_KEYS", "KINEMATICS_KEYS", "ONE_FORM", "POE_KEYS", "read_kinematics_file",
+__all__ = ["DH_KEYS", "FORM_KEYS", "KINEMATICS_KEYS", "ONE_FORM", "POE_KEYS", "read_kinematics_document",
            "read_kinematics_section"]

@@ -58,7 +58,7 @@ def read_kinematics_source(path, *, model: str | None = None, base: str | None =
         from rwhe.robot.ur import ur_yaml_chain
         return ur_yaml_chain(doc, source=src), KinematicsForm("ur_yaml", path=src, model=model)
     if isinstance(kin, dict):
-        from rwhe.datasets.kinematics_section import read_kinematics_file
+        from rwhe.datasets.sections import read_kinematics_file
         chain, _, form = read_kinematics_file(p)
         return chain, form
     raise InputError("not a kinematics source: expected a URDF, a UR kinematics YAML or calibration.conf, an "
