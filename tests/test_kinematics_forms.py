@@ -204,6 +204,12 @@ def test_urdf_round_trip_rewrites_only_the_chains_origins():
     root, by_child = urdf.parse_urdf(out2)
     assert by_child["panda_hand_tcp"].element.find("origin").get("xyz") == "0 0 0.1034"
     assert by_child["panda_leftfinger"].type == "prismatic"
+    renamed = Chain(tuple(ChainJoint(j.origin, j.axis, j.offset, j.type, f"arm_{j.name}") for j in cal.joints),
+                    cal.T_flange_tool)
+    out3, notes = urdf.urdf_text(renamed, text, "panda_link0", "panda_hand_tcp")
+    assert notes == ["the chain's joints " + ", ".join(f"arm_panda_joint{i}" for i in range(1, 8))
+                     + " written in order into the URDF's " + ", ".join(f"panda_joint{i}" for i in range(1, 8))]
+    _same_fk(urdf.urdf_chain(out3, "panda_link0", "panda_hand_tcp"), cal)
     ur_text = _ur_urdf(UR5E_YAML)
     assert "<!-- test -->" in urdf.urdf_text(urdf.urdf_chain(ur_text, "base_link", "tool0"), ur_text, "base_link",
                                              "tool0")[0]

@@ -170,8 +170,8 @@ def _set_origin(el: ET.Element, T: np.ndarray) -> None:
 
 def urdf_text(chain: Chain, template: str | None = None, base: str | None = None, tool: str | None = None, *,
               source: str | None = None) -> tuple[str, list[str]]:
-    """A URDF text of ``chain`` and notes: the template's moving joints get the chain's origins
-    (matched by name where the chain's joints have names, else in order), or a minimal URDF."""
+    """A URDF text of ``chain`` and notes: the template's moving joints from ``base`` to ``tool`` get
+    the chain's origins in order (a note where the chain's joint names are others), or a minimal URDF."""
     if template is None:
         return _minimal(chain), []
     root, by_child = parse_urdf(template, source=source)
@@ -181,15 +181,15 @@ def urdf_text(chain: Chain, template: str | None = None, base: str | None = None
         raise InputError(f"the URDF chain has {len(moving)} moving joints, the kinematics {chain.dof}",
                          file=source, field="urdf")
     names = [j.name for j in chain.joints]
+    notes = []
     if all(names) and names != [j.name for j in moving]:
-        raise InputError(f"the chain's joints {', '.join(names)} are not the URDF's "
-                         f"{', '.join(j.name for j in moving)}", file=source, field="urdf")
+        notes.append(f"the chain's joints {', '.join(names)} written in order into the URDF's "
+                     f"{', '.join(j.name for j in moving)}")
     c = with_axes(chain, [j.axis / np.linalg.norm(j.axis) for j in moving])
     after = path[path.index(moving[-1]) + 1:]            # the fixed joints after the last moving one
     trailing = np.eye(4)
     for j in after:
         trailing = trailing @ j.origin
-    notes = []
     folded = fold_tool(c, trailing)
     if folded is not None:
         c = folded
