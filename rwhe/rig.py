@@ -181,6 +181,37 @@ class MultiDataset:
         """Every unknown pose, cameras then boards: ``T_tool_left``, ..., ``T_base_b0``."""
         return tuple(c.pose_name for c in self.cameras) + tuple(b.pose_name for b in self.boards)
 
+    @property
+    def has_corners(self) -> bool:
+        return any(o.corners is not None for c in self.captures for o in c.observations)
+
+    @property
+    def has_board_poses(self) -> bool:
+        return any(o.board_pose is not None for c in self.captures for o in c.observations)
+
+    def through_robot_pairs(self) -> list[tuple[str, str]]:
+        """``(camera, board)`` of every pair with views whose camera and board ride on different
+        frames (the pairs a single-camera calibration could solve), in file order."""
+        return [(c.name, b.name) for c in self.cameras for b in self.boards
+                if c.on != b.on and self.observations(c.name, b.name)]
+
+    def pair_dataset(self, camera: str, board: str):
+        """The single-camera :class:`rwhe.problem.Dataset` of one camera's views of one board
+        through the robot (eye-in-hand: the camera on the tool, eye-to-hand: on the base), with
+        this file's noise, units and pose format; InputError where both ride on one frame."""
+        from rwhe.problem import Capture, Dataset
+        from rwhe.setups import Setup
+
+        rc, rb = self.camera(camera), self.board(board)
+        if rc.on == rb.on:
+            raise InputError(f"camera {camera} and board {board} both ride on the {rc.on}: no single-camera setup "
+                             "relates them through the robot", field="cameras")
+        caps = tuple(Capture(tool_pose=self.captures[i].tool_pose, corners=o.corners, board_pose=o.board_pose,
+                             name=self.captures[i].name) for i, o in self.observations(camera, board))
+        return Dataset(setup=Setup.EYE_IN_HAND if rc.on == "tool" else Setup.EYE_TO_HAND, captures=caps,
+                       camera=rc.camera, board=rb.board, noise=self.noise, source=self.source, units=self.units,
+                       pose_format=self.pose_format, euler_order=self.euler_order)
+
     def observations(self, camera: str, board: str) -> list[tuple[int, Observation]]:
         """``(capture index, observation)`` of every view camera ``camera`` had of board ``board``."""
         return [(i, o) for i, c in enumerate(self.captures) for o in c.observations

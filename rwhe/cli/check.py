@@ -23,11 +23,23 @@ def register(subparsers) -> None:
 
 
 def cmd_check(args) -> int:
+    """One parse of the file: a several-camera file is checked per camera
+    (:mod:`rwhe.checks.conventions_multi`), any other as before."""
     import sys
+    from pathlib import Path
 
     from rwhe.checks.conventions import check_conventions
+    from rwhe.datasets.format import read_dataset_document
+    from rwhe.rig import MultiDataset
     try:
-        rep = check_conventions(args.dataset, ratio=args.ratio)
+        ds, doc = read_dataset_document(args.dataset)
+        if isinstance(ds, MultiDataset):
+            from rwhe.checks.conventions_multi import check_multi_conventions
+            rep = check_multi_conventions(ds, ratio=args.ratio)
+        elif doc is not None:
+            rep = check_conventions(doc, dataset=ds, base_dir=Path(ds.source).resolve().parent, ratio=args.ratio)
+        else:
+            rep = check_conventions(args.dataset, dataset=ds, ratio=args.ratio)
     except InputError as e:
         print(f"rwhe: error: {e}", file=sys.stderr)     # as rwhe.cli.main prints bad input
         return 2

@@ -1,33 +1,65 @@
 """``rwhe calibrate`` on a file with several cameras (:mod:`rwhe.datasets.multi`): one graph
-(:func:`rwhe.estimation.multi.solve_multi`), the report of every camera, the result file."""
+(:func:`rwhe.estimation.multi.solve_multi`), the report of every camera, the result file.
+
+Every solve option of the single-camera command applies (``--method``, ``--robust``,
+``--estimate-noise``, ``--fix``, ``--outliers``, ...); the ones several cameras do not have yet
+are refused by name (exit 2): :data:`NOT_YET` and ``--robot-errors`` other than independent."""
 
 from __future__ import annotations
 
 import sys
-from dataclasses import replace
 
 from rwhe.cli.args import EXIT_DEGENERATE
 from rwhe.errors import InputError
 
 #: ``rwhe calibrate`` options that do not apply to several cameras yet (argparse dest, flag).
 NOT_YET = (("incremental", "--incremental"), ("split_check", "--split-check"),
-           ("cross_validate", "--cross-validate"), ("rrd", "--rrd"), ("spawn", "--spawn"))
+           ("cross_validate", "--cross-validate"))
+
+
+def flag_of(field: str | None) -> str | None:
+    """The command-line flag of a SolveOptions field named by an InputError (``robot_errors`` ->
+    ``--robot-errors``); other fields stay."""
+    from rwhe.cli.args import solve_fields
+    names = {f.name for f in solve_fields()}
+    return "--" + field.replace("_", "-") if field in names else field
 
 
 def calibrate_multi(args, dataset, options) -> int:
     """Solve, print, write ``args.out``; exit status as ``rwhe calibrate``'s (3: degenerate)."""
     from rwhe import progress
     from rwhe.cli.report import write_result
-    from rwhe.estimation.multi import solve_multi
+    from rwhe.estimation.multi import check_multi_options, solve_multi
 
     for dest, flag in NOT_YET:
         if getattr(args, dest, None):
             raise InputError(f"{flag} is not available with several cameras yet", file=args.dataset, field=flag)
+    try:
+        check_multi_options(dataset, options)
+    except InputError as e:
+        raise InputError(e.reason, file=args.dataset, field=flag_of(e.field)) from None
+    if not args.no_check:
+        from rwhe.checks.conventions_multi import multi_calibrate_warnings
+        progress.stage("checking conventions")
+        for w in multi_calibrate_warnings(dataset):
+            print(f"rwhe: warning: {w}", file=sys.stderr)
     progress.stage("solving")
-    result = solve_multi(dataset, options=replace(options, outliers=None))
+    try:
+        result = solve_multi(dataset, options=options)
+    except InputError as e:
+        raise InputError(e.reason, file=e.file or args.dataset, capture=e.capture, field=flag_of(e.field)) from None
     print(result.format())
     write_result(args, result)
+    if args.rrd or args.spawn:
+        from rwhe.viz.multi import record_multi_result
+        progress.stage(f"recording {args.rrd}" if args.rrd else "streaming to the viewer")
+        record_multi_result(result, dataset, args.rrd, spawn=args.spawn)
+        if args.rrd:
+            print(f"wrote {args.rrd}")
     if result.degenerate:
         print(f"rwhe: cannot fully calibrate: {result.diagnosis.message()}", file=sys.stderr)
         return EXIT_DEGENERATE
     return 0
+
+
+__all__ = ["NOT_YET", "flag_of", "calibrate_multi"]

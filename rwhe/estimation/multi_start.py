@@ -69,25 +69,27 @@ def _frames(s: int, B: np.ndarray) -> np.ndarray:
     return np.eye(4) if s == 0 else (B if s > 0 else inverse(B))
 
 
-def observed_pose(ds: MultiDataset, i: int, obs) -> np.ndarray:
-    """``T_camera_board`` of one observation: PnP of its corners, or its board pose."""
+def observed_pose(ds: MultiDataset, i: int, obs, *, fast: bool = True) -> np.ndarray:
+    """``T_camera_board`` of one observation: PnP of its corners (``fast``: OpenCV's solve alone, as
+    a start; else refined, for the pose-error methods that use it as it is), or its board pose."""
     if obs.board_pose is not None:
         return obs.board_pose
     from rwhe.vision.detection import solve_pnp
     try:
-        return solve_pnp(obs.corners, ds.board(obs.board).board, ds.camera(obs.camera).camera, fast=True)
+        return solve_pnp(obs.corners, ds.board(obs.board).board, ds.camera(obs.camera).camera, fast=fast)
     except Exception as e:
         raise DegenerateError(f"capture {i} ({ds.captures[i].name}): camera {obs.camera}, board {obs.board}: no "
                               f"board pose fits the corners ({e}); check the intrinsics, the board geometry and "
                               "these corners") from None
 
 
-def observed_poses(ds: MultiDataset) -> dict:
-    """``{(camera, board): [(capture index, T_camera_board), ...]}`` over every observation."""
+def observed_poses(ds: MultiDataset, *, fast: bool = True) -> dict:
+    """``{(camera, board): [(capture index, T_camera_board), ...]}`` over every observation
+    (``fast``: as :func:`observed_pose`)."""
     out: dict = {}
     for i, c in enumerate(ds.captures):
         for o in c.observations:
-            out.setdefault((o.camera, o.board), []).append((i, observed_pose(ds, i, o)))
+            out.setdefault((o.camera, o.board), []).append((i, observed_pose(ds, i, o, fast=fast)))
     return out
 
 

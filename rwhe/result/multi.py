@@ -9,7 +9,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from rwhe.result.base import TANGENT, CaptureResult, ResultBase, covariance_from_file, inputs_from_file, noise_to_dict
+from rwhe.result.base import (
+    TANGENT,
+    CaptureResult,
+    NoiseEstimate,
+    Outlier,
+    ResultBase,
+    covariance_from_file,
+    inputs_from_file,
+    noise_to_dict,
+)
 
 __all__ = ["Relative", "MultiResult", "multi_result_from_dict", "FORMULATION"]
 
@@ -47,7 +56,10 @@ class MultiResult(ResultBase):
     (on, Camera)}``; ``held``: the poses held at their start (free gauges, named in a warning);
     ``reprojection_rms_px``: over every corner, and per camera in ``per_camera_rms_px``;
     ``intrinsics_refined``: the cameras' intrinsics are the refined ones, with their 9 sigmas
-    ``[fx fy cx cy (px) k1 k2 p1 p2 k3]`` per camera in ``intrinsics_sigma``.
+    ``[fx fy cx cy (px) k1 k2 p1 p2 k3]`` per camera in ``intrinsics_sigma``; ``fixed``: the
+    held components (``T_tool_left.tz``); ``outliers``: the captures named outliers
+    (:class:`rwhe.result.Outlier`, dropped or flagged); ``noise_estimated``: the sigmas estimated
+    from the residuals (:class:`rwhe.result.NoiseEstimate`), where asked.
     """
 
     poses: dict
@@ -61,6 +73,9 @@ class MultiResult(ResultBase):
     per_camera_rms_px: dict
     start_methods: dict
     held: tuple[str, ...] = ()
+    fixed: tuple[str, ...] = ()
+    outliers: tuple = ()
+    noise_estimated: NoiseEstimate | None = None
     intrinsics_refined: bool = False
     intrinsics_sigma: dict | None = None
     diagnosis: object | None = None
@@ -103,6 +118,11 @@ class MultiResult(ResultBase):
              "poses": {k: np.asarray(v).tolist() for k, v in self.poses.items()},
              "start_methods": dict(self.start_methods), "held": list(self.held),
              "intrinsics_refined": self.intrinsics_refined}
+        if self.fixed:
+            d["fixed"] = list(self.fixed)
+        d["outliers"] = [o.to_dict() for o in self.outliers]
+        if self.noise_estimated is not None:
+            d["noise_estimated"] = dict(self.noise_estimated)
         if self.intrinsics_sigma is not None:
             d["intrinsics_sigma"] = {k: np.asarray(v).tolist() for k, v in self.intrinsics_sigma.items()}
         if self.covariance is not None:
@@ -112,7 +132,8 @@ class MultiResult(ResultBase):
         d["errors"] = {"reprojection_rms_px": self.reprojection_rms_px,
                        "per_camera_rms_px": dict(self.per_camera_rms_px)}
         d["captures"] = [{"name": c.name, "reprojection_rms_px": c.reprojection_rms_px,
-                          "T_base_tool_corrected": np.asarray(c.T_base_tool_corrected).tolist()}
+                          "T_base_tool_corrected": np.asarray(c.T_base_tool_corrected).tolist(),
+                          **({"outlier": True, "outlier_reason": str(c.outlier_reason)} if c.outlier else {})}
                          for c in self.captures]
         if self.diagnosis is not None:
             d["diagnosis"] = self.diagnosis.to_dict()
@@ -169,7 +190,10 @@ def multi_result_from_dict(d: dict, *, source: str | None = None) -> MultiResult
                                         tuple(c["image_size"]) if c.get("image_size") else None))
             for c in d["cameras"]}
     caps = tuple(CaptureResult(name=c["name"], T_base_tool_corrected=np.asarray(c["T_base_tool_corrected"], float),
-                               reprojection_rms_px=c.get("reprojection_rms_px")) for c in d.get("captures", ()))
+                               reprojection_rms_px=c.get("reprojection_rms_px"), outlier=bool(c.get("outlier", False)),
+                               outlier_reason=c.get("outlier_reason")) for c in d.get("captures", ()))
+    outliers = tuple(Outlier(o["name"], o["reason"], dropped=bool(o.get("dropped", False)),
+                             codes=tuple(o.get("codes", ()))) for o in d.get("outliers", ()))
     inputs = inputs_from_file(d, source=source)
     return MultiResult(poses=poses, covariance=cov, relative=tuple(rel), cameras=cams,
                        boards={b["name"]: b["on"] for b in d["boards"]}, captures=caps,
@@ -177,6 +201,8 @@ def multi_result_from_dict(d: dict, *, source: str | None = None) -> MultiResult
                        reprojection_rms_px=d.get("errors", {}).get("reprojection_rms_px"),
                        per_camera_rms_px=dict(d.get("errors", {}).get("per_camera_rms_px", {})),
                        start_methods=dict(d.get("start_methods", {})), held=tuple(d.get("held", ())),
+                       fixed=tuple(d.get("fixed", ())), outliers=outliers,
+                       noise_estimated=NoiseEstimate.from_dict(d.get("noise_estimated"), source=source),
                        intrinsics_refined=bool(d.get("intrinsics_refined", False)),
                        intrinsics_sigma={k: np.asarray(v, float) for k, v in d["intrinsics_sigma"].items()}
                        if isinstance(d.get("intrinsics_sigma"), dict) else None,
