@@ -86,11 +86,13 @@ def _entries(ctx, doc: dict, key: str) -> list:
 
 def parse_multi_dataset(doc: dict, ctx, *, min_captures: int = 3, robot_only: bool = False) -> MultiDataset:
     """The :class:`rwhe.rig.MultiDataset` of a parsed several-camera document; ``ctx`` is the
-    single-camera reader's parsing state (its file, units, pose format and section readers)."""
+    single-camera reader's parsing state (its file, units, pose format and section readers).
+    ``robot_only`` (``rwhe predict``): every capture's tool_pose alone, its observations ignored
+    and not checked (the captures hold none), at least one capture."""
     from rwhe.setups import Setup
 
     if robot_only:
-        raise ctx.error("predictions per camera are not available with several cameras yet", field="cameras")
+        min_captures = 1
     for k in doc:
         if k not in TOP_KEYS:
             extra = " (a file with cameras: and boards: names them there)" if k in ("camera", "board") else ""
@@ -147,6 +149,9 @@ def parse_multi_dataset(doc: dict, ctx, *, min_captures: int = 3, robot_only: bo
             raise ctx.error(f"duplicate capture name {name!r}", capture=i, field="name")
         names.add(name)
         tool = ctx.pose(ctx.get(c, "tool_pose", capture=i), "tool_pose", i)
+        if robot_only:
+            captures.append(MultiCapture(tool, (), name))
+            continue
         raw_obs = ctx.get(c, "observations", capture=i)
         if not isinstance(raw_obs, list):
             raise ctx.error("must be a list of {camera, board, corners | board_pose}", capture=i,

@@ -37,19 +37,23 @@ def register(subparsers) -> None:
     p.add_argument("--robot-noise", default=None, type=A.sigma_pair_arg(),
                    help="sigma of the tool pose reading, e.g. 0.05deg,0.5mm (default: the result's estimate, "
                         "else rwhe's defaults)")
+    p.add_argument("--camera-name", default=None, metavar="NAME",
+                   help="with a several-camera result: the camera that saw the object")
     A.add_output(p, "--out", help="write T_base_object and its covariance as JSON (YAML where the name ends in .yaml)")
 
 
 def cmd_locate(args) -> int:
+    from rwhe.cli.predict import per_camera
     from rwhe.estimation.locate import Calibration, point_covariance, read_board_camera
     from rwhe.io.atomic import write_atomic
-    from rwhe.result import TANGENT, dumps_result
+    from rwhe.result import TANGENT, dumps_result, load_result
 
     def pose(text, flag):
         return A.pose_from_text(text, args.pose_format, euler_order=args.euler_order, length_unit=args.length_unit,
                                 angle_unit=args.angle_unit, field=flag)
 
-    cal = Calibration.load(args.result)
+    result, names = per_camera(load_result(args.result), args)        # one camera of a several-camera result
+    cal = Calibration(result)
     robot_cov = None if args.robot_noise is None else A.pose_covariance(args.robot_noise)
     tool = pose(args.tool_pose, "--tool-pose") if args.tool_pose else None
     if cal.setup.moving_camera and tool is None:
@@ -86,7 +90,7 @@ def cmd_locate(args) -> int:
           f"t = [{', '.join(f'{v * 1e3:.3f}' for v in s[3:])}] mm")
     if args.out:
         write_atomic(args.out, dumps_result({
-            "format": "rwhe-locate/1", "setup": cal.setup.value, "result": str(args.result),
+            "format": "rwhe-locate/1", "setup": cal.setup.value, "result": str(args.result), **names,
             "T_base_object": T.tolist(), "covariance": {"tangent": TANGENT, "matrix": cov.tolist()},
             "origin_in_base": p.tolist(), "origin_covariance_base": P.tolist(),
             "T_base_tool": None if tool is None else tool.tolist()},

@@ -15,6 +15,12 @@ the robot noise the result says its solve used.  The file
 in the dataset's capture order, written atomically.  ``camera`` is the
 result's refined intrinsics where it refined them, else the dataset's
 (``null`` where neither has intrinsics: pose-only data).
+
+A several-camera result (:class:`rwhe.result.multi.MultiResult`) predicts for one camera,
+``--camera-name NAME``, and one board on the other frame (``--board-name``, default the first):
+its single-camera view (:meth:`rwhe.result.multi.MultiResult.pair_result`); the document then
+also names them (``camera_name``, ``board_name``).  CAPTURES.yaml may be a several-camera file
+(its captures' tool poses) or a single-camera one of that camera's setup.
 """
 
 from __future__ import annotations
@@ -56,17 +62,49 @@ def prediction_document(result, dataset) -> dict:
                          for c, T, P in zip(dataset.captures, pred.T_camera_board, pred.covariance)]}
 
 
+def per_camera(result, args) -> tuple[object, dict]:
+    """The single-camera view of a several-camera result for ``--camera-name`` / ``--board-name``
+    and the names for the document; a single-camera result as it is (the options refused)."""
+    from rwhe.result.multi import MultiResult
+
+    cam, board = getattr(args, "camera_name", None), getattr(args, "board_name", None)
+    if not isinstance(result, MultiResult):
+        if cam or board:
+            raise InputError("the result has one camera: --camera-name and --board-name are for several-camera "
+                             "results", file=args.result, field="--camera-name" if cam else "--board-name")
+        return result, {}
+    if not cam:
+        raise InputError(f"the result has several cameras: give --camera-name, one of {', '.join(result.cameras)}",
+                         file=args.result, field="--camera-name")
+    board = result.board_for(cam, board)
+    return result.pair_result(cam, board), {"camera_name": cam, "board_name": board}
+
+
+def robot_readings(dataset, result):
+    """``dataset`` as the single-camera dataset of its robot readings where it is a several-camera
+    file (in ``result``'s setup, its noise kept); any other dataset as it is."""
+    from rwhe.problem import Capture, Dataset
+    from rwhe.rig import MultiDataset
+
+    if not isinstance(dataset, MultiDataset):
+        return dataset
+    return Dataset(setup=result.setup, captures=tuple(Capture(tool_pose=c.tool_pose, name=c.name)
+                                                      for c in dataset.captures),
+                   noise=dataset.noise, source=dataset.source)
+
+
 def cmd_predict(args) -> int:
     from rwhe.datasets.format import read_dataset
     from rwhe.io.atomic import write_atomic
     from rwhe.result import load_result
 
     result = load_result(args.result)
+    result, names = per_camera(result, args)
     if not hasattr(result, "Z"):
         raise InputError("a motion-pair result has no board pose: nothing to predict T_camera_board with",
                          file=args.result, field="formulation")
-    dataset = read_dataset(args.dataset, robot_only=True)
-    doc = prediction_document(result, dataset)
+    dataset = robot_readings(read_dataset(args.dataset, robot_only=True), result)
+    doc = {**prediction_document(result, dataset), **names}
     write_atomic(args.out, json.dumps(doc, indent=1) + "\n")
     worst = max(float(np.sqrt(np.max(np.diag(np.asarray(c["covariance"])[3:, 3:])))) for c in doc["captures"])
     print(f"predicted T_camera_board at {len(doc['captures'])} robot poses of {args.dataset} "
@@ -88,6 +126,11 @@ def register(subparsers) -> None:
     A.add_input(p, "result", help="rwhe-result/1 file (with a covariance)")
     A.add_input(p, "dataset", metavar="CAPTURES.yaml", help="rwhe-dataset/1 file: the robot readings to predict at")
     A.add_output(p, "--out", required=True, help="rwhe-prediction/1 JSON file to write")
+    p.add_argument("--camera-name", default=None, metavar="NAME",
+                   help="with a several-camera result: the camera to predict for")
+    p.add_argument("--board-name", default=None, metavar="NAME",
+                   help="with a several-camera result: the board (on the other frame than the camera; default the "
+                        "first)")
 
 
-__all__ = ["FORMAT", "prediction_document", "cmd_predict", "register"]
+__all__ = ["FORMAT", "prediction_document", "per_camera", "robot_readings", "cmd_predict", "register"]

@@ -109,6 +109,56 @@ class MultiResult(ResultBase):
         k = list(self.poses).index(name)
         return self.covariance[6 * k:6 * k + 6, 6 * k:6 * k + 6]
 
+    def board_for(self, camera: str, board: str | None = None) -> str:
+        """``board``, checked to be a board of this result on the other frame than ``camera``; by
+        default the first such board.  InputError (field ``--camera-name`` / ``--board-name``)
+        naming the cameras or boards there are."""
+        from rwhe.errors import InputError
+
+        if camera not in self.cameras:
+            raise InputError(f"unknown camera {camera!r}; the result's cameras are {', '.join(self.cameras)}",
+                             file=self.source, field="--camera-name")
+        on = self.cameras[camera][0]
+        other = [b for b, b_on in self.boards.items() if b_on != on]
+        if board is None:
+            if not other:
+                raise InputError(f"camera {camera} rides on the {on} and no board of the result is on the other "
+                                 "frame: no robot chain relates them", file=self.source, field="--camera-name")
+            return other[0]
+        if board not in other:
+            raise InputError(f"board {board!r} is not a board on the other frame than camera {camera} (on the "
+                             f"{on}); expected one of {', '.join(other) or 'none'}", file=self.source,
+                             field="--board-name")
+        return board
+
+    def pair_result(self, camera: str, board: str | None = None):
+        """The single-camera :class:`rwhe.result.Result` of one camera and one board on the other
+        frame (:meth:`board_for`): eye-in-hand for a camera on the tool, eye-to-hand for one on the
+        base; X and Z this result's poses, their 12x12 joint block of the covariance, the camera's
+        intrinsics as ``camera_refined`` (so that predictions and located objects use them), the
+        noise and options of this solve.  Its pose-chain errors are not computed (NaN); ``extra``
+        names the camera and board.  What ``rwhe predict`` and ``rwhe locate-object`` use per camera."""
+        from rwhe.result.base import Errors
+        from rwhe.result.calibration import Result
+        from rwhe.setups import Setup
+
+        board = self.board_for(camera, board)
+        on, cam = self.cameras[camera]
+        xn, zn = f"T_{on}_{camera}", f"T_{self.boards[board]}_{board}"
+        cov = None
+        if self.covariance is not None:
+            names = list(self.poses)
+            idx = np.r_[6 * names.index(xn):6 * names.index(xn) + 6, 6 * names.index(zn):6 * names.index(zn) + 6]
+            cov = self.covariance[np.ix_(idx, idx)]
+        nan = float("nan")
+        return Result(setup=Setup.EYE_IN_HAND if on == "tool" else Setup.EYE_TO_HAND, method=self.method,
+                      X=np.asarray(self.poses[xn]), Z=np.asarray(self.poses[zn]), covariance=cov,
+                      errors=Errors(nan, nan, nan, nan, self.per_camera_rms_px.get(camera)), captures=(),
+                      iterations=self.iterations, init_method=str(self.start_methods.get(xn, "")),
+                      camera_refined=cam, noise=self.noise, noise_estimated=self.noise_estimated,
+                      options=self.options, source=self.source,
+                      extra={"multi_camera": {"camera": camera, "board": board}})
+
     def to_dict(self) -> dict:
         d = {"format": "rwhe-result/1", "formulation": FORMULATION, "method": self.method,
              "cameras": [{"name": n, "on": on, "K": cam.K.tolist(), "dist": cam.dist.tolist(),

@@ -1,0 +1,107 @@
+"""``rwhe predict`` and ``rwhe locate-object`` per camera of a several-camera result (issue 18):
+the numbers against an independent propagation through the joint covariance, the names in
+the documents, and the refusals."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from rwhe.cli import main
+from rwhe.datasets.multi import write_multi_dataset
+from rwhe.datasets.synthetic_multi import stereo_rig
+from rwhe.geometry import inverse, make_transform, se3_exp, se3_log, so3_exp
+from rwhe.result import load_result
+from support import crb_multi
+
+
+@pytest.fixture(scope="module")
+def stereo(tmp_path_factory):
+    d = tmp_path_factory.mktemp("stereo")
+    ds, truth = stereo_rig(40, n_captures=12)
+    p, out = d / "rig.yaml", d / "r.json"
+    write_multi_dataset(ds, p)
+    assert main(["calibrate", str(p), "--out", str(out), "--no-check", "--outliers", "off"]) == 0
+    return ds, truth, p, out, d
+
+
+def test_predict_per_camera_is_the_joint_covariance_carried_through_the_chain(stereo):
+    ds, _, p, out, d = stereo
+    pred = d / "pred.json"
+    assert main(["predict", str(out), str(p), "--camera-name", "right", "--out", str(pred)]) == 0
+    doc = json.loads(pred.read_text())
+    assert (doc["camera_name"], doc["board_name"]) == ("right", "b0")
+    res = load_result(out)
+    X, Z = res.poses["T_tool_right"], res.poses["T_base_b0"]
+    names = list(res.poses)
+    idx = np.r_[6 * names.index("T_tool_right"):6 * names.index("T_tool_right") + 6, 12:18]
+    S = np.zeros((18, 18))
+    S[:12, :12] = res.covariance[np.ix_(idx, idx)]
+    S[12:, 12:] = np.diag(res.noise.robot_sigmas() ** 2)
+    h = 1e-6
+    for c, got in zip(ds.captures, doc["captures"]):
+        B = c.tool_pose
+        T0 = inverse(B @ X) @ Z
+        assert np.allclose(got["T_camera_board"], T0, atol=1e-12)
+        J = np.zeros((6, 18))
+        for k in range(18):                        # numerical Jacobian over (X, Z, B) right tangents
+            dd = np.zeros(18)
+            dd[k] = h
+
+            def f(e):
+                return se3_log(inverse(T0) @ inverse(B @ se3_exp(e[12:]) @ X @ se3_exp(e[:6])) @ Z @ se3_exp(e[6:12]))
+            J[:, k] = (f(dd) - f(-dd)) / (2 * h)
+        assert np.allclose(got["covariance"], J @ S @ J.T, rtol=1e-5, atol=1e-16)
+
+
+def test_predict_refuses_without_a_camera_name_and_with_an_unknown_one(stereo, capsys):
+    _, _, p, out, d = stereo
+    capsys.readouterr()
+    assert main(["predict", str(out), str(p), "--out", str(d / "x.json")]) == 2
+    assert (f"rwhe: error: {out}: --camera-name: the result has several cameras: give --camera-name, one of left, "
+            "right") in capsys.readouterr().err
+    assert main(["predict", str(out), str(p), "--camera-name", "middle", "--out", str(d / "x.json")]) == 2
+    assert "--camera-name: unknown camera 'middle'; the result's cameras are left, right" in capsys.readouterr().err
+    assert main(["predict", str(out), str(p), "--camera-name", "left", "--board-name", "b9",
+                 "--out", str(d / "x.json")]) == 2
+    assert "--board-name: board 'b9' is not a board on the other frame" in capsys.readouterr().err
+
+
+def test_locate_object_per_camera(stereo, capsys):
+    ds, _, _, out, d = stereo
+    res = load_result(out)
+    B = ds.captures[3].tool_pose
+    T_co = make_transform(so3_exp([0.1, 0.2, 0.0]), [0.02, -0.01, 0.5])
+    loc = d / "loc.json"
+    argv = ["locate-object", str(out), "--tool-pose", " ".join(map(str, B.ravel())), "--object-pose",
+            " ".join(map(str, T_co.ravel())), "--length-unit", "m", "--out", str(loc)]
+    for cam in ("left", "right"):
+        assert main(argv + ["--camera-name", cam]) == 0
+        doc = json.loads(loc.read_text())
+        assert doc["camera_name"] == cam and doc["setup"] == "eye_in_hand"
+        assert np.allclose(doc["T_base_object"], B @ res.poses[f"T_tool_{cam}"] @ T_co, atol=1e-9)
+    capsys.readouterr()
+    assert main(argv) == 2
+    assert "--camera-name: the result has several cameras" in capsys.readouterr().err
+
+
+def test_single_camera_results_refuse_a_camera_name(tmp_path, capsys):
+    assert main(["simulate", "--setup", "eye_in_hand", "--captures", "6", "--out", str(tmp_path / "one.yaml")]) == 0
+    assert main(["calibrate", str(tmp_path / "one.yaml"), "--out", str(tmp_path / "r.json"), "--no-check"]) == 0
+    capsys.readouterr()
+    assert main(["predict", str(tmp_path / "r.json"), str(tmp_path / "one.yaml"), "--camera-name", "left",
+                 "--out", str(tmp_path / "p.json")]) == 2
+    assert "--camera-name: the result has one camera" in capsys.readouterr().err
+
+
+def test_the_mixed_rig_predicts_for_the_camera_on_the_stand(tmp_path):
+    ds, _ = crb_multi.scene("mixed", 41, n_captures=10)
+    p, out, pred = tmp_path / "m.yaml", tmp_path / "r.json", tmp_path / "p.json"
+    write_multi_dataset(ds, p)
+    assert main(["calibrate", str(p), "--out", str(out), "--no-check", "--outliers", "off"]) == 0
+    # the stand and the board are both on the base: no robot chain; the hand camera predicts
+    assert main(["predict", str(out), str(p), "--camera-name", "stand", "--out", str(pred)]) == 2
+    assert main(["predict", str(out), str(p), "--camera-name", "hand", "--out", str(pred)]) == 0
+    assert json.loads(pred.read_text())["board_name"] == "b0"
