@@ -105,3 +105,35 @@ def test_the_mixed_rig_predicts_for_the_camera_on_the_stand(tmp_path):
     assert main(["predict", str(out), str(p), "--camera-name", "stand", "--out", str(pred)]) == 2
     assert main(["predict", str(out), str(p), "--camera-name", "hand", "--out", str(pred)]) == 0
     assert json.loads(pred.read_text())["board_name"] == "b0"
+
+
+# --------------------------------------------------------------------------- the Rerun recording
+
+
+def test_calibrate_records_every_camera_with_its_frustum_views_and_sigmas(stereo, capsys):
+    pytest.importorskip("rerun")
+    from test_viz import read_steps
+
+    ds, _, p, _, d = stereo
+    rrd = d / "rig.rrd"
+    assert main(["calibrate", str(p), "--rrd", str(rrd), "--no-check", "--outliers", "off"]) == 0
+    assert f"wrote {rrd}" in capsys.readouterr().out
+    e = read_steps(rrd)
+    n = len(ds.captures)
+    res = load_result(d / "r.json")
+    for cam in ("left", "right"):
+        ent = f"/world/base/tool/{cam}"
+        assert "static" in e[ent] and "static" in e[f"{ent}/image"]                  # pose and frustum
+        assert np.allclose(e[ent]["static"][0]["Transform3D:translation"][0], res.poses[f"T_tool_{cam}"][:3, 3])
+        views = [i for i, c in enumerate(ds.captures) if any(o.camera == cam for o in c.observations)]
+        assert sorted(k for k in e[f"{ent}/image/detected"] if k != "static") == views
+        for i in views:
+            o = next(o for o in ds.captures[i].observations if o.camera == cam)
+            assert len(e[f"{ent}/image/reprojected"][i][0]["Points2D:positions"]) == len(o.corners)
+        label = e[f"{ent}/uncertainty"][n][0]["Ellipsoids3D:labels"][0]
+        assert label.startswith(f"T_tool_{cam}: sigma rot ")
+        tz = e[f"/plots/sigma/T_tool_{cam}/tz"][n][0]["Scalars:scalars"][0]
+        assert tz == pytest.approx(1e3 * res.sigmas()[f"T_tool_{cam}"][5], rel=1e-9)
+    assert "static" in e["/world/base/b0/points"] and "/world/base/b0/uncertainty" in e
+    texts = [r["TextLog:text"][0] for rows in e["/log"].values() for r in rows]
+    assert any(t.startswith("T_left_right: t = [") for t in texts)
