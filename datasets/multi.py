@@ -21,8 +21,10 @@ untouched.  The file::
           - {camera: right, board: b0, board_pose: [...]}
 
 ``setup`` is optional: where given (eye_in_hand or eye_to_hand) it is the default ``on`` of the
-cameras and boards.  Not yet with several cameras: ``image`` observations (detect them first),
-``joints`` with a ``kinematics`` section, SCARA setups, intrinsics to be calibrated.
+cameras and boards.  An observation may be an ``image`` (a path, relative to the file's folder),
+detected through the single-camera front end (:mod:`rwhe.datasets.multi_detect`).  Not yet with
+several cameras: ``joints`` with a ``kinematics`` section, SCARA setups, intrinsics to be
+calibrated.
 """
 
 from __future__ import annotations
@@ -84,11 +86,15 @@ def _entries(ctx, doc: dict, key: str) -> list:
     return v
 
 
-def parse_multi_dataset(doc: dict, ctx, *, min_captures: int = 3, robot_only: bool = False) -> MultiDataset:
+def parse_multi_dataset(doc: dict, ctx, *, min_captures: int = 3, robot_only: bool = False, detect: bool = True,
+                        bad_images: str = "error", log=None) -> MultiDataset:
     """The :class:`rwhe.rig.MultiDataset` of a parsed several-camera document; ``ctx`` is the
     single-camera reader's parsing state (its file, units, pose format and section readers).
     ``robot_only`` (``rwhe predict``): every capture's tool_pose alone, its observations ignored
-    and not checked (the captures hold none), at least one capture."""
+    and not checked (the captures hold none), at least one capture.  ``detect``: image
+    observations are detected (:func:`rwhe.datasets.multi_detect.detect_multi`, with
+    ``bad_images`` and ``log`` as :func:`rwhe.datasets.format.parse_dataset`'s); without it they
+    stay undetected (``MultiDataset.undetected``)."""
     from rwhe.setups import Setup
 
     if robot_only:
@@ -159,11 +165,15 @@ def parse_multi_dataset(doc: dict, ctx, *, min_captures: int = 3, robot_only: bo
         obs = [_observation(ctx, o, i, k, cam_by, board_by) for k, o in enumerate(raw_obs)]
         captures.append(_within(ctx, "observations", MultiCapture, tool, tuple(obs), name, capture=i))
     try:
-        return MultiDataset(cameras=tuple(cameras), boards=tuple(boards), captures=tuple(captures), noise=noise,
-                            source=ctx.source, units=(ctx.length_unit, ctx.angle_unit), pose_format=ctx.pose_format,
-                            euler_order=ctx.euler_order)
+        ds = MultiDataset(cameras=tuple(cameras), boards=tuple(boards), captures=tuple(captures), noise=noise,
+                          source=ctx.source, units=(ctx.length_unit, ctx.angle_unit), pose_format=ctx.pose_format,
+                          euler_order=ctx.euler_order)
     except InputError as e:
         raise e.located(file=ctx.source) from None
+    if detect and ds.undetected:
+        from rwhe.datasets.multi_detect import detect_multi
+        ds = detect_multi(ds, bad_images=bad_images, log=log)
+    return ds
 
 
 def _observation(ctx, o: Any, i: int, k: int, cam_by: dict, board_by: dict) -> Observation:
@@ -178,11 +188,10 @@ def _observation(ctx, o: Any, i: int, k: int, cam_by: dict, board_by: dict) -> O
                         field=f"{f}.board")
     given = [key for key in ("corners", "image", "board_pose") if o.get(key) is not None]
     if len(given) != 1:
-        raise ctx.error(f"needs exactly one of corners, board_pose; got {' and '.join(given) or 'none'}", capture=i,
-                        field=f"{f}.{given[1] if given else 'corners'}")
+        raise ctx.error(f"needs exactly one of corners, image, board_pose; got {' and '.join(given) or 'none'}",
+                        capture=i, field=f"{f}.{given[1] if given else 'corners'}")
     if given[0] == "image":
-        raise ctx.error("image observations are not available with several cameras yet: detect the corners first "
-                        "and give them as corners", capture=i, field=f"{f}.image")
+        return Observation(cam, board, image=_within(ctx, f, ctx.image, o["image"], i, capture=i))
     if given[0] == "board_pose":
         return Observation(cam, board, board_pose=ctx.pose(o["board_pose"], f"{f}.board_pose", i))
     corners = _within(ctx, f, ctx.corners, o["corners"], i, cam_by[cam].camera, board_by[board].board, capture=i)
@@ -207,7 +216,9 @@ def multi_dataset_doc(ds: MultiDataset) -> dict:
 
     def obs(o):
         d = {"camera": o.camera, "board": o.board}
-        if o.corners is not None:
+        if o.corners is None and o.board_pose is None:
+            d["image"] = o.image
+        elif o.corners is not None:
             d["corners"] = {"ids": o.corners.ids.tolist(), "uv": o.corners.uv.tolist()}
         else:
             d["board_pose"] = np.asarray(o.board_pose).tolist()

@@ -44,7 +44,8 @@ def parse_dataset(doc: Any, *, source: str, base_dir: Path, detect: bool = True,
     ctx = Sections(source, Path(base_dir))
     if isinstance(doc, dict) and ("cameras" in doc or "boards" in doc):   # several cameras: datasets/multi.py
         from rwhe.datasets.multi import parse_multi_dataset
-        return parse_multi_dataset(doc, ctx, min_captures=min_captures, robot_only=robot_only)
+        return parse_multi_dataset(doc, ctx, min_captures=min_captures, robot_only=robot_only, detect=detect,
+                                   bad_images=bad_images, log=log)
     if robot_only:
         min_captures, detect = 1, False
     if not isinstance(doc, dict):

@@ -89,16 +89,21 @@ class RigBoard:
 @dataclass(frozen=True, eq=False)
 class Observation:
     """What camera ``camera`` saw of board ``board`` in one capture: its ``corners``, or its
-    ``board_pose`` (``T_camera_board``, metres, a 3D sensor's); exactly one is set."""
+    ``board_pose`` (``T_camera_board``, metres, a 3D sensor's); at most one is set.  ``image``:
+    the image file the corners were detected in (kept for reports), or, with neither set, an image
+    not detected yet (the reader detects them unless told not to)."""
 
     camera: str
     board: str
     corners: Corners | None = None
     board_pose: np.ndarray | None = None
+    image: str | None = None
 
     def __post_init__(self):
-        if (self.corners is None) == (self.board_pose is None):
-            raise InputError("an observation holds corners or a board_pose (exactly one)", field="observations")
+        if self.corners is not None and self.board_pose is not None:
+            raise InputError("an observation holds corners or a board_pose, not both", field="observations")
+        if self.corners is None and self.board_pose is None and self.image is None:
+            raise InputError("an observation holds corners, a board_pose or an image", field="observations")
         if self.board_pose is not None:
             object.__setattr__(self, "board_pose", np.asarray(self.board_pose, dtype=float))
 
@@ -180,6 +185,12 @@ class MultiDataset:
     def pose_names(self) -> tuple[str, ...]:
         """Every unknown pose, cameras then boards: ``T_tool_left``, ..., ``T_base_b0``."""
         return tuple(c.pose_name for c in self.cameras) + tuple(b.pose_name for b in self.boards)
+
+    @property
+    def undetected(self) -> list[tuple[int, int]]:
+        """``(capture index, observation index)`` of every image observation without corners."""
+        return [(i, k) for i, c in enumerate(self.captures) for k, o in enumerate(c.observations)
+                if o.corners is None and o.board_pose is None]
 
     @property
     def has_corners(self) -> bool:

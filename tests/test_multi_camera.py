@@ -197,8 +197,8 @@ def test_bad_files_name_file_capture_and_field(tmp_path):
                                   "base, camera, board, world")
     d = _doc()
     d["captures"][0]["observations"][0] = {"camera": "left", "board": "b0", "image": "x.png"}
-    assert _read(tmp_path, d) == ("FILE: capture 0: observations[0].image: image observations are not available "
-                                  "with several cameras yet: detect the corners first and give them as corners")
+    assert _read(tmp_path, d) == (f"FILE: capture 0: observations[0].image: no such image file "
+                                  f"'{tmp_path / 'x.png'}'")
 
 
 def test_setup_gives_the_default_frames(tmp_path):

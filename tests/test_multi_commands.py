@@ -137,3 +137,100 @@ def test_calibrate_records_every_camera_with_its_frustum_views_and_sigmas(stereo
     assert "static" in e["/world/base/b0/points"] and "/world/base/b0/uncertainty" in e
     texts = [r["TextLog:text"][0] for rows in e["/log"].values() for r in rows]
     assert any(t.startswith("T_left_right: t = [") for t in texts)
+
+
+# --------------------------------------------------------------------------- images in several-camera files
+
+
+@pytest.fixture(scope="module")
+def rendered(tmp_path_factory):
+    return _rendered_rig(tmp_path_factory.mktemp("images"))
+
+
+def _rendered_rig(tmp_path, n=8):
+    """A stereo rig whose observations are rendered images."""
+    import cv2
+    import yaml
+
+    from rwhe.datasets.multi import multi_dataset_doc
+    from rwhe.vision.render import render_board
+
+    ds, truth = stereo_rig(42, n_captures=n)
+    doc = multi_dataset_doc(ds)
+    board = ds.boards[0].board
+    for i, c in enumerate(doc["captures"]):
+        for o in c["observations"]:
+            cam = ds.camera(o["camera"])
+            T = inverse(truth.tool_poses[i] @ truth.poses[cam.pose_name]) @ truth.poses["T_base_b0"]
+            img = render_board(board, cam.camera, T, rng=np.random.default_rng(10 * i + len(o["camera"])))
+            name = f"{c['name']}_{o['camera']}.png"
+            cv2.imwrite(str(tmp_path / name), img)
+            del o["corners"]
+            o["image"] = name
+    p = tmp_path / "rig.yaml"
+    p.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return ds, truth, p
+
+
+def test_image_observations_are_detected_per_camera(rendered):
+    from rwhe.datasets.format import read_dataset
+    from rwhe.estimation.multi import solve_multi
+    from rwhe.rig import MultiDataset
+
+    ds, truth, p = rendered
+    back = read_dataset(p)
+    assert isinstance(back, MultiDataset) and not back.undetected
+    for a, b in zip(ds.captures, back.captures):
+        assert [(o.camera, o.board) for o in a.observations] == [(o.camera, o.board) for o in b.observations]
+        for o in b.observations:
+            assert o.image.endswith(f"{b.name}_{o.camera}.png") and len(o.corners) == 88
+    res = solve_multi(back)
+    assert res.reprojection_rms_px < 0.5
+    e = crb_multi.pose_errors(truth.poses, res.poses)
+    assert e @ np.linalg.solve(res.covariance, e) < 60
+    undetected = read_dataset(p, detect=False)
+    assert len(undetected.undetected) == sum(len(c.observations) for c in ds.captures)
+    from rwhe.errors import InputError
+    with pytest.raises(InputError) as err:
+        solve_multi(undetected)
+    assert str(err.value) == (f"{p}: capture 0: observations[0].image: an image not detected yet (read the file "
+                              "with detection, the default)")
+
+
+def test_an_image_without_the_board_drops_that_view_only(rendered, tmp_path, capsys):
+    import shutil
+
+    import cv2
+
+    from rwhe.datasets.format import read_dataset
+    from rwhe.vision.detection import DetectionWarning
+
+    ds, _, src = rendered
+    shutil.copytree(src.parent, tmp_path / "rig")
+    p = tmp_path / "rig" / "rig.yaml"
+    cv2.imwrite(str(p.parent / "002_right.png"), np.full((960, 1280), 128, np.uint8))
+    with pytest.warns(DetectionWarning) as w:
+        back = read_dataset(p)
+    msgs = [str(x.message) for x in w if issubclass(x.category, DetectionWarning)]
+    assert len(msgs) == 1 and "002_right.png: capture 2: observations[1] (camera right): dropped: " in msgs[0]
+    assert [o.camera for o in back.captures[2].observations] == ["left"]
+    assert sum(len(c.observations) for c in back.captures) == sum(len(c.observations) for c in ds.captures) - 1
+    (p.parent / "001_left.png").write_bytes(b"not an image")
+    assert main(["calibrate", str(p), "--no-check"]) == 2
+    err = capsys.readouterr().err
+    assert f"rwhe: error: {p}: capture 1: observations[0].image: camera left: " in err, err
+
+
+def test_the_recording_shows_each_cameras_images(rendered, tmp_path):
+    pytest.importorskip("rerun")
+    from test_viz import read_steps
+
+    _, _, p = rendered
+    rrd = tmp_path / "img.rrd"
+    assert main(["calibrate", str(p), "--rrd", str(rrd), "--no-check", "--outliers", "off"]) == 0
+    e = read_steps(rrd)
+    for cam in ("left", "right"):
+        img = f"/world/base/tool/{cam}/image"
+        steps = sorted(k for k in e[img] if k != "static")
+        assert steps == list(range(8)), (cam, steps)
+        assert any(c.startswith("EncodedImage:") for c in e[img][0][0])

@@ -8,7 +8,8 @@ Entity layout:
   corrected tool pose; ``world/base/tools/<capture>``: every corrected tool pose (from its step);
 - every camera at ``world/base/<camera>`` (on the base) or ``world/base/tool/<camera>`` (on
   the tool), with its axes, its frustum (``<camera>/image``: the pinhole of its intrinsics) and,
-  per step, the ``detected`` and ``reprojected`` corners of its views and their ``residuals``;
+  per step, the view's image where the file gave one, the ``detected`` and ``reprojected``
+  corners of its views and their ``residuals``;
 - every board at ``world/base/<board>`` or ``world/base/tool/<board>`` with its points;
 - ``<camera or board>/uncertainty``: the ellipsoid of the pose's position (3 sigma of its
   translation block, own frame, magnified by one round factor for the recording, named in the
@@ -134,6 +135,8 @@ def _log(rr, rec, result, ds) -> None:
             on, cam = result.cameras[o.camera]
             bon = result.boards[o.board]
             img = f"{entity_of(o.camera, on)}/image"
+            if o.image is not None and os.path.exists(o.image):
+                rec.log(img, rr.EncodedImage(path=o.image))
             s = 0 if on == bon else (-1 if on == "tool" else 1)
             mats = [result.poses[f"T_{on}_{o.camera}"]] + ([B[i]] if s else []) + [result.poses[f"T_{bon}_{o.board}"]]
             T = evaluate(mats, [-1] + ([s] if s else []) + [1])[0]

@@ -89,6 +89,10 @@ def solve_multi(ds: MultiDataset, *, options: SolveOptions | None = None, start:
     check_multi_options(ds, options)
     if len(ds.captures) < 3:
         raise InputError(f"at least 3 captures are needed, got {len(ds.captures)}", field="captures")
+    if ds.undetected:
+        i, k = ds.undetected[0]
+        raise InputError("an image not detected yet (read the file with detection, the default)", file=ds.source,
+                         capture=i, field=f"observations[{k}].image")
     sets = gauges(ds)
     held = held_nodes(sets)
     fixed = parse_multi_fixed(ds, options.fix)
