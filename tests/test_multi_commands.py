@@ -234,3 +234,41 @@ def test_the_recording_shows_each_cameras_images(rendered, tmp_path):
         steps = sorted(k for k in e[img] if k != "static")
         assert steps == list(range(8)), (cam, steps)
         assert any(c.startswith("EncodedImage:") for c in e[img][0][0])
+
+
+# --------------------------------------------------------------------------- export and exchange per camera
+
+
+def test_export_writes_every_camera_under_its_own_name(stereo, tmp_path, capsys):
+    _, _, _, out, _ = stereo
+    res = load_result(out)
+    assert main(["export", str(out), "--out", str(tmp_path / "ros")]) == 0
+    text = capsys.readouterr().out
+    assert "transform: tool0 -> left_optical_frame (camera left, optical frame)" in text
+    assert "transform: tool0 -> right_optical_frame (camera right, optical frame)" in text
+    for cam in ("left", "right"):
+        side = json.loads((tmp_path / "ros" / f"rwhe_hand_eye_{cam}.json").read_text())
+        assert side["rwhe_pose"]["name"] == f"T_tool_{cam}" and side["frames"]["child"] == f"{cam}_optical_frame"
+        assert np.allclose(side["transform"]["matrix"], res.poses[f"T_tool_{cam}"], atol=1e-12)
+        assert np.allclose(side["covariance"]["result_12x12"][0][:6], res.block(f"T_tool_{cam}")[0], atol=1e-18)
+    assert main(["export", str(out), "--out", str(tmp_path / "one"), "--camera-name", "right"]) == 0
+    assert sorted(p.name for p in (tmp_path / "one").glob("*.json")) == ["rwhe_hand_eye_right.json"]
+    capsys.readouterr()
+    assert main(["export", str(out), "--out", str(tmp_path / "x"), "--camera-frame-id", "cam"]) == 2
+    assert "--camera-frame-id: names one camera's frame: give --camera-name too" in capsys.readouterr().err
+
+
+def test_convert_writes_one_camera_of_a_several_camera_result(stereo, tmp_path, capsys):
+    from rwhe.io.exchange import read_any
+
+    _, _, _, out, _ = stereo
+    res = load_result(out)
+    dst = tmp_path / "right.yml"
+    assert main(["convert", str(out), str(dst), "--camera-name", "right"]) == 0
+    ex = read_any(dst)
+    assert np.allclose(ex.poses["T_tool_camera"], res.poses["T_tool_right"], atol=1e-12)
+    assert np.allclose(ex.camera.K, res.cameras["right"][1].K)
+    capsys.readouterr()
+    assert main(["convert", str(out), str(dst)]) == 2
+    assert ("--camera-name: the result has several cameras: give --camera-name, one of left, right"
+            in capsys.readouterr().err)

@@ -33,6 +33,8 @@ def register(subparsers) -> None:
     p.add_argument("--pose", help="the pose a single-pose file holds or should hold, e.g. T_tool_camera")
     p.add_argument("--setup", choices=[s.value for s in Setup], help="setup where the input does not say")
     A.add_input(p, "--camera", help="a file whose camera intrinsics fill in where the input has none")
+    p.add_argument("--camera-name", default=None, metavar="NAME",
+                   help="the camera of a several-camera result to convert (docs/multi-camera.md)")
     p.add_argument("--halcon-code", type=int, default=0, help="HALCON pose type to write (0, 2, 4, 8, 10, 12)")
     p.add_argument("--halcon-sx", type=A.length_arg(), default="1um",
                    help="HALCON cell width Sx with its unit (default 1um)")
@@ -57,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
         return 0
     from rwhe.io.exchange import convert
     notes = convert(args.input, args.output, to=args.to, from_=args.from_, pose=args.pose, setup=args.setup,
-                    camera=args.camera, halcon_code=args.halcon_code, sx=args.halcon_sx)
+                    camera=args.camera, halcon_code=args.halcon_code, sx=args.halcon_sx, camera_name=args.camera_name)
     for n in notes:
         print(f"note: {n}")
     print(f"wrote {args.output}")

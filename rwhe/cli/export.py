@@ -18,6 +18,12 @@ def cmd_export(args) -> int:
     from rwhe.result import load_result
 
     result = load_result(args.result)
+    from rwhe.result.multi import MultiResult
+    if isinstance(result, MultiResult):
+        return export_cameras(args, result)
+    if args.camera_name:
+        raise InputError("the result has one camera: --camera-name is for several-camera results",
+                         file=args.result, field="--camera-name")
     if result.degenerate:
         raise InputError("the result is marked degenerate (undetermined components): not exported",
                          file=args.result, field="degenerate")
@@ -37,6 +43,35 @@ def cmd_export(args) -> int:
     parent = frames.tool if result.setup.moving_camera else frames.base
     print(f"transform: {parent} -> {frames.camera_name(args.camera_frame)} ({args.camera_frame} frame"
           + (", z forward)" if args.camera_frame == "optical" else ", REP-103 x forward)"))
+    return 0
+
+
+def export_cameras(args, result) -> int:
+    """A several-camera result: every camera (or ``--camera-name``'s) as its own files
+    ``NAME_<camera>.*`` with the child frame ``<camera>_optical_frame`` (``<camera>_link``),
+    each from its single-camera view (:meth:`rwhe.result.multi.MultiResult.pair_result`)."""
+    from rwhe.io.ros_export import ROS_FORMATS, RosFrames, export_all
+
+    if result.degenerate:
+        raise InputError("the result is marked degenerate (undetermined components): not exported",
+                         file=args.result, field="degenerate")
+    if args.dataset:
+        raise InputError("held-out accuracy (--cross-validate) is not available with several cameras yet",
+                         file=args.result, field="--dataset")
+    if args.camera_frame_id and not args.camera_name:
+        raise InputError("names one camera's frame: give --camera-name too", field="--camera-frame-id")
+    names = [args.camera_name] if args.camera_name else list(result.cameras)
+    formats = tuple(args.format) if args.format else ROS_FORMATS
+    suffix = "optical_frame" if args.camera_frame == "optical" else "link"
+    for cam in names:
+        one = result.pair_result(cam)
+        frames = RosFrames(base=args.base_frame, tool=args.tool_frame, board=args.board_frame,
+                           camera=args.camera_frame_id or f"{cam}_{suffix}", name=f"{args.name}_{cam}")
+        for path in export_all(one, args.out, camera_frame=args.camera_frame, frames=frames, formats=formats):
+            print(f"wrote {path}")
+        parent = frames.tool if one.setup.moving_camera else frames.base
+        print(f"transform: {parent} -> {frames.camera_name(args.camera_frame)} (camera {cam}, {args.camera_frame} "
+              "frame)")
     return 0
 
 
@@ -61,3 +96,6 @@ def register(subparsers) -> None:
     p.add_argument("--board-frame", default="calibration_board", help="easy_handeye's tracking_marker_frame")
     p.add_argument("--name", default="rwhe_hand_eye", help="file stem and node/calibration name")
     A.add_input(p, "--dataset", help="the calibrated dataset: adds the held-out accuracy (5-fold) to the sidecar")
+    p.add_argument("--camera-name", default=None, metavar="NAME",
+                   help="with a several-camera result: export this camera only (default every camera, each as "
+                        "NAME_<camera>.* with the frame <camera>_optical_frame)")

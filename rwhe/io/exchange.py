@@ -211,18 +211,38 @@ def _single_pose_name(path, fmt: str, pose: str | None) -> str | None:
     return None
 
 
-def read_any(path, fmt: str | None = None, *, pose: str | None = None) -> Exchange:
+def _one_camera(result, camera_name: str | None, src: str):
+    """One camera's single-camera result of a several-camera result; any other result as it is."""
+    from rwhe.result.multi import MultiResult
+
+    if not isinstance(result, MultiResult):
+        if camera_name is not None:
+            raise InputError("the result has one camera: --camera-name is for several-camera results", file=src,
+                             field="--camera-name")
+        return result
+    if camera_name is None:
+        raise InputError(f"the result has several cameras: give --camera-name, one of {', '.join(result.cameras)}",
+                         file=src, field="--camera-name")
+    return result.pair_result(camera_name)
+
+
+def read_any(path, fmt: str | None = None, *, pose: str | None = None, camera_name: str | None = None) -> Exchange:
     """Read ``path`` in ``fmt`` (detected from the content when None) into an :class:`Exchange`.
 
     Single-pose files (``halcon_pose``, ``visp_pose``) take their pose name
     from ``pose`` or from the file name (``tool_in_cam_pose.dat``, ``eMc.yaml``).
+    A several-camera result is read for one camera, ``camera_name``
+    (:meth:`rwhe.result.multi.MultiResult.pair_result`); InputError without it.
     """
     from rwhe.result import load_result
 
     fmt = fmt or detect_format(path)
     src = str(path)
     if fmt == "rwhe":
-        return exchange_from_result(load_result(path), src)
+        return exchange_from_result(_one_camera(load_result(path), camera_name, src), src)
+    if camera_name is not None:
+        raise InputError("--camera-name picks a camera of a several-camera rwhe result; this input is "
+                         f"{fmt}", file=src, field="--camera-name")
     if fmt == "camera":
         return Exchange(camera=read_camera_yaml(path), source=src)
     if fmt == "thesis_json":
@@ -328,17 +348,17 @@ def write_any(path, ex: Exchange, fmt: str | None = None, *, pose: str | None = 
 
 def convert(src, dst, *, to: str | None = None, from_: str | None = None, pose: str | None = None,
             setup: str | None = None, camera: str | None = None, halcon_code: int = 0,
-            sx: float = DEFAULT_SX) -> list[str]:
+            sx: float = DEFAULT_SX, camera_name: str | None = None) -> list[str]:
     """Read ``src`` and write ``dst`` (formats from ``from_``/``to`` or detected); returns notes.
 
     ``camera`` names a further file (any camera format) whose intrinsics fill
-    in where ``src`` has none.
+    in where ``src`` has none; ``camera_name`` the camera of a several-camera result to write.
     """
     for f, opt in ((to, "--to"), (from_, "--from")):
         if f is not None and f not in FORMATS:
             raise InputError(f"unknown format {f!r}; expected one of {', '.join(FORMATS)}", field=opt)
     fmt_out = to or output_format(dst)           # fail on the output name before reading anything
-    ex = read_any(src, from_, pose=pose)
+    ex = read_any(src, from_, pose=pose, camera_name=camera_name)
     if camera is not None:
         extra = read_any(camera)
         if extra.camera is None:

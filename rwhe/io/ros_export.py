@@ -226,6 +226,12 @@ def _sidecar(T_cam, T, setup, parent, child, camera_frame, meaning, frames, resu
             "result_tangent": "gtsam Pose3 local coordinates [rx, ry, rz (rad), tx, ty, tz (m)] per pose, camera first",
         }
         doc["board_pose"] = {"name": setup.board_name, "matrix": np.asarray(result.Z, float).tolist()}
+    multi = (result.extra or {}).get("multi_camera") if result is not None else None
+    if multi:                       # one camera of a several-camera result: its own pose names
+        doc["multi_camera"] = dict(multi)
+        doc["rwhe_pose"]["name"] = f"T_{setup.camera_name.split('_')[1]}_{multi['camera']}"
+        if "board_pose" in doc:
+            doc["board_pose"]["name"] = f"T_{setup.board_name.split('_')[1]}_{multi['board']}"
     cv = (result.extra or {}).get("cross_validation") if result is not None else None
     if cv:
         doc["held_out_accuracy"] = cv

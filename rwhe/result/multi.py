@@ -136,8 +136,9 @@ class MultiResult(ResultBase):
         frame (:meth:`board_for`): eye-in-hand for a camera on the tool, eye-to-hand for one on the
         base; X and Z this result's poses, their 12x12 joint block of the covariance, the camera's
         intrinsics as ``camera_refined`` (so that predictions and located objects use them), the
-        noise and options of this solve.  Its pose-chain errors are not computed (NaN); ``extra``
-        names the camera and board.  What ``rwhe predict`` and ``rwhe locate-object`` use per camera."""
+        noise and options of this solve, the captures (corrected tool poses; their RMS over every
+        camera).  Its pose-chain errors are not computed (NaN); ``extra`` names the camera and board.
+        What ``rwhe predict``, ``locate-object``, ``export`` and ``convert`` use per camera."""
         from rwhe.result.base import Errors
         from rwhe.result.calibration import Result
         from rwhe.setups import Setup
@@ -153,7 +154,7 @@ class MultiResult(ResultBase):
         nan = float("nan")
         return Result(setup=Setup.EYE_IN_HAND if on == "tool" else Setup.EYE_TO_HAND, method=self.method,
                       X=np.asarray(self.poses[xn]), Z=np.asarray(self.poses[zn]), covariance=cov,
-                      errors=Errors(nan, nan, nan, nan, self.per_camera_rms_px.get(camera)), captures=(),
+                      errors=Errors(nan, nan, nan, nan, self.per_camera_rms_px.get(camera)), captures=self.captures,
                       iterations=self.iterations, init_method=str(self.start_methods.get(xn, "")),
                       camera_refined=cam, noise=self.noise, noise_estimated=self.noise_estimated,
                       options=self.options, source=self.source,
