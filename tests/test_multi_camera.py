@@ -241,8 +241,8 @@ def test_calibrate_refuses_what_several_cameras_do_not_have_yet(tmp_path, capsys
     ds, _ = stereo_rig(15, n_captures=4)
     p = tmp_path / "rig.yaml"
     write_multi_dataset(ds, p)
-    assert main(["calibrate", str(p), "--incremental"]) == 2
-    assert "--incremental: --incremental is not available with several cameras yet" in capsys.readouterr().err
+    assert main(["calibrate", str(p), "--split-check"]) == 2
+    assert "--split-check: --split-check is not available with several cameras yet" in capsys.readouterr().err
 
 
 # --------------------------------------------------------------------------- Monte Carlo (slow)

@@ -284,3 +284,50 @@ def test_check_tests_each_camera_and_names_it(tmp_path, capsys):
     err = capsys.readouterr().err
     for k in range(3):
         assert f"rwhe: warning: convention check: camera cam{k}, board b0: " in err
+
+
+# --------------------------------------------------------------------------- the incremental session
+
+
+def test_the_session_says_what_is_missing_then_agrees_with_the_batch_solve():
+    from rwhe.estimation.multi_session import MultiSession
+
+    ds, _ = crb_multi.scene("mixed", 33, n_captures=12)
+    first = ds.captures[0]
+    given = ds.replace(captures=(replace(first, observations=tuple(o for o in first.observations
+                                                                   if o.camera == "hand")),) + ds.captures[1:])
+    ref = solve_multi(given)                       # the batch solve of what the session is given
+    s = MultiSession.from_dataset_header(ds)
+    statuses = [s.add_capture(c.tool_pose, c.observations, name=c.name) for c in given.captures]
+    assert not statuses[0].determined and statuses[0].missing == "not seen yet: camera stand"
+    assert statuses[1].missing == "2 captures: at least 3 are needed"
+    k = [t.determined for t in statuses].index(True)
+    assert k >= 2 and all(t.determined for t in statuses[k:])
+    last = statuses[-1]                            # ISAM2 after the last capture: near the batch optimum
+    assert list(last.poses) == list(ref.poses)
+    sig = ref.sigmas()
+    for n, T in ref.poses.items():
+        assert np.all(np.abs(se3_log(inverse(T) @ last.poses[n])) < 0.1 * sig[n]), n
+    L = np.linalg.cholesky(np.linalg.inv(ref.covariance))            # whitened by the batch covariance
+    ev = np.linalg.eigvalsh(L.T @ last.covariance @ L)
+    assert ev.min() > 0.95 and ev.max() < 1.05, ev
+    res = s.finish()                               # the batch solve from there: the batch optimum
+    for n, T in ref.poses.items():
+        assert np.abs(se3_log(inverse(T) @ res.poses[n])).max() < 1e-8
+    assert res.extra["incremental"] == {"captures": 12, "determined_at_capture": k + 1}
+    assert res.start_methods == ref.start_methods
+
+
+def test_calibrate_incremental_on_several_cameras(tmp_path, capsys):
+    bad, _ = _corrupted(34)
+    p, out = tmp_path / "rig.yaml", tmp_path / "r.json"
+    write_multi_dataset(bad, p)
+    assert main(["calibrate", str(p), "--incremental", "--stop-at", "1mm,0.1deg", "--out", str(out),
+                 "--no-check"]) == 0
+    text = capsys.readouterr().out
+    assert "stop-at 1 mm, 0.1 deg: met after capture " in text
+    d = json.loads(out.read_text())
+    assert d["incremental"]["dropped"] == ["004", "011"] and [o["name"] for o in d["outliers"]] == ["004", "011"]
+    batch = solve_multi(bad, options=SolveOptions())
+    for n, T in batch.poses.items():
+        assert np.abs(se3_log(inverse(T) @ np.asarray(d["poses"][n]))).max() < 1e-8

@@ -2,19 +2,20 @@
 (:func:`rwhe.estimation.multi.solve_multi`), the report of every camera, the result file.
 
 Every solve option of the single-camera command applies (``--method``, ``--robust``,
-``--estimate-noise``, ``--fix``, ``--outliers``, ...); the ones several cameras do not have yet
-are refused by name (exit 2): :data:`NOT_YET` and ``--robot-errors`` other than independent."""
+``--estimate-noise``, ``--fix``, ``--outliers``, ``--incremental`` with ``--stop-at``, ``--rrd``);
+the ones several cameras do not have yet are refused by name (exit 2): :data:`NOT_YET` and
+``--robot-errors`` other than independent."""
 
 from __future__ import annotations
 
+import math
 import sys
 
 from rwhe.cli.args import EXIT_DEGENERATE
 from rwhe.errors import InputError
 
 #: ``rwhe calibrate`` options that do not apply to several cameras yet (argparse dest, flag).
-NOT_YET = (("incremental", "--incremental"), ("split_check", "--split-check"),
-           ("cross_validate", "--cross-validate"))
+NOT_YET = (("split_check", "--split-check"), ("cross_validate", "--cross-validate"))
 
 
 def flag_of(field: str | None) -> str | None:
@@ -45,10 +46,20 @@ def calibrate_multi(args, dataset, options) -> int:
             print(f"rwhe: warning: {w}", file=sys.stderr)
     progress.stage("solving")
     try:
-        result = solve_multi(dataset, options=options)
+        if args.incremental:             # replayed through the several-camera iSAM2 session
+            from rwhe.estimation.multi_session import calibrate_multi_incremental
+            result = calibrate_multi_incremental(dataset, options, stop_at=args.stop_at)
+        else:
+            result = solve_multi(dataset, options=options)
     except InputError as e:
         raise InputError(e.reason, file=e.file or args.dataset, capture=e.capture, field=flag_of(e.field)) from None
     print(result.format())
+    stop = result.extra.get("incremental", {}).get("stop_at")
+    if stop is not None:
+        n = result.extra["incremental"]["captures"]
+        target = f"{1000 * stop['translation_m']:g} mm, {math.degrees(stop['rotation_rad']):g} deg"
+        print(f"stop-at {target}: " + (f"met after capture {stop['met_at_capture']} of {n}"
+                                        if stop["met_at_capture"] is not None else f"not met with all {n} captures"))
     write_result(args, result)
     if args.rrd or args.spawn:
         from rwhe.viz.multi import record_multi_result

@@ -37,8 +37,9 @@ from rwhe.problem import Noise
 from rwhe.rig import MultiDataset
 
 __all__ = ["node_key", "intrinsics_key", "observation_links", "MultiFixed", "parse_multi_fixed", "gauge_holds",
-           "held_factors", "multi_graph", "multi_values", "multi_information", "observation_covariance",
-           "pose_chain_covariance", "robot_jacobian", "pose_error_graph", "ROBOT_GROUPS", "BOARD_GROUPS"]
+           "held_factors", "multi_capture_factors", "multi_graph", "multi_values", "multi_information",
+           "observation_covariance", "pose_chain_covariance", "robot_jacobian", "pose_error_graph", "ROBOT_GROUPS",
+           "BOARD_GROUPS"]
 
 #: The noise groups of a robot prior's and of a board pose factor's whitened rows.
 ROBOT_GROUPS = ("robot_rotation",) * 3 + ("robot_translation",) * 3
@@ -133,6 +134,39 @@ def held_factors(ds: MultiDataset, fixed: list[MultiFixed], start: dict) -> list
 # --------------------------------------------------------------------------- graphs
 
 
+def multi_capture_factors(ds: MultiDataset, i: int, capture, *, refine_intrinsics: bool = False,
+                          noise: Noise | None = None, robust: str | None = None, robust_threshold: float = 3.0,
+                          robust_capture: bool = False, outlier_threshold: float = 6.0) -> list:
+    """The factors of capture ``i`` (``capture``: a :class:`rwhe.rig.MultiCapture`, robot key
+    ``b<i>``): its robot prior and one factor per observation, each with the noise group of every
+    whitened row, ``[(factor, groups)]``; options as :func:`multi_graph`'s.  The batch graph and
+    the incremental session (:mod:`rwhe.estimation.multi_session`) are built from this alone."""
+    import gtsam
+
+    from rwhe.estimation.model import capture_kernel
+
+    _, _, kb, _ = keys()
+    noise = noise or ds.noise
+    robot_model = gtsam.noiseModel.Diagonal.Sigmas(noise.robot_sigmas())
+    if robust_capture:
+        robot_model = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Cauchy.Create(3.0), robot_model)
+    out = [(gtsam.PriorFactorPose3(kb(i), gtsam.Pose3(capture.tool_pose), robot_model), ROBOT_GROUPS)]
+    for o in capture.observations:
+        links = observation_links(ds, i, o, kb(i))
+        if o.corners is not None:
+            rc = ds.camera(o.camera)
+            k = intrinsics_key(ds.cameras.index(rc)) if refine_intrinsics else rc.camera.intrinsics_vector()
+            n_rows = 2 * len(o.corners)
+            out.append((reprojection_factor(links, ds.board(o.board).board.lookup(o.corners.ids), o.corners.uv,
+                                            noise.pixel_px, k, loss=robust, loss_c=robust_threshold,
+                                            capture_loss=capture_kernel(n_rows, outlier_threshold)
+                                            if robust_capture else None), ("pixel",) * n_rows))
+        else:
+            out.append((pose_factor(links, o.board_pose, np.diag(noise.board_sigmas() ** 2),
+                                    robust=3.0 if robust_capture else None), BOARD_GROUPS))
+    return out
+
+
 def multi_graph(ds: MultiDataset, start: dict, held: list[Node], *, refine_intrinsics: bool = False,
                 noise: Noise | None = None, fixed: list[MultiFixed] = (), robust: str | None = None,
                 robust_threshold: float = 3.0, robust_capture: bool = False, outlier_threshold: float = 6.0,
@@ -148,33 +182,14 @@ def multi_graph(ds: MultiDataset, start: dict, held: list[Node], *, refine_intri
     the noise group of every whitened row of each factor, in the graph's order."""
     import gtsam
 
-    from rwhe.estimation.model import capture_kernel
-
-    _, _, kb, _ = keys()
-    noise = noise or ds.noise
-    robot_model = gtsam.noiseModel.Diagonal.Sigmas(noise.robot_sigmas())
-    if robust_capture:
-        robot_model = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Cauchy.Create(3.0), robot_model)
-    board_cov = np.diag(noise.board_sigmas() ** 2)
     graph = gtsam.NonlinearFactorGraph()
     rows = [] if groups is None else groups
     for i, c in enumerate(ds.captures):
-        graph.add(gtsam.PriorFactorPose3(kb(i), gtsam.Pose3(c.tool_pose), robot_model))
-        rows.append(ROBOT_GROUPS)
-        for o in c.observations:
-            links = observation_links(ds, i, o, kb(i))
-            if o.corners is not None:
-                rc = ds.camera(o.camera)
-                k = intrinsics_key(ds.cameras.index(rc)) if refine_intrinsics else rc.camera.intrinsics_vector()
-                n_rows = 2 * len(o.corners)
-                graph.add(reprojection_factor(links, ds.board(o.board).board.lookup(o.corners.ids), o.corners.uv,
-                                              noise.pixel_px, k, loss=robust, loss_c=robust_threshold,
-                                              capture_loss=capture_kernel(n_rows, outlier_threshold)
-                                              if robust_capture else None))
-                rows.append(("pixel",) * n_rows)
-            else:
-                graph.add(pose_factor(links, o.board_pose, board_cov, robust=3.0 if robust_capture else None))
-                rows.append(BOARD_GROUPS)
+        for f, g in multi_capture_factors(ds, i, c, refine_intrinsics=refine_intrinsics, noise=noise, robust=robust,
+                                          robust_threshold=robust_threshold, robust_capture=robust_capture,
+                                          outlier_threshold=outlier_threshold):
+            graph.add(f)
+            rows.append(g)
     for f in held_factors(ds, gauge_holds(held) + list(fixed), start):
         graph.add(f)
         rows.append(())
