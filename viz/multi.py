@@ -166,12 +166,6 @@ def _log(rr, rec, result, ds) -> None:
     rms = [result.per_camera_rms_px.get(n) for n in result.cameras]
     rec.log("plots/camera_rms_px", rr.BarChart(np.nan_to_num(np.asarray(rms, dtype=float)), color=[90, 140, 230]))
     for r in result.relative:
-        t = 1e3 * r.pose[:3, 3]
-        line = f"{r.name}: t = [{t[0]:.2f}, {t[1]:.2f}, {t[2]:.2f}] mm"
-        if r.covariance is not None:
-            s = np.sqrt(np.maximum(np.diag(r.covariance), 0.0))
-            line += (f", sigma rot {math.degrees(float(np.linalg.norm(s[:3]))):.4f} deg, "
-                     f"trans {1e3 * float(np.linalg.norm(s[3:])):.3f} mm")
-        rec.log("log", rr.TextLog(line, level="INFO"))
+        rec.log("log", rr.TextLog(r.summary(), level="INFO"))
     for w in result.warnings:
         rec.log("log", rr.TextLog(str(w), level="WARN"))

@@ -18,15 +18,15 @@ def cmd_export(args) -> int:
     from rwhe.result import load_result
 
     result = load_result(args.result)
+    if result.degenerate:
+        raise InputError("the result is marked degenerate (undetermined components): not exported",
+                         file=args.result, field="degenerate")
     from rwhe.result.multi import MultiResult
     if isinstance(result, MultiResult):
         return export_cameras(args, result)
     if args.camera_name:
         raise InputError("the result has one camera: --camera-name is for several-camera results",
                          file=args.result, field="--camera-name")
-    if result.degenerate:
-        raise InputError("the result is marked degenerate (undetermined components): not exported",
-                         file=args.result, field="degenerate")
     if args.dataset:
         from rwhe import progress
         from rwhe.datasets import load
@@ -52,9 +52,6 @@ def export_cameras(args, result) -> int:
     each from its single-camera view (:meth:`rwhe.result.multi.MultiResult.pair_result`)."""
     from rwhe.io.ros_export import ROS_FORMATS, RosFrames, export_all
 
-    if result.degenerate:
-        raise InputError("the result is marked degenerate (undetermined components): not exported",
-                         file=args.result, field="degenerate")
     if args.dataset:
         raise InputError("held-out accuracy (--cross-validate) is not available with several cameras yet",
                          file=args.result, field="--dataset")

@@ -40,11 +40,10 @@ from rwhe.estimation.multi_start import nodes_of
 from rwhe.estimation.optimize import levenberg_marquardt
 from rwhe.estimation.outliers import (
     OUTLIER_DROPPED,
-    OUTLIER_FLAGGED,
     OUTLIER_MAX_FRACTION,
     OUTLIER_ROUNDS,
-    OUTLIERS_INCLUDED,
     ROBUST_MIN_ERROR,
+    flagged,
     noise_model_warning,
     pose_delta,
     too_many_outliers,
@@ -168,14 +167,4 @@ def with_multi_outlier_decision(pb: MultiProblem, fit, solve) -> MultiResult:
                         for i, why in named_list)
         warn = tuple(Note(OUTLIER_DROPPED, o.name, f"capture {o.name} {o.reason}") for o in dropped)
         return replace(result, outliers=dropped, warnings=warn + result.warnings, options=options_to_dict(options))
-    why = dict(named_list)
-    caps = tuple(replace(c, outlier=i in why, outlier_reason=why.get(i)) for i, c in enumerate(plain.captures))
-    listed = ", ".join(names[i] for i, _ in named_list)
-    head = Note(OUTLIERS_INCLUDED, None,
-                f"the estimate and its covariance INCLUDE the {len(named)} capture(s) named as outliers ({listed}): "
-                "the estimate may be biased and its sigmas do not account for that; solve with outliers='drop' "
-                "(--outliers drop, the default) to leave them out")
-    warn = tuple(Note(OUTLIER_FLAGGED, names[i], f"capture {names[i]}: {w}") for i, w in named_list)
-    return replace(plain, captures=caps, outliers=tuple(Outlier(names[i], w, codes=tuple(w.code.split("+")))
-                                                        for i, w in named_list),
-                   warnings=(head,) + warn + plain.warnings, options=options_to_dict(options))
+    return replace(flagged(plain, names, named_list), options=options_to_dict(options))

@@ -243,7 +243,14 @@ def _outlier_decision(pb: Problem, plain, solve, fits: dict | None = None) -> Re
                         for i, why in named)
         warn = tuple(Note(OUTLIER_DROPPED, n, f"capture {n} {why}") for n, why in dropped)
         return replace(result, outliers=dropped, warnings=warn + kept + result.warnings)
-    result = plain()
+    return flagged(plain(), names, named, kept)
+
+
+def flagged(result, names: list, named, kept: tuple = ()):
+    """``result`` (of every capture, ``names`` in order) with the captures ``named``
+    (``[(index, reason Note)]``) flagged: each capture's ``outlier`` and reason, ``outliers``
+    (not dropped), the warning that the estimate includes them first, one per capture, then
+    ``kept`` and the result's own."""
     why = dict(named)
     caps = tuple(replace(c, outlier=i in why, outlier_reason=why.get(i)) for i, c in enumerate(result.captures))
     listed = ", ".join(names[i] for i, _ in named)
@@ -254,7 +261,7 @@ def _outlier_decision(pb: Problem, plain, solve, fits: dict | None = None) -> Re
     warn = tuple(Note(OUTLIER_FLAGGED, names[i], f"capture {names[i]}: {w}") for i, w in named)
     return replace(result, captures=caps, outliers=tuple(Outlier(names[i], w, codes=tuple(w.code.split("+")))
                                                          for i, w in named),
-                   warnings=(head,) + warn + kept + result.warnings)
+                   warnings=(head,) + warn + tuple(kept) + tuple(result.warnings))
 
 
 

@@ -39,6 +39,18 @@ class Relative:
     def name(self) -> str:
         return f"T_{self.a}_{self.b}"
 
+    def summary(self, *, baseline: bool = True) -> str:
+        """One line: the translation in mm (and the baseline), the sigmas' norms in deg and mm."""
+        t = 1e3 * np.asarray(self.pose)[:3, 3]
+        line = f"{self.name}: t = [{t[0]:.2f}, {t[1]:.2f}, {t[2]:.2f}] mm"
+        if baseline:
+            line += f" (baseline {np.linalg.norm(t):.2f} mm)"
+        if self.covariance is not None:
+            s = np.sqrt(np.maximum(np.diag(self.covariance), 0.0))
+            line += (f"  sigma rot {math.degrees(float(np.linalg.norm(s[:3]))):.4f} deg, "
+                     f"trans {1e3 * float(np.linalg.norm(s[3:])):.3f} mm")
+        return line
+
     def to_dict(self) -> dict:
         d = {"cameras": [self.a, self.b], "pose": np.asarray(self.pose).tolist()}
         if self.covariance is not None:
@@ -209,14 +221,7 @@ class MultiResult(ResultBase):
                 line += (f"  sigma rot {math.degrees(float(np.linalg.norm(s[:3]))):.4f} deg, "
                          f"trans {1e3 * float(np.linalg.norm(s[3:])):.3f} mm")
             lines.append(line + ("  (held)" if n in self.held else ""))
-        for r in self.relative:
-            t = 1e3 * r.pose[:3, 3]
-            line = f"{r.name}: t = [{t[0]:.2f}, {t[1]:.2f}, {t[2]:.2f}] mm (baseline {np.linalg.norm(t):.2f} mm)"
-            if r.covariance is not None:
-                s = np.sqrt(np.maximum(np.diag(r.covariance), 0.0))
-                line += (f"  sigma rot {math.degrees(float(np.linalg.norm(s[:3]))):.4f} deg, "
-                         f"trans {1e3 * float(np.linalg.norm(s[3:])):.3f} mm")
-            lines.append(line)
+        lines += [r.summary() for r in self.relative]
         if self.reprojection_rms_px is not None:
             per = ", ".join(f"{n} {v:.3f}" for n, v in self.per_camera_rms_px.items() if v is not None)
             lines.append(f"reprojection RMS: {self.reprojection_rms_px:.3f} px ({per})")
