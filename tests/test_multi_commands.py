@@ -272,3 +272,20 @@ def test_convert_writes_one_camera_of_a_several_camera_result(stereo, tmp_path, 
     assert main(["convert", str(out), str(dst)]) == 2
     assert ("--camera-name: the result has several cameras: give --camera-name, one of left, right"
             in capsys.readouterr().err)
+
+
+def test_detect_reports_every_view_and_single_camera_commands_refuse_a_rig(rendered, tmp_path, capsys):
+    _, _, p = rendered
+    out = tmp_path / "det.json"
+    capsys.readouterr()
+    assert main(["detect", str(p), "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "16 of 16 images detected, 0 skipped" in text and "000_right.png (right on b0)" in text
+    d = json.loads(out.read_text())
+    assert d["board"] == {"b0": "chessboard"}
+    assert [(r["capture"], r["camera"], r["observation"]) for r in d["images"][:2]] == [(0, "left", 0),
+                                                                                       (0, "right", 1)]
+    assert all(r["image"].endswith(f"{r['name']}_{r['camera']}.png") for r in d["images"])
+    assert main(["compare", str(p)]) == 2
+    assert (f"rwhe: error: {p}: cameras: rwhe compare works on one camera; this file has several cameras and "
+            "boards") in capsys.readouterr().err

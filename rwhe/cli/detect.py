@@ -45,21 +45,52 @@ def format_rows(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def multi_detection_rows(ds, *, min_corners: int = 6) -> list[dict]:
+    """:func:`detection_rows` of a several-camera file: per camera-board pair with image
+    observations, its images as one single-camera dataset; each row also names the ``camera``,
+    the ``board`` and the ``observation`` index, ``capture`` the file's capture index."""
+    from rwhe.problem import Capture, Dataset
+    from rwhe.setups import Setup
+
+    rows = []
+    for cam in ds.cameras:
+        for board in ds.boards:
+            where = [(i, k) for i, k in ds.undetected if ds.captures[i].observations[k].camera == cam.name
+                     and ds.captures[i].observations[k].board == board.name]
+            if not where:
+                continue
+            caps = tuple(Capture(tool_pose=ds.captures[i].tool_pose, image=ds.captures[i].observations[k].image,
+                                 name=ds.captures[i].name) for i, k in where)
+            one = Dataset(setup=Setup.EYE_IN_HAND, captures=caps, camera=cam.camera, board=board.board,
+                          noise=ds.noise, source=ds.source)
+            for r in detection_rows(one, min_corners=min_corners):
+                i, k = where[r["capture"]]
+                rows.append({**r, "capture": i, "camera": cam.name, "board": board.name, "observation": k})
+    return sorted(rows, key=lambda r: (r["capture"], r["observation"]))
+
+
 def cmd_detect(args) -> int:
     from rwhe.datasets import load
     from rwhe.io.atomic import write_atomic
+    from rwhe.rig import MultiDataset
     dataset = load(args.dataset, detect=False)
-    if dataset.board is None:
+    if isinstance(dataset, MultiDataset):
+        rows = multi_detection_rows(dataset, min_corners=args.min_corners)
+        board_type = {b.name: b.board.type for b in dataset.boards}
+        shown = [{**r, "image": f"{r['image']} ({r['camera']} on {r['board']})"} for r in rows]
+    elif dataset.board is None:
         from rwhe.errors import InputError
         raise InputError("a board is needed to detect images", file=dataset.source, field="board")
-    rows = detection_rows(dataset, min_corners=args.min_corners)
-    print(format_rows(rows))
-    for r in rows:
+    else:
+        rows = shown = detection_rows(dataset, min_corners=args.min_corners)
+        board_type = dataset.board.type
+    print(format_rows(shown))
+    for r in shown:
         if not r["found"]:
             print(f"rwhe: warning: {r['image']}: capture {r['capture']}: skipped: {r['reason']}", file=sys.stderr)
     if args.json:
         write_atomic(args.json, json.dumps({"format": "rwhe-detections/1", "dataset": str(args.dataset),
-                                            "board": dataset.board.type, "images": rows}, indent=2) + "\n")
+                                            "board": board_type, "images": rows}, indent=2) + "\n")
         print(f"wrote {args.json}")
     return 0 if any(r["found"] for r in rows) else 1
 
@@ -73,4 +104,4 @@ def register(subparsers) -> None:
     A.add_output(p, "--json", help="write the report as JSON")
 
 
-__all__ = ["detection_rows", "format_rows", "cmd_detect", "register"]
+__all__ = ["detection_rows", "multi_detection_rows", "format_rows", "cmd_detect", "register"]

@@ -33,7 +33,9 @@ def cmd_export(args) -> int:
         from rwhe.estimation.validation import cross_validation_summary
 
         progress.stage("cross-validating")
-        cv = cross_validation_summary(load(args.dataset), exclude=[n for n, _ in result.outliers])
+        from rwhe.cli.multi import one_camera
+        ds = one_camera(load(args.dataset), "--dataset (held-out accuracy)", field="--dataset")
+        cv = cross_validation_summary(ds, exclude=[n for n, _ in result.outliers])
         result = replace(result, extra={**result.extra, "cross_validation": cv})
     frames = RosFrames(base=args.base_frame, tool=args.tool_frame, camera=args.camera_frame_id,
                        board=args.board_frame, name=args.name)

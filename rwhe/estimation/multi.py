@@ -23,8 +23,6 @@ Not with several cameras (InputError naming the option): ``robot_errors`` other 
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 
 from rwhe.errors import InputError
@@ -105,5 +103,4 @@ def solve_multi(ds: MultiDataset, *, options: SolveOptions | None = None, start:
     if not options.outliers or options.method == "linear":
         return fit_multi(pb)
     from rwhe.estimation.multi_outliers import with_multi_outlier_decision
-    return with_multi_outlier_decision(pb, fit_multi, lambda d, o: solve_multi(d, options=replace(o, start=tuple(
-        (k, v) for k, v in o.start)), start=start))
+    return with_multi_outlier_decision(pb, fit_multi, lambda d, o: solve_multi(d, options=o, start=start))
