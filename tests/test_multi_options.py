@@ -331,3 +331,22 @@ def test_calibrate_incremental_on_several_cameras(tmp_path, capsys):
     batch = solve_multi(bad, options=SolveOptions())
     for n, T in batch.poses.items():
         assert np.abs(se3_log(inverse(T) @ np.asarray(d["poses"][n]))).max() < 1e-8
+
+
+def test_the_session_ranks_the_next_pose_by_the_covariance_it_would_give():
+    from rwhe.estimation.multi_session import MultiSession
+
+    ds, truth = crb_multi.scene("stereo", 35, n_captures=14)
+    s = MultiSession.from_dataset_header(ds)
+    for c in ds.captures[:8]:
+        s.add_capture(c.tool_pose, c.observations, name=c.name)
+    away = ds.captures[0].tool_pose @ make_transform(so3_exp([math.pi, 0.0, 0.0]), [0, 0, 0])   # cameras turned away
+    cands = np.stack([c.tool_pose for c in ds.captures[8:]] + [away])
+    ranked = s.suggest(cands)
+    assert sorted(r.index for r in ranked) == list(range(6))                           # not the one seeing nothing
+    assert all(r.gain > 0 for r in ranked) and [r.logdet for r in ranked] == sorted(r.logdet for r in ranked)
+    best = ranked[0]
+    views = s.predicted_views(best.T_base_tool)
+    assert {v.camera for v in views} == {"left", "right"}
+    st = s.add_capture(best.T_base_tool, views, name="best")            # what it predicted, then measured
+    assert float(np.linalg.slogdet(st.covariance)[1]) == pytest.approx(best.logdet, abs=0.01)

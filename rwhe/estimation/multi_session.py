@@ -15,8 +15,9 @@ marginal covariance from ISAM2.  :meth:`MultiSession.finish` solves the session'
 batch from the ISAM2 estimate (:func:`rwhe.estimation.multi.solve_multi`) and returns its
 :class:`rwhe.result.multi.MultiResult`, as the batch solve would.
 
-Not with several cameras yet: the next best pose (``suggest``), capture folders, and a live
-recording (``rrd`` is written by :func:`calibrate_multi_incremental` at the end, from the result).
+:meth:`MultiSession.suggest` ranks candidate robot poses by the predicted joint covariance of
+every pose (the next best pose).  Not with several cameras yet: capture folders and a live
+recording (``rwhe calibrate --incremental --rrd`` records the final result).
 """
 
 from __future__ import annotations
@@ -47,7 +48,10 @@ from rwhe.factors.reprojection import corner_residuals_px
 from rwhe.problem import Noise
 from rwhe.rig import MultiCapture, MultiDataset, Observation
 
-__all__ = ["MultiStatus", "MultiSession", "calibrate_multi_incremental"]
+__all__ = ["MultiStatus", "MultiSession", "calibrate_multi_incremental", "MIN_CORNERS"]
+
+#: Fewer board points predicted in an image than this and :meth:`MultiSession.suggest` counts no view.
+MIN_CORNERS = 6
 
 
 @dataclass(frozen=True, eq=False)
@@ -240,6 +244,73 @@ class MultiSession:
                            reprojection_rms_px=math.sqrt(tot[0] / tot[1]) if tot[1] else None,
                            per_camera_rms_px={k: math.sqrt(v[0] / v[1]) if v[1] else None for k, v in per_cam.items()},
                            done=done, name=name)
+
+    def predicted_views(self, T_base_tool: np.ndarray) -> list[Observation]:
+        """The views a capture at ``T_base_tool`` would give at the current estimate: every camera-board
+        pair whose board points fall in the camera's image (at least ``MIN_CORNERS``), their noise-free
+        corners."""
+        from rwhe.factors.projection import project
+        from rwhe.geometry import inverse
+        from rwhe.problem import Corners
+
+        poses = self.poses()
+        B = np.asarray(T_base_tool, float)
+        frame = {"base": np.eye(4), "tool": B}
+        out = []
+        for rc in self._empty.cameras:
+            for rb in self._empty.boards:
+                T = inverse(frame[rc.on] @ poses[rc.pose_name]) @ frame[rb.on] @ poses[rb.pose_name]
+                P = rb.board.points @ T[:3, :3].T + T[:3, 3]
+                front = P[:, 2] > 0.05
+                if front.sum() < MIN_CORNERS:
+                    continue
+                uv = project(P[front], rc.camera.intrinsics_vector())
+                w, h = rc.camera.image_size or (2 * rc.camera.cx, 2 * rc.camera.cy)
+                ok = (uv[:, 0] >= 0) & (uv[:, 0] <= w - 1) & (uv[:, 1] >= 0) & (uv[:, 1] <= h - 1)
+                if ok.sum() >= MIN_CORNERS:
+                    out.append(Observation(rc.name, rb.name, corners=Corners(rb.board.ids[front][ok], uv[ok])))
+        return out
+
+    def suggest(self, candidates) -> list:
+        """Rank candidate tool poses ``T_base_tool`` (n, 4, 4), metres, best first: by the
+        log-determinant of the predicted joint covariance of every camera and board pose after a
+        capture there (its robot prior and the views :meth:`predicted_views` expects, linearised at
+        the current estimate, the robot pose eliminated).  Candidates no camera would see a board
+        from are left out.  :class:`rwhe.estimation.session_types.Suggestion` each (``n_visible``:
+        the corners predicted over all views; ``worst_sigmas`` over every pose)."""
+        from rwhe.estimation.session_types import Suggestion
+
+        if self._isam is None:
+            raise DegenerateError("no estimate yet, so nothing to predict from: "
+                                  + (self._status.missing if self._status else "add captures first"))
+        import gtsam
+
+        ds = self.dataset()
+        nodes = nodes_of(ds)
+        cov = self._status.covariance
+        L0 = np.linalg.inv(0.5 * (cov + cov.T))
+        now = float(np.linalg.slogdet(cov)[1])
+        poses = self.poses()
+        i = len(ds.captures)
+        out = []
+        for j, B in enumerate(np.asarray(candidates, float).reshape(-1, 4, 4)):
+            views = self.predicted_views(B)
+            if not views:
+                continue
+            cap = MultiCapture(B, tuple(views), f"candidate{j}")
+            graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+            for f, _ in self._factors(ds.replace(captures=ds.captures + (cap,)), i, cap):
+                graph.add(f)
+            for nd in nodes:
+                values.insert(node_key(nd), gtsam.Pose3(poses[nd.pose_name]))
+            values.insert(keys()[2](i), gtsam.Pose3(B))
+            L = L0 + multi_information(ds, graph, values)
+            C = np.linalg.inv(L)
+            ld = float(np.linalg.slogdet(C)[1])
+            out.append(Suggestion(j, B, ld, now - ld, _worst(C, len(nodes)),
+                                  sum(len(v.corners) for v in views)))
+        out.sort(key=lambda x: x.logdet)
+        return out
 
     def finish(self):
         """The batch solve of the session's captures from the ISAM2 estimate
