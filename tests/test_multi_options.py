@@ -350,3 +350,13 @@ def test_the_session_ranks_the_next_pose_by_the_covariance_it_would_give():
     assert {v.camera for v in views} == {"left", "right"}
     st = s.add_capture(best.T_base_tool, views, name="best")            # what it predicted, then measured
     assert float(np.linalg.slogdet(st.covariance)[1]) == pytest.approx(best.logdet, abs=0.01)
+
+
+def test_incremental_refuses_what_the_session_cannot_do(tmp_path, capsys):
+    ds, _ = stereo_rig(36, n_captures=5)
+    p = tmp_path / "rig.yaml"
+    write_multi_dataset(ds, p)
+    for flag in ("--estimate-noise", "--refine-intrinsics"):
+        assert main(["calibrate", str(p), "--incremental", flag, "--no-check", "--outliers", "off"]) == 2
+        assert (f"rwhe: error: {p}: --incremental: the session solves the stochastic model with fixed intrinsics "
+                "and noise: method, estimate_noise and refine_intrinsics are not available") in capsys.readouterr().err

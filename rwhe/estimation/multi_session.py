@@ -48,7 +48,7 @@ from rwhe.factors.reprojection import corner_residuals_px
 from rwhe.problem import Noise
 from rwhe.rig import MultiCapture, MultiDataset, Observation
 
-__all__ = ["MultiStatus", "MultiSession", "calibrate_multi_incremental", "MIN_CORNERS"]
+__all__ = ["MultiStatus", "MultiSession", "calibrate_multi_incremental", "check_session_options", "MIN_CORNERS"]
 
 #: Fewer board points predicted in an image than this and :meth:`MultiSession.suggest` counts no view.
 MIN_CORNERS = 6
@@ -80,6 +80,13 @@ class MultiStatus:
         return {n: s[6 * k:6 * k + 6] for k, n in enumerate(self.poses)}
 
 
+def check_session_options(options: SolveOptions) -> None:
+    """InputError (field ``--incremental``) for options the session cannot solve with."""
+    if options.method != "stochastic" or options.estimate_noise or options.refine_intrinsics:
+        raise InputError("the session solves the stochastic model with fixed intrinsics and noise: method, "
+                         "estimate_noise and refine_intrinsics are not available", field="--incremental")
+
+
 def _worst(cov: np.ndarray, n: int) -> tuple[float, float]:
     """(translation m, rotation rad): the largest sigma along any direction over ``n`` poses."""
     t = r = 0.0
@@ -106,10 +113,8 @@ class MultiSession:
         self.options = options or SolveOptions(outliers=None)
         self._empty = MultiDataset(cameras=tuple(cameras), boards=tuple(boards), captures=(), noise=noise,
                                    source=source or "<session>")
+        check_session_options(self.options)
         check_multi_options(self._empty, self.options)
-        if self.options.method != "stochastic" or self.options.estimate_noise or self.options.refine_intrinsics:
-            raise InputError("the session solves the stochastic model with fixed intrinsics and noise: method, "
-                             "estimate_noise and refine_intrinsics are not available", field="incremental")
         self._fixed = parse_multi_fixed(self._empty, self.options.fix)
         self.stop_at = parse_stop_at(stop_at)
         self.relinearize_threshold = relinearize_threshold
@@ -337,6 +342,7 @@ def calibrate_multi_incremental(ds: MultiDataset, options: SolveOptions | None =
     from rwhe.estimation.multi import solve_multi
 
     options = options or SolveOptions(outliers=None)
+    check_session_options(options)              # before the batch outlier test spends a solve
     dropped: tuple = ()
     if options.outliers == "drop":
         batch = solve_multi(ds, options=options)
