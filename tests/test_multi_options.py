@@ -143,6 +143,8 @@ def test_estimated_noise_comes_back_from_wrong_priors():
     assert est["robot_rotation_deg"] == pytest.approx(0.05, rel=0.5)
     assert est["robot_translation_m"] == pytest.approx(0.0002, rel=0.5)
     assert res.noise.pixel_px == est["pixel_px"]
+    assert (f"noise estimated: robot {est['robot_rotation_deg']:.4g} deg / {1e3 * est['robot_translation_m']:.4g} mm, "
+            f"pixel {est['pixel_px']:.3g} px ({est['rounds']} rounds)") in res.format()
 
 
 def test_fix_holds_a_component_of_one_camera_by_either_name():

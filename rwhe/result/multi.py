@@ -225,6 +225,15 @@ class MultiResult(ResultBase):
         if self.reprojection_rms_px is not None:
             per = ", ".join(f"{n} {v:.3f}" for n, v in self.per_camera_rms_px.items() if v is not None)
             lines.append(f"reprojection RMS: {self.reprojection_rms_px:.3f} px ({per})")
+        est = self.noise_estimated
+        if est:
+            parts = [f"robot {est['robot_rotation_deg']:.4g} deg / {1e3 * est['robot_translation_m']:.4g} mm"]
+            if "pixel_px" in est:
+                parts.append(f"pixel {est['pixel_px']:.3g} px")
+            if "board_rotation_deg" in est:
+                parts.append(f"board pose {est['board_rotation_deg']:.4g} deg / "
+                             f"{1e3 * est['board_translation_m']:.4g} mm")
+            lines.append(f"noise estimated: {', '.join(parts)} ({est['rounds']} rounds)")
         lines += [f"warning: {w}" for w in self.warnings]
         return "\n".join(lines)
 
