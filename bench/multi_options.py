@@ -157,6 +157,9 @@ stochastic model's at that estimate, so its NEES is expected to be large); `nonl
 robot poses at their readings; `estimate_noise` starts from priors 6.7x (pixel) and 10x (robot)
 too large; `outliers dropped` is the default outlier test after two gross errors were put in
 (a robot reading turned 3 deg; one view's corners moved by (12, -9) px, in another capture).
+With 50 trials an RMS/CRB ratio itself scatters by about 6 % per block (`sqrt(1 / (2 * 50 * 3))`),
+so a worst pose of 1.10-1.15 here is within that; the 1.1 x CRB acceptance at 100 trials is
+`bench/multi_camera.py`'s (the section "Several cameras in one graph").
 
 {tables(trials)}
 """
