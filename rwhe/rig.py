@@ -26,7 +26,7 @@ PARENTS = ("tool", "base")
 RESERVED_NAMES = ("tool", "base", "camera", "board", "world")
 
 __all__ = ["PARENTS", "RESERVED_NAMES", "RigCamera", "RigBoard", "Observation", "MultiCapture", "MultiDataset",
-           "pose_name"]
+           "pose_name", "one_camera"]
 
 
 def pose_name(parent: str, name: str) -> str:
@@ -230,3 +230,12 @@ class MultiDataset:
 
     def __len__(self) -> int:
         return len(self.captures)
+
+
+def one_camera(dataset, command: str, *, field: str = "cameras"):
+    """``dataset`` where it is a single-camera one; InputError (exit 2 on the command line) naming
+    ``command`` where it holds several cameras (a command or option with no several-camera form yet)."""
+    if isinstance(dataset, MultiDataset):
+        raise InputError(f"{command} works on one camera; this file has several cameras and boards "
+                         "(docs/multi-camera.md lists the commands that take them)", file=dataset.source, field=field)
+    return dataset

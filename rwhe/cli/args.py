@@ -151,8 +151,8 @@ def board_from_args(args):
         raise InputError("give exactly one of --board TYPE:geometry and --board-file DATASET", field="--board")
     if args.board:
         return board_from_spec(args.board)
-    from rwhe.cli.multi import one_camera
     from rwhe.datasets import load
+    from rwhe.rig import one_camera
     ds = one_camera(load(args.board_file, detect=False), "--board-file", field="--board-file")
     if ds.board is None:
         raise InputError("the dataset has no board", file=args.board_file, field="board")

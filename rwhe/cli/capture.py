@@ -83,8 +83,8 @@ def cmd_capture(args) -> int:
     resuming = (folder / JOURNAL).exists()
     header = None
     if args.header:
-        from rwhe.cli.multi import one_camera
         from rwhe.datasets import load
+        from rwhe.rig import one_camera
         header = one_camera(load(args.header, detect=False), "rwhe capture", field="--header")
     opts = SessionOptions(stop_at=args.stop_at, rrd=args.rrd, spawn=args.spawn,
                           outliers=None if args.outliers == "off" else args.outliers)

@@ -31,7 +31,7 @@ def run(args: argparse.Namespace) -> int:
     from rwhe.result import dumps_result
 
     t0 = time.perf_counter()
-    from rwhe.cli.multi import one_camera
+    from rwhe.rig import one_camera
     dataset = one_camera(load(args.dataset), "rwhe compare")
     ref_poses = None
     if Path(args.reference).is_file():

@@ -33,7 +33,7 @@ def cmd_export(args) -> int:
         from rwhe.estimation.validation import cross_validation_summary
 
         progress.stage("cross-validating")
-        from rwhe.cli.multi import one_camera
+        from rwhe.rig import one_camera
         ds = one_camera(load(args.dataset), "--dataset (held-out accuracy)", field="--dataset")
         cv = cross_validation_summary(ds, exclude=[n for n, _ in result.outliers])
         result = replace(result, extra={**result.extra, "cross_validation": cv})

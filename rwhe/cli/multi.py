@@ -18,17 +18,6 @@ from rwhe.errors import InputError
 NOT_YET = (("split_check", "--split-check"), ("cross_validate", "--cross-validate"))
 
 
-def one_camera(dataset, command: str, *, field: str = "cameras"):
-    """``dataset`` where it is a single-camera one; InputError (exit 2) naming the command where it
-    holds several cameras (a command that has no several-camera form yet)."""
-    from rwhe.rig import MultiDataset
-
-    if isinstance(dataset, MultiDataset):
-        raise InputError(f"{command} works on one camera; this file has several cameras and boards "
-                         "(docs/multi-camera.md lists the commands that take them)", file=dataset.source, field=field)
-    return dataset
-
-
 def flag_of(field: str | None) -> str | None:
     """The command-line flag of a SolveOptions field named by an InputError (``robot_errors`` ->
     ``--robot-errors``); other fields stay."""
@@ -84,4 +73,4 @@ def calibrate_multi(args, dataset, options) -> int:
     return 0
 
 
-__all__ = ["NOT_YET", "one_camera", "flag_of", "calibrate_multi"]
+__all__ = ["NOT_YET", "flag_of", "calibrate_multi"]
