@@ -26,7 +26,7 @@ PARENTS = ("tool", "base")
 RESERVED_NAMES = ("tool", "base", "camera", "board", "world")
 
 __all__ = ["PARENTS", "RESERVED_NAMES", "RigCamera", "RigBoard", "Observation", "MultiCapture", "MultiDataset",
-           "pose_name"]
+           "pose_name", "one_camera"]
 
 
 def pose_name(parent: str, name: str) -> str:
@@ -89,16 +89,21 @@ class RigBoard:
 @dataclass(frozen=True, eq=False)
 class Observation:
     """What camera ``camera`` saw of board ``board`` in one capture: its ``corners``, or its
-    ``board_pose`` (``T_camera_board``, metres, a 3D sensor's); exactly one is set."""
+    ``board_pose`` (``T_camera_board``, metres, a 3D sensor's); at most one is set.  ``image``:
+    the image file the corners were detected in (kept for reports), or, with neither set, an image
+    not detected yet (the reader detects them unless told not to)."""
 
     camera: str
     board: str
     corners: Corners | None = None
     board_pose: np.ndarray | None = None
+    image: str | None = None
 
     def __post_init__(self):
-        if (self.corners is None) == (self.board_pose is None):
-            raise InputError("an observation holds corners or a board_pose (exactly one)", field="observations")
+        if self.corners is not None and self.board_pose is not None:
+            raise InputError("an observation holds corners or a board_pose, not both", field="observations")
+        if self.corners is None and self.board_pose is None and self.image is None:
+            raise InputError("an observation holds corners, a board_pose or an image", field="observations")
         if self.board_pose is not None:
             object.__setattr__(self, "board_pose", np.asarray(self.board_pose, dtype=float))
 
@@ -181,6 +186,43 @@ class MultiDataset:
         """Every unknown pose, cameras then boards: ``T_tool_left``, ..., ``T_base_b0``."""
         return tuple(c.pose_name for c in self.cameras) + tuple(b.pose_name for b in self.boards)
 
+    @property
+    def undetected(self) -> list[tuple[int, int]]:
+        """``(capture index, observation index)`` of every image observation without corners."""
+        return [(i, k) for i, c in enumerate(self.captures) for k, o in enumerate(c.observations)
+                if o.corners is None and o.board_pose is None]
+
+    @property
+    def has_corners(self) -> bool:
+        return any(o.corners is not None for c in self.captures for o in c.observations)
+
+    @property
+    def has_board_poses(self) -> bool:
+        return any(o.board_pose is not None for c in self.captures for o in c.observations)
+
+    def through_robot_pairs(self) -> list[tuple[str, str]]:
+        """``(camera, board)`` of every pair with views whose camera and board ride on different
+        frames (the pairs a single-camera calibration could solve), in file order."""
+        return [(c.name, b.name) for c in self.cameras for b in self.boards
+                if c.on != b.on and self.observations(c.name, b.name)]
+
+    def pair_dataset(self, camera: str, board: str):
+        """The single-camera :class:`rwhe.problem.Dataset` of one camera's views of one board
+        through the robot (eye-in-hand: the camera on the tool, eye-to-hand: on the base), with
+        this file's noise, units and pose format; InputError where both ride on one frame."""
+        from rwhe.problem import Capture, Dataset
+        from rwhe.setups import Setup
+
+        rc, rb = self.camera(camera), self.board(board)
+        if rc.on == rb.on:
+            raise InputError(f"camera {camera} and board {board} both ride on the {rc.on}: no single-camera setup "
+                             "relates them through the robot", field="cameras")
+        caps = tuple(Capture(tool_pose=self.captures[i].tool_pose, corners=o.corners, board_pose=o.board_pose,
+                             name=self.captures[i].name) for i, o in self.observations(camera, board))
+        return Dataset(setup=Setup.EYE_IN_HAND if rc.on == "tool" else Setup.EYE_TO_HAND, captures=caps,
+                       camera=rc.camera, board=rb.board, noise=self.noise, source=self.source, units=self.units,
+                       pose_format=self.pose_format, euler_order=self.euler_order)
+
     def observations(self, camera: str, board: str) -> list[tuple[int, Observation]]:
         """``(capture index, observation)`` of every view camera ``camera`` had of board ``board``."""
         return [(i, o) for i, c in enumerate(self.captures) for o in c.observations
@@ -188,3 +230,12 @@ class MultiDataset:
 
     def __len__(self) -> int:
         return len(self.captures)
+
+
+def one_camera(dataset, command: str, *, field: str = "cameras"):
+    """``dataset`` where it is a single-camera one; InputError (exit 2 on the command line) naming
+    ``command`` where it holds several cameras (a command or option with no several-camera form yet)."""
+    if isinstance(dataset, MultiDataset):
+        raise InputError(f"{command} works on one camera; this file has several cameras and boards "
+                         "(docs/multi-camera.md lists the commands that take them)", file=dataset.source, field=field)
+    return dataset

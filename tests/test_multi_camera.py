@@ -197,8 +197,8 @@ def test_bad_files_name_file_capture_and_field(tmp_path):
                                   "base, camera, board, world")
     d = _doc()
     d["captures"][0]["observations"][0] = {"camera": "left", "board": "b0", "image": "x.png"}
-    assert _read(tmp_path, d) == ("FILE: capture 0: observations[0].image: image observations are not available "
-                                  "with several cameras yet: detect the corners first and give them as corners")
+    assert _read(tmp_path, d) == (f"FILE: capture 0: observations[0].image: no such image file "
+                                  f"'{tmp_path / 'x.png'}'")
 
 
 def test_setup_gives_the_default_frames(tmp_path):
@@ -241,8 +241,8 @@ def test_calibrate_refuses_what_several_cameras_do_not_have_yet(tmp_path, capsys
     ds, _ = stereo_rig(15, n_captures=4)
     p = tmp_path / "rig.yaml"
     write_multi_dataset(ds, p)
-    assert main(["calibrate", str(p), "--incremental"]) == 2
-    assert "--incremental: --incremental is not available with several cameras yet" in capsys.readouterr().err
+    assert main(["calibrate", str(p), "--split-check"]) == 2
+    assert "--split-check: --split-check is not available with several cameras yet" in capsys.readouterr().err
 
 
 # --------------------------------------------------------------------------- Monte Carlo (slow)

@@ -152,7 +152,8 @@ def board_from_args(args):
     if args.board:
         return board_from_spec(args.board)
     from rwhe.datasets import load
-    ds = load(args.board_file, detect=False)
+    from rwhe.rig import one_camera
+    ds = one_camera(load(args.board_file, detect=False), "--board-file", field="--board-file")
     if ds.board is None:
         raise InputError("the dataset has no board", file=args.board_file, field="board")
     return ds.board

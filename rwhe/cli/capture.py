@@ -84,7 +84,8 @@ def cmd_capture(args) -> int:
     header = None
     if args.header:
         from rwhe.datasets import load
-        header = load(args.header, detect=False)
+        from rwhe.rig import one_camera
+        header = one_camera(load(args.header, detect=False), "rwhe capture", field="--header")
     opts = SessionOptions(stop_at=args.stop_at, rrd=args.rrd, spawn=args.spawn,
                           outliers=None if args.outliers == "off" else args.outliers)
     cell = None
