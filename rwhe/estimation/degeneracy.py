@@ -76,6 +76,8 @@ def linear_system(graph, values, global_keys: list[int], dims: list[int]) -> Lin
     g_index = {k: (offs[i], dims[i]) for i, k in enumerate(global_keys)}
     p = int(offs[-1])
     rows, local = [], []
+    Lam = np.zeros((p, p))
+    blocks: dict[int, tuple] = {}                  # local key -> (Hgb (p, 6), Hbb (6, 6)), summed over its factors
     for i in range(graph.size()):
         lf = graph.at(i).linearize(values)
         A, bvec = lf.jacobian()
@@ -84,29 +86,33 @@ def linear_system(graph, values, global_keys: list[int], dims: list[int]) -> Lin
         if len(others) > 1:
             raise ValueError("a factor ties two eliminated variables")
         J = np.zeros((A.shape[0], p + (6 if others else 0)))
+        spans = []                                  # (column of J, column of A, width) of each global
+        c_local = None
         c = 0
         for k in keys:
             if k in g_index:
                 o, d = g_index[k]
-                J[:, o:o + d] = A[:, c:c + d]
+                spans.append((o, c, d))
             else:
-                d = 6
-                J[:, p:] = A[:, c:c + d]
+                o, d, c_local = p, 6, c
+            J[:, o:o + d] = A[:, c:c + d]
             c += d
         rows.append((J, bvec))
         local.append(others[0] if others else None)
-    Lam = np.zeros((p, p))
-    H_local: dict[int, np.ndarray] = {}
-    for (J, _), b in zip(rows, local):
-        if b is None:
-            Lam += J.T @ J
-        else:
-            H_local[b] = H_local.get(b, 0.0) + J.T @ J
-    blocks = {}
-    for b, H in H_local.items():
-        Hgg, Hgb, Hbb = H[:p, :p], H[:p, p:], H[p:, p:]
-        Lam += Hgg - Hgb @ np.linalg.solve(Hbb, Hgb.T)
-        blocks[b] = (Hgb, Hbb)
+        # the information block by block where the factor has columns: the globals' part straight into
+        # Lam, the local's part beside it (a wide global, the robot-error field's weights, would otherwise
+        # make every capture's product the size of the whole system)
+        AtA = A.T @ A
+        for oa, ca, da in spans:
+            for ob, cb, db in spans:
+                Lam[oa:oa + da, ob:ob + db] += AtA[ca:ca + da, cb:cb + db]
+        if c_local is not None:
+            Hgb, Hbb = blocks.setdefault(others[0], (np.zeros((p, 6)), np.zeros((6, 6))))
+            for oa, ca, da in spans:
+                Hgb[oa:oa + da] += AtA[ca:ca + da, c_local:c_local + 6]
+            Hbb += AtA[c_local:c_local + 6, c_local:c_local + 6]
+    for Hgb, Hbb in blocks.values():
+        Lam -= Hgb @ np.linalg.solve(Hbb, Hgb.T)
     return LinearSystem(p, rows, local, 0.5 * (Lam + Lam.T), blocks)
 
 

@@ -71,6 +71,10 @@ def levenberg_marquardt(graph, values, options):
                 new_err = graph.error(new_values)
                 if predicted >= 0.0 and err - new_err > min_fidelity * predicted:
                     break
+                if predicted < options.min_error * err:
+                    # the linear model itself promises less than the tolerance, and more damping only
+                    # shrinks the step: converged (each further try would cost a solve of the whole system)
+                    return values, tuple(float(e) for e in history)
             lam *= lam_factor
             if lam > lam_max:
                 return values, tuple(float(e) for e in history)
@@ -93,10 +97,11 @@ def covariance_and_diagnosis(graph, values, pb, with_intrinsics: bool):
     if with_intrinsics:
         unknowns.append(kk)
         dims.append(9)
-    from rwhe.estimation.robot_field import weights_key
-    if values.exists(weights_key()):               # the robot-error field's weights: eliminated like K
-        unknowns.append(weights_key())
-        dims.append(values.atVector(weights_key()).size)
+    from rwhe.factors.field import field_weights_key
+    kw = field_weights_key()
+    if values.exists(kw):                          # the robot-error field's weights: eliminated like K
+        unknowns.append(kw)
+        dims.append(values.atVector(kw).size)
     Lam = reduced_information(graph, values, unknowns, dims)
     L12 = Lam[:12, :12]
     if len(unknowns) > 2:
