@@ -18,6 +18,15 @@ from __future__ import annotations
 
 import numpy as np
 
+#: GTSAM key character of the field's weights (one Vector variable, ``w0``)
+WEIGHTS_CHAR = "w"
+
+
+def field_weights_key() -> int:
+    """The GTSAM key of the field's weights ``W``."""
+    import gtsam
+    return gtsam.symbol(WEIGHTS_CHAR, 0)
+
 
 def field_matrix(phi: np.ndarray) -> np.ndarray:
     """``Phi = kron(phi^T, I6)``, (6, 6M), from the M basis values ``phi``."""
@@ -25,11 +34,12 @@ def field_matrix(phi: np.ndarray) -> np.ndarray:
 
 
 def field_residual(T: np.ndarray, reading: np.ndarray, W: np.ndarray, phi: np.ndarray, sigmas: np.ndarray,
-                   *, jacobians: bool = False):
+                   *, jacobians: bool = False, Phi: np.ndarray | None = None):
     """Whitened residual (6,) and, with ``jacobians``, ``(dr/dT (6, 6), dr/dW (6, 6M))``.
 
     ``T``, ``reading``: 4x4 (metres); ``W``: (6M,); ``phi``: (M,); ``sigmas``: (6,)
-    [rx ry rz (rad), tx ty tz (m)] of the independent part.
+    [rx ry rz (rad), tx ty tz (m)] of the independent part; ``Phi``: :func:`field_matrix` of
+    ``phi`` where the caller keeps it.
     """
     import gtsam
 
@@ -38,7 +48,7 @@ def field_residual(T: np.ndarray, reading: np.ndarray, W: np.ndarray, phi: np.nd
     D[:3, :3] = inv_R @ T[:3, :3]
     D[:3, 3] = inv_R @ (T[:3, 3] - reading[:3, 3])
     P = gtsam.Pose3(D)
-    Phi = field_matrix(phi)
+    Phi = field_matrix(phi) if Phi is None else Phi
     w = 1.0 / np.asarray(sigmas, dtype=float)
     r = w * (gtsam.Pose3.Logmap(P) - Phi @ W)
     if not jacobians:
@@ -54,6 +64,7 @@ def field_factor(pose_key: int, weights_key: int, reading: np.ndarray, phi: np.n
     reading = np.asarray(reading, dtype=float)
     phi = np.asarray(phi, dtype=float)
     sigmas = np.asarray(sigmas, dtype=float)
+    Phi = field_matrix(phi)                          # once: every linearisation uses it
     model = gtsam.noiseModel.Unit.Create(6)
     if robust is not None:
         model = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Cauchy.Create(robust), model)
@@ -62,8 +73,8 @@ def field_factor(pose_key: int, weights_key: int, reading: np.ndarray, phi: np.n
         T = values.atPose3(pose_key).matrix()
         W = values.atVector(weights_key)
         if H is None:
-            return field_residual(T, reading, W, phi, sigmas)
-        r, (J_T, J_W) = field_residual(T, reading, W, phi, sigmas, jacobians=True)
+            return field_residual(T, reading, W, phi, sigmas, Phi=Phi)
+        r, (J_T, J_W) = field_residual(T, reading, W, phi, sigmas, jacobians=True, Phi=Phi)
         H[0] = J_T
         H[1] = J_W
         return r
@@ -71,4 +82,4 @@ def field_factor(pose_key: int, weights_key: int, reading: np.ndarray, phi: np.n
     return gtsam.CustomFactor(model, [pose_key, weights_key], error_func)
 
 
-__all__ = ["field_factor", "field_matrix", "field_residual"]
+__all__ = ["WEIGHTS_CHAR", "field_factor", "field_matrix", "field_residual", "field_weights_key"]

@@ -124,7 +124,7 @@ def test_reduces_to_the_independent_model_when_the_field_amplitude_vanishes(monk
     ref = solve(ds)
     monkeypatch.setattr(robot_field, "GRID_AMPLITUDE", (1e-4,))
     monkeypatch.setattr(robot_field, "GRID_SCALE", (1.0,))
-    monkeypatch.setattr(robot_field, "pnp_pixel_sigma", lambda d: d.noise.pixel_px)
+    monkeypatch.setattr(robot_field, "pnp_pixel_sigma", lambda d, poses=None: d.noise.pixel_px)
     res = solve(ds, robot_errors="correlated")
     assert res.extra["robot_errors"]["model"] == "correlated"
     sig = np.sqrt(np.diag(ref.covariance))
@@ -184,3 +184,57 @@ def test_correlated_field_wins_the_evidence_and_prediction_uses_it():
 def test_auto_picks_independent_in_95_percent_of_independent_trials():
     picks = [_auto_model(200 + s).extra["robot_errors"]["model"] for s in range(40)]
     assert picks.count("independent") >= 38
+
+
+def test_blocked_check_equals_a_dense_least_squares_prediction():
+    """held_out_squared_error against the training rows solved densely and the held-out captures'
+    observation rows evaluated at their field-corrected readings."""
+    from rwhe.estimation.field_check import held_out_squared_error
+
+    rng = np.random.default_rng(7)
+    n, p, M, rows = 7, 3, 2, 8
+    A_o = [rng.normal(size=(rows, p + 6)) for _ in range(n)]
+    b_o = [rng.normal(size=rows) for _ in range(n)]
+    A_r = rng.normal(size=(n, 6, 6)) + 3 * np.eye(6)
+    b_r = rng.normal(size=(n, 6))
+    phi = rng.normal(size=(n, M))
+    N_gg_i = np.stack([a[:, :p].T @ a[:, :p] for a in A_o])
+    g_g_i = np.stack([a[:, :p].T @ b for a, b in zip(A_o, b_o)])
+    N_gi = np.stack([a[:, :p].T @ a[:, p:] for a in A_o])
+    N_ii = np.stack([a[:, p:].T @ a[:, p:] for a in A_o])
+    g_i = np.stack([a[:, p:].T @ b for a, b in zip(A_o, b_o)])
+    lin = robot_field.Linearised(p, n, N_gg_i.sum(0), N_gi, N_ii, g_g_i.sum(0), g_i, 0.0, rows * n, np.zeros((p, p)),
+                                 np.zeros(p), 0.0, A_r, b_r, N_gg_i, g_g_i, np.array([b @ b for b in b_o]))
+    train, test = np.array([0, 2, 3, 5, 6]), np.array([1, 4])
+
+    def dense(scale, board, amp):
+        t = len(train)
+        D = p + 6 * t + (6 * M if amp else 0)
+        G, y = [], []
+        for k, i in enumerate(train):
+            r = np.zeros((rows, D))
+            r[:, :p], r[:, p + 6 * k:p + 6 * k + 6] = A_o[i][:, :p], A_o[i][:, p:]
+            G.append(r / board)
+            y.append(b_o[i] / board)
+            r = np.zeros((6, D))
+            r[:, p + 6 * k:p + 6 * k + 6] = A_r[i]
+            if amp:
+                r[:, p + 6 * t:] = -np.kron(phi[i][None, :], np.eye(6))
+            G.append(r / scale)
+            y.append(b_r[i] / scale)
+        if amp:
+            r = np.zeros((6 * M, D))
+            r[:, p + 6 * t:] = np.eye(6 * M) / amp
+            G.append(r)
+            y.append(np.zeros(6 * M))
+        x = np.linalg.lstsq(np.vstack(G), np.concatenate(y), rcond=None)[0]
+        v = x[p + 6 * t:] if amp else np.zeros(6 * M)
+        ss = 0.0
+        for i in test:
+            db = np.linalg.solve(A_r[i], b_r[i] + np.kron(phi[i][None, :], np.eye(6)) @ v)
+            ss += float(np.sum((A_o[i] @ np.r_[x[:p], db] - b_o[i]) ** 2))
+        return ss
+
+    for scale, board, amp in [(1.0, 1.0, 0.0), (0.3, 2.0, 0.0), (0.5, 1.0, 2.0), (2.0, 0.7, 0.3)]:
+        mine = held_out_squared_error(lin, train, test, scale, board, phi if amp else None, amp).sum()
+        assert mine == pytest.approx(dense(scale, board, amp), rel=1e-9)

@@ -6,7 +6,8 @@ solve finally used.
 :func:`estimate_noise` re-solves the stochastic graph with the sigmas scaled by
 :func:`variance_factors` until they settle (``SolveOptions.noise_rounds`` at most);
 :func:`noise_estimate` reports them (:class:`rwhe.result.NoiseEstimate`);
-:func:`noise_used` is the noise a result says its final solve used.
+:func:`noise_used` is the noise a result says its final solve used; :func:`pnp_pixel_sigma` the
+corner noise from each capture's own PnP fit (no robot involved).
 """
 
 from __future__ import annotations
@@ -121,3 +122,29 @@ def noise_used(noise: Noise, estimated: NoiseEstimate | dict | None, robot_sigma
         ch.update(board_rotation_rad=math.radians(est["board_rotation_deg"]),
                   board_translation_m=est["board_translation_m"])
     return replace(noise, **ch)
+
+
+def pnp_pixel_sigma(dataset, poses=None) -> float | None:
+    """The corner noise from each capture's own PnP residual: ``sqrt(sum r^2 / sum (2N - 6))``,
+    no robot involved; None without corners.  ``poses``: each capture's PnP ``T_camera_board``
+    (n, 4, 4) where the caller has them (the solve's observed board poses,
+    :func:`rwhe.estimation.observations.observed_board_poses`), else PnP here."""
+    from rwhe.factors.reprojection import corner_residuals_px
+    from rwhe.vision.detection import solve_pnp
+
+    k = dataset.camera.intrinsics_vector() if dataset.camera is not None else None
+    ss, dof = 0.0, 0
+    for i, c in enumerate(dataset.captures):
+        if c.corners is None:
+            continue
+        if poses is not None:
+            T = poses[i]
+        else:
+            try:
+                T = solve_pnp(c.corners, dataset.board, dataset.camera)
+            except Exception:                       # noqa: BLE001, S112 - a capture PnP cannot fit: not counted
+                continue
+        r = corner_residuals_px([T], [1], dataset.board.lookup(c.corners.ids), c.corners.uv, k)
+        ss += float(np.sum(r ** 2))
+        dof += len(r) - 6
+    return math.sqrt(ss / dof) if dof > 0 else None

@@ -43,6 +43,18 @@ from dataclasses import field as dc_field
 
 import numpy as np
 
+from rwhe.estimation.field_check import PredictiveCheck, accepts_field, posterior_mean, predictive_check
+from rwhe.estimation.field_evidence import (  # noqa: F401 - Linearised, linearise, log_evidence(s) re-exported
+    Choice,
+    Linearised,
+    eliminate,
+    field_evidences,
+    linearise,
+    log_evidence,
+    log_evidences,
+)
+from rwhe.estimation.noise import pnp_pixel_sigma  # noqa: F401 - re-exported, and patched by the tests
+
 #: random Fourier features of the field (W has 6 * FEATURES components)
 FEATURES = 40
 #: the independent noise's scale on the given robot sigmas
@@ -60,16 +72,15 @@ GRID_LEVER = (0.0,)
 GRID_BOARD = (0.3, 1.0, 3.0)
 #: log Bayes factor above which ``auto`` takes the field
 AUTO_LOG_BF = 3.0
-#: GTSAM key character of the weights
-WEIGHTS_CHAR = "w"
 SEED = 20261220
 #: how rwhe.estimation.degeneracy.systematic_robot_errors' warning starts
 SYSTEMATIC_WARNING = "the errors look systematic"
 
 
 def weights_key() -> int:
-    import gtsam
-    return gtsam.symbol(WEIGHTS_CHAR, 0)
+    """The GTSAM key of the field's weights (:func:`rwhe.factors.field.field_weights_key`)."""
+    from rwhe.factors.field import field_weights_key
+    return field_weights_key()
 
 
 # --------------------------------------------------------------------------- the basis
@@ -91,7 +102,8 @@ class FieldBasis:
 
         B = np.asarray(tool_poses, dtype=float).reshape(-1, 4, 4)
         p = B[:, :3, 3] - self.center_m
-        r = np.stack([so3_log(self.R_mean.T @ R) for R in B[:, :3, :3]])
+        r = (np.stack([so3_log(self.R_mean.T @ R) for R in B[:, :3, :3]]) if self.lever_m
+             else np.zeros_like(p))                  # position only: the orientation does not enter
         u = np.hstack([p, self.lever_m * r]) / self.length_m
         M = len(self.beta)
         return math.sqrt(2.0 / M) * np.cos(u @ self.omega.T + self.beta)
@@ -119,8 +131,10 @@ def workspace(tool_poses) -> tuple[np.ndarray, np.ndarray, float, float]:
     return c, R, max(radius, 1e-3), max(angle, 1e-3)
 
 
-def make_basis(tool_poses, length_m: float, lever_m: float, features: int = FEATURES, seed: int = SEED) -> FieldBasis:
-    c, R, _, _ = workspace(tool_poses)
+def make_basis(tool_poses, length_m: float, lever_m: float, features: int = FEATURES, seed: int = SEED,
+               ws: tuple | None = None) -> FieldBasis:
+    """``ws``: :func:`workspace` of ``tool_poses`` where the caller has it."""
+    c, R, _, _ = ws or workspace(tool_poses)
     rng = np.random.default_rng(seed)
     return FieldBasis(c, R, float(length_m), float(lever_m), rng.normal(size=(features, 6)),
                       rng.uniform(0.0, 2.0 * math.pi, size=features))
@@ -128,162 +142,23 @@ def make_basis(tool_poses, length_m: float, lever_m: float, features: int = FEAT
 
 # --------------------------------------------------------------------------- evidence
 
-@dataclass(frozen=True)
-class Choice:
-    """Hyperparameters of one model: ``amplitude`` 0 is the independent model."""
-
-    scale: float            # independent robot noise / given robot sigmas
-    amplitude: float        # field standard deviation / given robot sigmas
-    length: float           # / workspace radius
-    lever: float            # / (radius / angle)
-    board: float            # board sigmas' scale (pose-only data; 1 with corners)
-    log_evidence: float
-
-
-@dataclass
-class Linearised:
-    """The graph linearised at the independent optimum: whitened normal equations per row group,
-    in blocks (an observation touches the globals X, Z[, K] and its own robot pose only)."""
-
-    p: int                                  # dims of the global variables (X, Z[, K])
-    n: int
-    N_gg: np.ndarray                        # (p, p) observations
-    N_gi: np.ndarray                        # (n, p, 6)
-    N_ii: np.ndarray                        # (n, 6, 6)
-    g_g: np.ndarray                         # (p,)
-    g_i: np.ndarray                         # (n, 6)
-    c_obs: float
-    rows_obs: int
-    N_fix: np.ndarray                       # (p, p) held components (not scaled)
-    g_fix: np.ndarray
-    c_fix: float
-    A_rob: np.ndarray                       # (n, 6, 6) whitened Jacobian of each robot prior on b_i
-    b_rob: np.ndarray                       # (n, 6)
-
-
-def linearise(graph, values, n: int, global_keys: list[int], dims: list[int]) -> Linearised:
-    """Factors 2i (robot prior on b_i) and 2i+1 (its observation) per capture, then the rest
-    (:func:`rwhe.estimation.model.capture_factors`' order)."""
-    import gtsam
-
-    offs = np.cumsum([0] + list(dims))
-    p = int(offs[-1])
-    col = {k: np.arange(offs[i], offs[i] + dims[i]) for i, k in enumerate(global_keys)}
-    N_gg, g_g, N_fix, g_fix = np.zeros((p, p)), np.zeros(p), np.zeros((p, p)), np.zeros(p)
-    N_gi, N_ii, g_i = np.zeros((n, p, 6)), np.zeros((n, 6, 6)), np.zeros((n, 6))
-    c_obs = c_fix = 0.0
-    rows_obs = 0
-    A_rob, b_rob = np.zeros((n, 6, 6)), np.zeros((n, 6))
-    for j in range(graph.size()):
-        A, b = graph.at(j).linearize(values).jacobian()
-        keys = list(graph.at(j).keys())
-        if j < 2 * n and j % 2 == 0:
-            A_rob[j // 2], b_rob[j // 2] = A, b
-            continue
-        i = j // 2
-        gcols, gpos, lpos = [], [], []
-        c0 = 0
-        for k in keys:
-            d = 6 if k == gtsam.symbol("b", i) and j < 2 * n else len(col[k])
-            if j < 2 * n and k == gtsam.symbol("b", i):
-                lpos = list(range(c0, c0 + 6))
-            else:
-                gcols += list(col[k])
-                gpos += list(range(c0, c0 + d))
-            c0 += d
-        Ag = A[:, gpos]
-        if j >= 2 * n:
-            N_fix[np.ix_(gcols, gcols)] += Ag.T @ Ag
-            g_fix[gcols] += Ag.T @ b
-            c_fix += float(b @ b)
-            continue
-        Al = A[:, lpos]
-        N_gg[np.ix_(gcols, gcols)] += Ag.T @ Ag
-        g_g[gcols] += Ag.T @ b
-        N_gi[i][gcols] += Ag.T @ Al
-        N_ii[i] += Al.T @ Al
-        g_i[i] += Al.T @ b
-        c_obs += float(b @ b)
-        rows_obs += len(b)
-    return Linearised(p, n, N_gg, N_gi, N_ii, g_g, g_i, c_obs, rows_obs, N_fix, g_fix, c_fix, A_rob, b_rob)
-
-
-def log_evidences(lin: Linearised, scale: float, board: float, phi: np.ndarray | None, amplitudes=()) -> list[float]:
-    """Laplace log evidence (up to a constant common to all models) of the linearised graph with the
-    robot rows' sigmas times ``scale``, the observations' times ``board`` and, where ``phi`` (n, M) is
-    given, the field with each amplitude of ``amplitudes`` (all in units of the sigmas the graph was
-    built with); without ``phi`` one value, the independent model's.
-
-    Exact for the linear model: the robot poses are eliminated capture by capture (6x6 blocks),
-    then X, Z[, K]; the field's remaining information ``K`` is diagonalised once, so that every
-    amplitude costs ``sum log(lambda + 1/a^2)``."""
-    n, p = lin.n, lin.p
-    w, ib = 1.0 / scale ** 2, 1.0 / board ** 2
-    AT = np.swapaxes(lin.A_rob, 1, 2)
-    H_ii = lin.N_ii * ib + w * AT @ lin.A_rob
-    g_i = lin.g_i * ib + w * np.einsum("nab,nb->na", AT, lin.b_rob)
-    H_ig = np.swapaxes(lin.N_gi, 1, 2) * ib                        # (n, 6, p)
-    try:
-        L_ii = np.linalg.cholesky(H_ii)
-        Xi = np.linalg.solve(H_ii, np.concatenate([H_ig, g_i[:, :, None], AT], axis=2))
-        X_g, x_b, Y = Xi[:, :, :p], Xi[:, :, p], Xi[:, :, p + 1:]    # H_ii^-1 (H_ig, g_i, A_i^T)
-        F = H_ig.reshape(6 * n, p).T
-        H_gg = lin.N_gg * ib + lin.N_fix - F @ X_g.reshape(6 * n, p)
-        g_g = lin.g_g * ib + lin.g_fix - F @ x_b.reshape(6 * n)
-        L_g = np.linalg.cholesky(0.5 * (H_gg + H_gg.T))
-    except np.linalg.LinAlgError:
-        return [-math.inf] * max(1, len(amplitudes))
-    y_g = np.linalg.solve(L_g, g_g)
-    logdet = 2.0 * (float(np.sum(np.log(np.diagonal(L_ii, axis1=1, axis2=2)))) + float(np.sum(np.log(np.diag(L_g)))))
-    quad = float(np.einsum("na,na->", g_i, x_b)) + float(y_g @ y_g)
-    c = lin.c_obs * ib + lin.c_fix + w * float(np.sum(lin.b_rob ** 2))
-    base = -lin.rows_obs * math.log(board) - 6 * n * math.log(scale)
-    if phi is None:
-        return [-0.5 * (c - quad) - 0.5 * logdet + base]
-    M = phi.shape[1]
-    # V = W / sigma (per component); V's whitened columns in capture i's robot rows: -kron(phi_i^T, I6),
-    # so H_iv = -w kron(phi_i^T, A_i^T), index (m, c) -> 6m + c
-    Q = lin.A_rob @ Y                                               # A_i H_ii^-1 A_i^T
-    PP = (phi[:, :, None] * phi[:, None, :]).reshape(n, M * M)
-    S = (PP.T @ Q.reshape(n, 36)).reshape(M, M, 6, 6).transpose(0, 2, 1, 3).reshape(6 * M, 6 * M)
-    K = w * np.kron(phi.T @ phi, np.eye(6)) - w * w * S
-    P = np.swapaxes(X_g, 1, 2) @ AT                                  # H_gi H_ii^-1 A_i^T, (n, p, 6)
-    H_gv = w * (phi.T @ P.reshape(n, 6 * p)).reshape(M, p, 6).transpose(1, 0, 2).reshape(p, 6 * M)
-    Ax = np.einsum("nab,nb->na", lin.A_rob, x_b)                     # A_i H_ii^-1 g_i
-    g_v = w * (phi.T @ (Ax - lin.b_rob)).reshape(-1)
-    Z = np.linalg.solve(L_g, H_gv)                                  # eliminate X, Z[, K] from the field's block
-    K = K - Z.T @ Z
-    g_v = g_v - Z.T @ y_g
-    lam, U = np.linalg.eigh(0.5 * (K + K.T))
-    lam = np.clip(lam, 0.0, None)
-    u2 = (U.T @ g_v) ** 2
-    out = []
-    for a in amplitudes:
-        d = lam + 1.0 / a ** 2
-        out.append(-0.5 * (c - quad - float(np.sum(u2 / d))) - 0.5 * (logdet + float(np.sum(np.log(d))))
-                   + base - 6 * M * math.log(a))
-    return out
-
-
-def log_evidence(lin: Linearised, scale: float, board: float, phi: np.ndarray | None, amplitude: float) -> float:
-    """One model's :func:`log_evidences` (``phi`` None: the independent model)."""
-    return log_evidences(lin, scale, board, phi, (amplitude,))[0]
-
-
 def evidence_grid(lin: Linearised, tool_poses, *, boards=(1.0,)) -> tuple[list[Choice], list[Choice]]:
     """(independent models, field models) with their log evidence, each sorted best first."""
-    _, _, radius, angle = workspace(tool_poses)
+    ws = workspace(tool_poses)
+    _, _, radius, angle = ws
     ind, fld = [], []
     bases = {}
     for length in GRID_LENGTH:
         for lever in GRID_LEVER:
-            basis = make_basis(tool_poses, length * radius, lever * radius / angle)
+            basis = make_basis(tool_poses, length * radius, lever * radius / angle, ws=ws)
             bases[(length, lever)] = basis.features(tool_poses)
     for bd in boards:
         for s in GRID_SCALE:
-            ind.append(Choice(s, 0.0, 0.0, 0.0, bd, log_evidence(lin, s, bd, None, 0.0)))
+            e = eliminate(lin, s, bd)                      # shared by the independent model and every field
+            ind.append(Choice(s, 0.0, 0.0, 0.0, bd, -math.inf if e is None else e.independent))
             for (length, lever), phi in bases.items():
-                for a, ev in zip(GRID_AMPLITUDE, log_evidences(lin, s, bd, phi, GRID_AMPLITUDE)):
+                evs = [-math.inf] * len(GRID_AMPLITUDE) if e is None else field_evidences(lin, e, phi, GRID_AMPLITUDE)
+                for a, ev in zip(GRID_AMPLITUDE, evs):
                     fld.append(Choice(s, a, length, lever, bd, ev))
     return (sorted(ind, key=lambda c: -c.log_evidence), sorted(fld, key=lambda c: -c.log_evidence))
 
@@ -317,6 +192,7 @@ class RobotErrorModel:
     pixel_estimated: float | None = None
     warnings: list = dc_field(default_factory=list)
     best_field: Choice | None = None             # the best field model, also where auto refused it
+    check: PredictiveCheck | None = None         # auto's blocked predictive check (rwhe.estimation.field_check)
 
     def record(self, values=None, joint_cov: np.ndarray | None = None) -> dict:
         """The result's ``extra["robot_errors"]`` entry: model, hyperparameters, evidence, and for
@@ -333,6 +209,8 @@ class RobotErrorModel:
                        length_radius=c.length, lever=c.lever, board_scale=c.board)
         if self.pixel_estimated is not None:
             out["pixel_px_pnp"] = self.pixel_estimated
+        if self.check is not None:
+            out["predictive_check"] = self.check.to_dict()
         if self.model == "correlated":
             out["basis"] = self.basis.to_dict()
             out["field_sigmas"] = self.field_sigmas.tolist()
@@ -357,27 +235,6 @@ class RobotErrorModel:
                        warnings=kept + tuple(self.warnings))
 
 
-def pnp_pixel_sigma(dataset) -> float | None:
-    """The corner noise from each capture's own PnP residual: ``sqrt(sum r^2 / sum (2N - 6))``,
-    no robot involved; None without corners."""
-    from rwhe.factors.reprojection import corner_residuals_px
-    from rwhe.vision.detection import solve_pnp
-
-    k = dataset.camera.intrinsics_vector() if dataset.camera is not None else None
-    ss, dof = 0.0, 0
-    for c in dataset.captures:
-        if c.corners is None:
-            continue
-        try:
-            T = solve_pnp(c.corners, dataset.board, dataset.camera)
-        except Exception:                           # noqa: BLE001, S112 - a capture PnP cannot fit: not counted
-            continue
-        r = corner_residuals_px([T], [1], dataset.board.lookup(c.corners.ids), c.corners.uv, k)
-        ss += float(np.sum(r ** 2))
-        dof += len(r) - 6
-    return math.sqrt(ss / dof) if dof > 0 else None
-
-
 def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorModel:
     """Choose the robot-error model of ``pb.options.robot_errors`` for the independent optimum
     ``values`` of ``graph`` (the stochastic graph, :func:`rwhe.estimation.model.capture_factors`'
@@ -400,7 +257,7 @@ def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorM
         keys.append(kk)
         dims.append(9)
     lin = linearise(graph, values, n, keys, dims)
-    pixel = pnp_pixel_sigma(ds) if ds.has_corners else None
+    pixel = pnp_pixel_sigma(ds, pb.A) if ds.has_corners else None
     if pixel is not None:
         # the observation rows are whitened by the graph's pixel sigma: the PnP one is a scale of them
         boards = (pixel / noise.pixel_px,)
@@ -409,10 +266,17 @@ def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorM
     ind, fld = evidence_grid(lin, B, boards=boards)
     unchanged = RobotErrorModel("independent", graph, values, noise, robot_sigmas, None, ind[0],
                                 pixel_estimated=pixel, best_field=fld[0])
-    want = options.robot_errors
-    if want == "auto" and not fld[0].log_evidence > ind[0].log_evidence + AUTO_LOG_BF:
-        return unchanged
     c = fld[0]
+    ws = workspace(B)
+    basis = make_basis(B, c.length * ws[2], c.lever * ws[2] / ws[3], ws=ws)
+    phi = basis.features(B)
+    if options.robot_errors == "auto":
+        if not c.log_evidence > ind[0].log_evidence + AUTO_LOG_BF:
+            return unchanged
+        # the check compares the field with what auto returns otherwise: the given sigmas (scale 1, board 1)
+        unchanged.check = predictive_check(lin, B, Choice(1.0, 0.0, 0.0, 0.0, 1.0, math.nan), c, phi)
+        if not accepts_field(unchanged.check):
+            return unchanged
     warnings = []
     ok, lo, hi = separable(fld)
     if not ok:
@@ -420,9 +284,6 @@ def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorM
                         f"independent noise (the field's share of the robot error is between {lo:.2f} and "
                         f"{hi:.2f} among the models the evidence cannot tell apart); the field model is used "
                         "and the independent noise is not inflated to cover it")
-    _, _, radius, angle = workspace(B)
-    basis = make_basis(B, c.length * radius, c.lever * radius / angle)
-    phi = basis.features(B)
     sig = robot_sigmas * c.scale
     field_sig = robot_sigmas * c.amplitude
     if pixel is not None:
@@ -442,9 +303,33 @@ def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorM
         g2.add(graph.at(j))
     M = phi.shape[1]
     g2.add(gtsam.PriorFactorVector(kw, np.zeros(6 * M), gtsam.noiseModel.Diagonal.Sigmas(np.tile(field_sig, M))))
-    v2 = gtsam.Values(values)
-    v2.insert(kw, np.zeros(6 * M))
-    return RobotErrorModel("correlated", g2, v2, new_noise, sig, c, ind[0], basis, field_sig, pixel, warnings, c)
+    v2 = _linear_start(lin, values, keys, dims, c, phi, robot_sigmas)
+    return RobotErrorModel("correlated", g2, v2, new_noise, sig, c, ind[0], basis, field_sig, pixel, warnings, c,
+                           unchanged.check)
+
+
+def _linear_start(lin, values, keys, dims, c: Choice, phi: np.ndarray, robot_sigmas: np.ndarray):
+    """Start values of the field's solve: the independent optimum ``values`` moved by the linearised
+    field model's mean (:func:`rwhe.estimation.field_check.posterior_mean`, the Gauss-Newton step a
+    first iteration would take from there, without a solve of the whole system), the weights
+    ``W = sigma V``; zero weights from the optimum where the linear model is singular."""
+    import gtsam
+
+    out = gtsam.Values(values)
+    M = phi.shape[1]
+    mean = posterior_mean(lin, np.arange(lin.n), c.scale, c.board, phi, c.amplitude)
+    if mean is None:
+        out.insert(weights_key(), np.zeros(6 * M))
+        return out
+    x, db = mean
+    delta = gtsam.VectorValues()
+    for k, o, d in zip(keys, np.cumsum([0] + dims[:-1]), dims):
+        delta.insert(k, x[o:o + d])
+    for i in range(lin.n):
+        delta.insert(gtsam.symbol("b", i), db[i])
+    out = out.retract(delta)
+    out.insert(weights_key(), x[lin.p:] * np.tile(robot_sigmas, M))
+    return out
 
 
 # --------------------------------------------------------------------------- prediction

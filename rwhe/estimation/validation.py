@@ -21,7 +21,7 @@ T_obs)``, where ``T_obs`` is PnP of the capture's corners (covariance of the
 reprojection model at the PnP pose) or its given board pose (the board
 sigmas).  A calibration whose sigmas are honest gives a mean near 1.
 
-Blocked folds are slabs along the principal axis of the tool positions: the
+Blocked folds (:mod:`rwhe.estimation.folds`) are slabs along the principal axis of the tool positions: the
 captures sorted by their position's projection on the direction in which
 the workspace extends most, cut into k contiguous groups of (nearly) equal
 size.  Equal sizes keep every training set at (k-1)/k of the captures, as
@@ -44,15 +44,13 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from rwhe.errors import RwheError
+from rwhe.estimation.folds import FOLD_KINDS, make_folds
 from rwhe.estimation.model import chain_jacobians
 from rwhe.estimation.model import robot_sigmas as model_robot_sigmas
 from rwhe.geometry import rotation_angle, se3_log
 from rwhe.problem import Camera, Dataset, Noise
 from rwhe.result import NoiseEstimate
 from rwhe.setups import Setup, invert
-
-FOLD_KINDS = ("random", "blocked")
-
 
 # --------------------------------------------------------------------------- prediction
 
@@ -122,28 +120,6 @@ def predict(result, tool_poses, camera: Camera | None = None, *, noise: Noise | 
 
 
 # --------------------------------------------------------------------------- folds
-
-def make_folds(tool_poses, k: int = 5, kind: str = "random", seed: int = 0) -> list[np.ndarray]:
-    """k disjoint index arrays covering every capture once (sorted within each fold).
-
-    ``random``: a seeded permutation cut into k parts.  ``blocked``: the
-    captures sorted along the principal axis of their tool positions, cut
-    into k contiguous slabs (see the module docstring for why).
-    """
-    B = np.asarray(tool_poses, dtype=float)
-    n = len(B)
-    if kind not in FOLD_KINDS:
-        raise ValueError(f"unknown folds {kind!r}; expected random or blocked")
-    if not 2 <= k <= n:
-        raise ValueError(f"k must be between 2 and the number of captures ({n}), got {k}")
-    if kind == "random":
-        order = np.random.default_rng(seed).permutation(n)
-    else:
-        p = B[:, :3, 3] - B[:, :3, 3].mean(axis=0)
-        axis = np.linalg.svd(p, full_matrices=False)[2][0]
-        order = np.argsort(p @ axis, kind="stable")
-    return [np.sort(f) for f in np.array_split(order, k)]
-
 
 # --------------------------------------------------------------------------- cross-validation
 

@@ -1,0 +1,205 @@
+"""The evidence of the robot-error models: the graph linearised once, the Laplace marginal likelihood.
+
+:func:`linearise` takes the stochastic graph at the independent model's optimum apart into the
+blocks the evidence needs (:class:`Linearised`: an observation touches the globals X, Z[, K] and
+its own robot pose only); :func:`log_evidences` is the exact log evidence of that linear model
+for one choice of the noise scales and, with a field's features, for each field amplitude.  The
+model and the grid of choices are :mod:`rwhe.estimation.robot_field`'s.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Choice:
+    """Hyperparameters of one model: ``amplitude`` 0 is the independent model."""
+
+    scale: float            # independent robot noise / given robot sigmas
+    amplitude: float        # field standard deviation / given robot sigmas
+    length: float           # / workspace radius
+    lever: float            # / (radius / angle)
+    board: float            # board sigmas' scale (pose-only data; 1 with corners)
+    log_evidence: float
+
+
+@dataclass
+class Linearised:
+    """The graph linearised at the independent optimum: whitened normal equations per row group,
+    in blocks (an observation touches the globals X, Z[, K] and its own robot pose only)."""
+
+    p: int                                  # dims of the global variables (X, Z[, K])
+    n: int
+    N_gg: np.ndarray                        # (p, p) observations
+    N_gi: np.ndarray                        # (n, p, 6)
+    N_ii: np.ndarray                        # (n, 6, 6)
+    g_g: np.ndarray                         # (p,)
+    g_i: np.ndarray                         # (n, 6)
+    c_obs: float
+    rows_obs: int
+    N_fix: np.ndarray                       # (p, p) held components (not scaled)
+    g_fix: np.ndarray
+    c_fix: float
+    A_rob: np.ndarray                       # (n, 6, 6) whitened Jacobian of each robot prior on b_i
+    b_rob: np.ndarray                       # (n, 6)
+    N_gg_i: np.ndarray | None = None        # (n, p, p) each capture's share of N_gg
+    g_g_i: np.ndarray | None = None         # (n, p) each capture's share of g_g
+    c_i: np.ndarray | None = None           # (n,) each capture's share of c_obs
+
+
+def linearise(graph, values, n: int, global_keys: list[int], dims: list[int]) -> Linearised:
+    """Factors 2i (robot prior on b_i) and 2i+1 (its observation) per capture, then the rest
+    (:func:`rwhe.estimation.model.capture_factors`' order)."""
+    import gtsam
+
+    offs = np.cumsum([0] + list(dims))
+    p = int(offs[-1])
+    col = {k: np.arange(offs[i], offs[i] + dims[i]) for i, k in enumerate(global_keys)}
+    N_fix, g_fix = np.zeros((p, p)), np.zeros(p)
+    N_gi, N_ii, g_i = np.zeros((n, p, 6)), np.zeros((n, 6, 6)), np.zeros((n, 6))
+    N_gg_i, g_g_i, c_i = np.zeros((n, p, p)), np.zeros((n, p)), np.zeros(n)
+    c_fix = 0.0
+    rows_obs = 0
+    A_rob, b_rob = np.zeros((n, 6, 6)), np.zeros((n, 6))
+    for j in range(graph.size()):
+        A, b = graph.at(j).linearize(values).jacobian()
+        keys = list(graph.at(j).keys())
+        if j < 2 * n and j % 2 == 0:
+            A_rob[j // 2], b_rob[j // 2] = A, b
+            continue
+        i = j // 2
+        gcols, gpos, lpos = [], [], []
+        c0 = 0
+        for k in keys:
+            d = 6 if k == gtsam.symbol("b", i) and j < 2 * n else len(col[k])
+            if j < 2 * n and k == gtsam.symbol("b", i):
+                lpos = list(range(c0, c0 + 6))
+            else:
+                gcols += list(col[k])
+                gpos += list(range(c0, c0 + d))
+            c0 += d
+        Ag = A[:, gpos]
+        if j >= 2 * n:
+            N_fix[np.ix_(gcols, gcols)] += Ag.T @ Ag
+            g_fix[gcols] += Ag.T @ b
+            c_fix += float(b @ b)
+            continue
+        Al = A[:, lpos]
+        N_gg_i[i][np.ix_(gcols, gcols)] += Ag.T @ Ag
+        g_g_i[i][gcols] += Ag.T @ b
+        N_gi[i][gcols] += Ag.T @ Al
+        N_ii[i] += Al.T @ Al
+        g_i[i] += Al.T @ b
+        c_i[i] += float(b @ b)
+        rows_obs += len(b)
+    return Linearised(p, n, N_gg_i.sum(axis=0), N_gi, N_ii, g_g_i.sum(axis=0), g_i, float(c_i.sum()), rows_obs,
+                      N_fix, g_fix, c_fix, A_rob, b_rob, N_gg_i, g_g_i, c_i)
+
+
+def log_evidences(lin: Linearised, scale: float, board: float, phi: np.ndarray | None, amplitudes=()) -> list[float]:
+    """Laplace log evidence (up to a constant common to all models) of the linearised graph with the
+    robot rows' sigmas times ``scale``, the observations' times ``board`` and, where ``phi`` (n, M) is
+    given, the field with each amplitude of ``amplitudes`` (all in units of the sigmas the graph was
+    built with); without ``phi`` one value, the independent model's.
+
+    Exact for the linear model: the robot poses are eliminated capture by capture (6x6 blocks),
+    then X, Z[, K] (:func:`eliminate`, shared by every field of one scale); the field's remaining
+    information ``K`` plus ``1/a^2`` is factored once per amplitude (:func:`field_evidences`)."""
+    e = eliminate(lin, scale, board)
+    if e is None:
+        return [-math.inf] * max(1, len(amplitudes))
+    return [e.independent] if phi is None else field_evidences(lin, e, phi, amplitudes)
+
+
+@dataclass
+class Eliminated:
+    """The linearised graph at one (scale, board) with the robot poses, then X, Z[, K] eliminated
+    (:func:`eliminate`): what every field of that scale shares (:func:`field_evidences`)."""
+
+    w: float
+    X_g: np.ndarray          # (n, 6, p) H_ii^-1 H_ig
+    x_b: np.ndarray          # (n, 6) H_ii^-1 g_i
+    Y: np.ndarray            # (n, 6, 6) H_ii^-1 A_i^T
+    L_g: np.ndarray          # Cholesky factor of the globals' reduced information
+    y_g: np.ndarray
+    independent: float       # the independent model's log evidence
+
+
+def eliminate(lin: Linearised, scale: float, board: float) -> Eliminated | None:
+    n, p = lin.n, lin.p
+    w, ib = 1.0 / scale ** 2, 1.0 / board ** 2
+    AT = np.swapaxes(lin.A_rob, 1, 2)
+    H_ii = lin.N_ii * ib + w * AT @ lin.A_rob
+    g_i = lin.g_i * ib + w * np.einsum("nab,nb->na", AT, lin.b_rob)
+    H_ig = np.swapaxes(lin.N_gi, 1, 2) * ib                        # (n, 6, p)
+    try:
+        L_ii = np.linalg.cholesky(H_ii)
+        Xi = np.linalg.solve(H_ii, np.concatenate([H_ig, g_i[:, :, None], AT], axis=2))
+        X_g, x_b, Y = Xi[:, :, :p], Xi[:, :, p], Xi[:, :, p + 1:]    # H_ii^-1 (H_ig, g_i, A_i^T)
+        F = H_ig.reshape(6 * n, p).T
+        H_gg = lin.N_gg * ib + lin.N_fix - F @ X_g.reshape(6 * n, p)
+        g_g = lin.g_g * ib + lin.g_fix - F @ x_b.reshape(6 * n)
+        L_g = np.linalg.cholesky(0.5 * (H_gg + H_gg.T))
+    except np.linalg.LinAlgError:
+        return None
+    y_g = np.linalg.solve(L_g, g_g)
+    logdet = 2.0 * (float(np.sum(np.log(np.diagonal(L_ii, axis1=1, axis2=2)))) + float(np.sum(np.log(np.diag(L_g)))))
+    quad = float(np.einsum("na,na->", g_i, x_b)) + float(y_g @ y_g)
+    c = lin.c_obs * ib + lin.c_fix + w * float(np.sum(lin.b_rob ** 2))
+    base = -lin.rows_obs * math.log(board) - 6 * n * math.log(scale)
+    return Eliminated(w, X_g, x_b, Y, L_g, y_g, -0.5 * (c - quad) - 0.5 * logdet + base)
+
+
+def field_evidences(lin: Linearised, e: Eliminated, phi: np.ndarray, amplitudes) -> list[float]:
+    """:func:`log_evidences` of the field with features ``phi`` and each of ``amplitudes`` from ``e``."""
+    n, p, w = lin.n, lin.p, e.w
+    AT = np.swapaxes(lin.A_rob, 1, 2)
+    M = phi.shape[1]
+    # V = W / sigma (per component); V's whitened columns in capture i's robot rows: -kron(phi_i^T, I6),
+    # so H_iv = -w kron(phi_i^T, A_i^T), index (m, c) -> 6m + c
+    Q = lin.A_rob @ e.Y                                             # A_i H_ii^-1 A_i^T
+    PP = (phi[:, :, None] * phi[:, None, :]).reshape(n, M * M)
+    S = (PP.T @ Q.reshape(n, 36)).reshape(M, M, 6, 6).transpose(0, 2, 1, 3).reshape(6 * M, 6 * M)
+    K = w * np.kron(phi.T @ phi, np.eye(6)) - w * w * S
+    P = np.swapaxes(e.X_g, 1, 2) @ AT                                # H_gi H_ii^-1 A_i^T, (n, p, 6)
+    H_gv = w * (phi.T @ P.reshape(n, 6 * p)).reshape(M, p, 6).transpose(1, 0, 2).reshape(p, 6 * M)
+    Ax = np.einsum("nab,nb->na", lin.A_rob, e.x_b)                   # A_i H_ii^-1 g_i
+    g_v = w * (phi.T @ (Ax - lin.b_rob)).reshape(-1)
+    Z = np.linalg.solve(e.L_g, H_gv)                                # eliminate X, Z[, K] from the field's block
+    K = K - Z.T @ Z
+    g_v = g_v - Z.T @ e.y_g
+    K = 0.5 * (K + K.T)
+    out = []
+    for a in amplitudes:
+        fit_v, logdet_v = _shifted_terms(K, g_v, 1.0 / a ** 2)
+        out.append(e.independent + 0.5 * fit_v - 0.5 * logdet_v - 6 * M * math.log(a))
+    return out
+
+
+def _shifted_terms(K: np.ndarray, g: np.ndarray, shift: float) -> tuple[float, float]:
+    """``(g^T (K + shift I)^-1 g, log det (K + shift I))`` for the field's information ``K`` (PSD up to
+    rounding): a Cholesky factor per amplitude (a third of one eigendecomposition's cost), an
+    eigendecomposition with the rounding's negative eigenvalues clipped where the factor fails."""
+    import scipy.linalg
+
+    try:
+        L = scipy.linalg.cho_factor(K + shift * np.eye(len(K)), lower=True, check_finite=False)
+    except np.linalg.LinAlgError:
+        lam, U = np.linalg.eigh(K)
+        d = np.clip(lam, 0.0, None) + shift
+        return float(np.sum((U.T @ g) ** 2 / d)), float(np.sum(np.log(d)))
+    return (float(g @ scipy.linalg.cho_solve(L, g, check_finite=False)),
+            2.0 * float(np.sum(np.log(np.diag(L[0])))))
+
+
+def log_evidence(lin: Linearised, scale: float, board: float, phi: np.ndarray | None, amplitude: float) -> float:
+    """One model's :func:`log_evidences` (``phi`` None: the independent model)."""
+    return log_evidences(lin, scale, board, phi, (amplitude,))[0]
+
+
+__all__ = ["Choice", "Eliminated", "Linearised", "eliminate", "field_evidences", "linearise", "log_evidence",
+           "log_evidences"]
