@@ -5,9 +5,12 @@
     OPENBLAS_NUM_THREADS=1 nice -n 10 python bench/robot_errors.py --synthetic independent --seeds 20
 
 Per dataset, random and spatially blocked 5-fold held-out RMS (rwhe.estimation.validation.cross_validate,
-seed 0): ``robot_errors="independent"`` (today's default solve), ``"correlated"``, ``"auto"``, the robot
-held nearly exact (0.001 deg / 0.01 mm) and, with ``--opencv``, the best of OpenCV's five closed forms
-in hindsight (rwhe's linear method, covariance off: its RMS is the same, its NEES is not computed).
+seed 0): ``robot_errors="independent"`` (the previous default solve), with and without
+``estimate_noise``, ``"correlated"``, ``"auto"`` (with and without ``estimate_noise``), the robot held
+nearly exact (0.001 deg / 0.01 mm) and, with ``--opencv``, the best of OpenCV's five closed forms in
+hindsight (rwhe's linear method, covariance off: its RMS is the same, its NEES is not computed).
+``--split-check``: the spatial split check (rwhe.checks.consistency) of the previous default and of auto;
+it passes where every spatial split it could run agrees within its chi-square limit.
 Figures: px for corner sets, mm at the board for pose-only sets (RMS over the board's points of the
 predicted-vs-observed 3D distance; the board origin for pose-only sets), and the mean NEES/dof.
 
@@ -102,15 +105,37 @@ def ur5e_dataset(seed: int = 0, n: int = 40, dh_m: float = 0.5e-3, dh_deg: float
 
 # --------------------------------------------------------------------------- runs
 
+#: the rows the robot-error field does not touch (kept by ``--reuse``); every other row is solved again
+FIELD_FREE = ("independent (previous default)", "independent + estimate-noise", "robot exact")
+IND = SolveOptions(robot_errors="independent")
+
+
 def variants(ds, opencv: bool):
-    out = [("independent (today's default)", ds, SolveOptions()),
+    out = [("independent (previous default)", ds, IND),
+           ("independent + estimate-noise", ds, replace(IND, estimate_noise=True)),
            ("correlated", ds, SolveOptions(robot_errors="correlated")),
            ("auto", ds, SolveOptions(robot_errors="auto")),
-           ("robot exact", ds.replace(noise=replace(ds.noise, **EXACT)), SolveOptions())]
+           ("auto + estimate-noise", ds, SolveOptions(robot_errors="auto", estimate_noise=True)),
+           ("robot exact", ds.replace(noise=replace(ds.noise, **EXACT)), IND)]
     if opencv:
         out += [(f"opencv {m}", ds, SolveOptions(method="linear", init=m, outliers=None, covariance=False))
                 for m in CLOSED_FORMS]
     return out
+
+
+#: the models whose spatial split check (rwhe.checks.consistency.split_check) the bench runs
+SPLIT_MODELS = ("independent (previous default)", "auto")
+
+
+def split_passes(ds, options) -> dict:
+    """The split check of ``ds`` with ``options``: passes where every spatial split it could run agrees."""
+    from rwhe.checks.consistency import split_check
+
+    rep = split_check(ds, options)
+    run_ = rep.spatial
+    return {"passes": bool(run_) and all(t.consistent for t in run_),
+            "chi2": [round(t.chi2, 1) for t in run_], "limit": run_[0].limit if run_ else None,
+            "skipped": list(rep.skipped)}
 
 
 def figure(s: dict) -> float:
@@ -135,18 +160,27 @@ def _recording():
     robot_field.add_robot_error_model = wrapped
 
 
-def run(label: str, ds, opencv: bool, k: int = 5, reuse: dict | None = None) -> dict:
+def run(label: str, ds, opencv: bool, k: int = 5, reuse: dict | None = None, split: bool = False,
+        field_free: bool = False) -> dict:
     """``reuse``: rows of an earlier run of this dataset to keep for the models the field does not touch
-    (independent, robot exact, OpenCV); only auto and correlated are solved again."""
+    (:data:`FIELD_FREE`, OpenCV); the others are solved again.  ``split``: the spatial split check of
+    :data:`SPLIT_MODELS` too.  ``field_free``: only the rows the field does not touch (for a later ``reuse``)."""
     t0 = time.perf_counter()
     _recording()
-    rows, auto_picks = {}, {}
+    rows, auto_picks, splits = {}, {}, {}
+    kept = lambda name: reuse is not None and (name in FIELD_FREE or name.startswith("opencv ")) \
+        and name in reuse["rows"]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         for name, d, opt in variants(ds, opencv):
+            if field_free and not (name in FIELD_FREE or name.startswith("opencv ")):
+                continue
             if name == "correlated":
                 continue                        # after auto: where auto took the field in every fold it is the same
-            if reuse is not None and name != "auto":
+            if name == "auto + estimate-noise" and all(auto_picks[kd] == ["correlated"] * k for kd in auto_picks):
+                rows[name] = rows["auto"]       # estimate_noise acts on the independent model only
+                continue
+            if kept(name):
                 rows[name] = reuse["rows"][name]
                 continue
             rows[name] = {}
@@ -156,51 +190,76 @@ def run(label: str, ds, opencv: bool, k: int = 5, reuse: dict | None = None) -> 
                 if name == "auto":
                     auto_picks[kind] = list(picks)
         rows["correlated"] = {}
-        for kind in ("random", "blocked"):
+        for kind in ("random", "blocked") if not field_free else ():
             if auto_picks[kind] == ["correlated"] * k:
                 rows["correlated"][kind] = rows["auto"][kind]
             else:
                 opt = SolveOptions(robot_errors="correlated")
                 rows["correlated"][kind] = cross_validate(ds, opt, k, kind).summary()
-        rows = {name: rows[name] for name, _, _ in variants(ds, opencv)}
-        full = solve(ds, robot_errors="auto").extra.get("robot_errors", {})
+        rows = {name: rows[name] for name, _, _ in variants(ds, opencv) if name in rows}
+        if field_free:
+            del rows["correlated"]
+        if split:
+            opts = {name: opt for name, _, opt in variants(ds, False)}
+            for name in SPLIT_MODELS:
+                if field_free and name not in FIELD_FREE:
+                    continue
+                old = (reuse or {}).get("split", {}).get(name)
+                splits[name] = old if old is not None and name in FIELD_FREE else split_passes(ds, opts[name])
+        full = {} if field_free else solve(ds, robot_errors="auto").extra.get("robot_errors", {})
     if opencv:
         for kind in ("random", "blocked"):
             best = min(CLOSED_FORMS, key=lambda m: figure(rows[f"opencv {m}"][kind]))
             rows.setdefault("opencv best in hindsight", {})[kind] = dict(rows[f"opencv {best}"][kind], method=best)
     keep = {k2: v for k2, v in full.items() if k2 not in ("basis", "weights", "covariance_xzw")}
     return {"label": label, "n": len(ds), "corners": ds.has_corners, "seconds": time.perf_counter() - t0,
-            "rows": rows, "auto_on_all": keep, "auto_picks": auto_picks}
+            "rows": rows, "auto_on_all": keep, "auto_picks": auto_picks, "split": splits}
+
+
+def _split_cell(r: dict, name: str) -> str:
+    sp = (r.get("split") or {}).get(name)
+    if sp is None:
+        return "–"
+    chi2 = ", ".join(f"{c:.0f}" for c in sp["chi2"])
+    return f"{'passes' if sp['passes'] else 'fails'} (chi2 {chi2} vs {sp['limit']:.0f})" if sp["chi2"] else "skipped"
 
 
 def table(r: dict) -> str:
     unit = "px" if r["corners"] else "mm"
     ev = r["auto_on_all"]
     bf = ev.get("log_evidence_field", float("nan")) - ev.get("log_evidence_independent", float("nan"))
-    took = [sum(p == "correlated" for p in r["auto_picks"][k]) for k in ("random", "blocked")]
+    took = [sum(p == "correlated" for p in r["auto_picks"].get(k, ())) for k in ("random", "blocked")]
+    check = ev.get("predictive_check")
+    check = "" if check is None else (f", training-capture blocked check field / independent "
+                                      f"{check['ratio']:.2f}")
     head = (f"**{r['label']}** ({r['n']} captures, {r['seconds']:.0f} s; auto on all captures: {ev.get('model')}, "
-            f"log BF {bf:.1f}; auto took the field in {took[0]} / {took[1]} of the random / blocked folds)")
-    cols = (f"| model | random {unit} | random mm | random NEES/dof | blocked {unit} | blocked mm "
-            "| blocked NEES/dof |")
-    lines = [head, "", cols, "|---|---|---|---|---|---|---|"]
+            f"log BF {bf:.1f}{check}; auto took the field in {took[0]} / {took[1]} of the random / blocked folds)")
+    second = "mm" if r["corners"] else "deg"          # pose-only sets: the board-pose error in mm and deg
+    cols = (f"| model | random {unit} | random {second} | random NEES/dof | blocked {unit} | blocked {second} "
+            "| blocked NEES/dof | spatial split check |")
+    lines = [head, "", cols, "|---|---|---|---|---|---|---|---|"]
     for name, per in r["rows"].items():
         if name.startswith("opencv ") and name != "opencv best in hindsight":
             continue
         cells = []
         for kind in ("random", "blocked"):
             s = per[kind]
-            cells += [f"{figure(s):.3f}", f"{s['rms_mm']:.2f}", f"{s['mean_nees_dof']:.3g}"]
+            nees = s.get("mean_nees_dof")
+            cells += [f"{figure(s):.3f}", f"{s['rms_mm']:.2f}" if r["corners"] else f"{s['rms_deg']:.3f}",
+                      "–" if nees is None or nees != nees else f"{nees:.3g}"]
         if name == "opencv best in hindsight":
             name += f" ({per['random']['method']} / {per['blocked']['method']})"
-        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+        lines.append(f"| {name} | " + " | ".join(cells) + f" | {_split_cell(r, name)} |")
     return "\n".join(lines)
 
 
 def summary(results: list[dict]) -> str:
-    """One line per dataset: random / blocked held-out figure of each model, and the ratios."""
-    lines = [("| dataset | unit | independent (today) | correlated | auto | robot exact | OpenCV best | "
-              "correlated / today | correlated / OpenCV | auto took the field (folds) |"),
-             "|---|---|---|---|---|---|---|---|---|---|"]
+    """One line per dataset: random / blocked held-out figure of each model, auto's ratios, split checks."""
+    prev, best = "independent (previous default)", "opencv best in hindsight"
+    lines = [("| dataset | unit | independent (previous default) | + estimate-noise | auto | auto + estimate-noise | "
+              "OpenCV best | auto / previous | auto / OpenCV | auto took the field (folds) | split check passes "
+              "(independent / auto) |"),
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in results:
         rows = r["rows"]
 
@@ -210,16 +269,15 @@ def summary(results: list[dict]) -> str:
         def ratio(den, rows=rows):
             if den not in rows:
                 return "–"
-            return " / ".join(f"{figure(rows['correlated'][k]) / figure(rows[den][k]):.2f}"
-                              for k in ("random", "blocked"))
+            return " / ".join(f"{figure(rows['auto'][k]) / figure(rows[den][k]):.2f}" for k in ("random", "blocked"))
         picks_ = r.get("auto_picks") or {}
         took = " / ".join(str(sum(p == "correlated" for p in picks_[k])) if k in picks_ else "–"
                           for k in ("random", "blocked"))
-        today = "independent (today's default)"
-        best = "opencv best in hindsight"
-        lines.append(f"| {r['label']} ({r['n']}) | {'px' if r['corners'] else 'mm'} | {pair(today)} | "
-                     f"{pair('correlated')} | {pair('auto')} | {pair('robot exact')} | {pair(best)} | "
-                     f"{ratio(today)} | {ratio(best)} | {took} |")
+        sp = r.get("split") or {}
+        split = " / ".join("–" if m not in sp else ("yes" if sp[m]["passes"] else "no") for m in SPLIT_MODELS)
+        lines.append(f"| {r['label']} ({r['n']}) | {'px' if r['corners'] else 'mm'} | {pair(prev)} | "
+                     f"{pair('independent + estimate-noise')} | {pair('auto')} | {pair('auto + estimate-noise')} | "
+                     f"{pair(best)} | {ratio(prev)} | {ratio(best)} | {took} | {split} |")
     return "\n".join(lines)
 
 
@@ -231,6 +289,8 @@ def main():
     ap.add_argument("--synthetic", choices=("ur5e", "independent"), default=None)
     ap.add_argument("--seeds", type=int, default=1)
     ap.add_argument("--opencv", action="store_true")
+    ap.add_argument("--field-free", action="store_true", help="only the rows the field does not touch")
+    ap.add_argument("--split-check", action="store_true", help="the spatial split check of " + ", ".join(SPLIT_MODELS))
     ap.add_argument("--out", default=None, help="append JSON lines here")
     ap.add_argument("--reuse", default=None, help="JSON lines of an earlier run: keep its rows of the models "
                     "that do not use the field (independent, robot exact, OpenCV), solve auto and correlated again")
@@ -268,7 +328,8 @@ def main():
         if args.reuse:
             old = [json.loads(x) for x in Path(args.reuse).read_text().splitlines()]
             old = next((o for o in old if o["label"] == label), None)
-        r = run(label, ds, args.opencv, reuse=old)
+        r = run(label, ds, args.opencv, reuse=old, split=args.split_check,
+                field_free=args.field_free)
         results.append(r)
         print(table(r) + "\n", flush=True)
     if args.out:

@@ -238,3 +238,31 @@ def test_blocked_check_equals_a_dense_least_squares_prediction():
     for scale, board, amp in [(1.0, 1.0, 0.0), (0.3, 2.0, 0.0), (0.5, 1.0, 2.0), (2.0, 0.7, 0.3)]:
         mine = held_out_squared_error(lin, train, test, scale, board, phi if amp else None, amp).sum()
         assert mine == pytest.approx(dense(scale, board, amp), rel=1e-9)
+
+
+def test_auto_records_the_blocked_check_and_refuses_the_field_where_it_fails(monkeypatch):
+    """With the field in the data the check favours it (t below the limit); where the check is made to
+    refuse (its limit below any t), auto returns the independent solve unchanged, with the check recorded."""
+    from rwhe.estimation import field_check
+
+    ds, truth = simulate(seed=5, n_captures=40)
+    ds = with_error_field(ds, truth, np.random.default_rng(5), scale=0.01, tilt_deg=0.3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        took = solve(ds, robot_errors="auto").extra["robot_errors"]
+        assert took["model"] == "correlated"
+        assert took["predictive_check"]["t"] < field_check.REFUSE_T and took["predictive_check"]["ratio"] < 1
+        monkeypatch.setattr(field_check, "REFUSE_T", -math.inf)
+        refused = solve(ds, robot_errors="auto")
+        ref = solve(ds)
+        noise = solve(ds, robot_errors="auto", estimate_noise=True)
+    rec = refused.extra["robot_errors"]
+    assert rec["model"] == "independent" and rec["predictive_check"] == took["predictive_check"]
+    assert np.allclose(refused.X, ref.X, atol=1e-12) and np.allclose(refused.covariance, ref.covariance, atol=1e-15)
+    # estimate_noise: not the variance components, which would inflate the independent noise to cover the field
+    assert np.allclose(noise.X, ref.X, atol=1e-12) and np.allclose(noise.covariance, ref.covariance, atol=1e-15)
+    assert [w for w in noise.warnings if "the noise is not re-estimated" in w] == [
+        f"robot errors: the evidence finds the robot's errors correlated (log Bayes factor "
+        f"{rec['log_evidence_field'] - rec['log_evidence_independent']:.1f}) but the field does not predict beyond "
+        f"the training poses (blocked check t = {rec['predictive_check']['t']:+.1f}); the noise is not re-estimated: "
+        "variance-component estimation would inflate the independent robot noise to cover the correlated error"]

@@ -173,7 +173,10 @@ def solve_stochastic(pb: Problem) -> Result:
         if field.model == "correlated":
             values, history = levenberg_marquardt(graph, values, options)
     correlated = field is not None and field.model == "correlated"
-    if options.estimate_noise and not correlated:
+    refused = field is not None and field.refused      # correlated errors the field cannot carry: no VCE
+    if refused and options.estimate_noise:
+        field.warnings.append(field.without_noise_estimate())
+    if options.estimate_noise and not correlated and not refused:
         graph, values, history, noise, sigmas, rounds = estimate_noise(pb, graph, groups, values, history, noise,
                                                                        sigmas)
     X = values.atPose3(kx).matrix()

@@ -59,7 +59,11 @@ class SolveOptions:
     ``robot_errors``: "independent" (default) gives each reading its own robot noise;
     "correlated" adds a smooth error field over the workspace and estimates its
     hyperparameters and the noise (:mod:`rwhe.estimation.robot_field`); "auto" takes the
-    field only where the evidence favours it (stochastic, non-SCARA setups).
+    field only where the evidence favours it and a blocked check on the training captures
+    does not find it predicting worse beyond them (stochastic, non-SCARA setups).  With the
+    field, the field model's estimate is the noise estimate; where ``auto`` refuses a field
+    the evidence favours, ``estimate_noise`` leaves the noise as given (with a warning): the
+    variance components would inflate the independent noise to cover the correlated error.
     """
 
     method: str = "stochastic"

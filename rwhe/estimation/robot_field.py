@@ -19,14 +19,18 @@ each capture's robot prior becomes :func:`rwhe.factors.field.field_factor` on
 Hyperparameters ``theta = (s_r, a, length, lever)`` and the noise of the
 observations: by the Laplace marginal likelihood (evidence) of the graph
 linearised at the independent model's optimum, on a grid
-(:data:`GRID_SCALE`, ...); the linearised model is exact for the
-robot factors' W part and accurate for the mm-sized pose changes involved.
+(:data:`GRID_SCALE`, ...; :mod:`rwhe.estimation.field_evidence`); the linearised
+model is exact for the robot factors' W part and accurate for the mm-sized pose
+changes involved.
 The pixel sigma needs no robot: each capture's own PnP residual, pooled with
 ``2N - 6`` degrees of freedom per capture (item 2); pose-only sets get a scale
 of the board sigmas on the grid.  ``auto`` takes the field where its best
 evidence beats the independent model's best by more than :data:`AUTO_LOG_BF`
-(a Bayes factor of e^3, about 20), and otherwise returns the independent
-model untouched (today's solve).  Where the models within 2 log-units of the
+(a Bayes factor of e^3, about 20) and a spatially blocked predictive check on
+the training captures does not find the field worse beyond the training poses
+than the independent model (:mod:`rwhe.estimation.field_check`), and otherwise
+returns the independent model untouched (today's solve).  The field's solve
+starts from the linearised model's mean.  Where the models within 2 log-units of the
 best put the field's share of the robot's error both below 0.3 and above 0.7,
 the data cannot separate field and independent noise: a warning says so (the
 independent noise is not inflated to cover it).
@@ -193,6 +197,20 @@ class RobotErrorModel:
     warnings: list = dc_field(default_factory=list)
     best_field: Choice | None = None             # the best field model, also where auto refused it
     check: PredictiveCheck | None = None         # auto's blocked predictive check (rwhe.estimation.field_check)
+
+    @property
+    def refused(self) -> bool:
+        """auto kept the independent model although the evidence found the errors correlated (the blocked
+        check refused the field): the independent noise must then not be re-estimated to cover them."""
+        return self.model == "independent" and self.check is not None
+
+    def without_noise_estimate(self) -> str:
+        """The warning of a solve that asked for ``estimate_noise`` where :attr:`refused`."""
+        return ("robot errors: the evidence finds the robot's errors correlated (log Bayes factor "
+                f"{self.best_field.log_evidence - self.best_independent.log_evidence:.1f}) but the field does not "
+                f"predict beyond the training poses (blocked check t = {self.check.t:+.1f}); the noise is not "
+                "re-estimated: variance-component estimation would inflate the independent robot noise to cover "
+                "the correlated error")
 
     def record(self, values=None, joint_cov: np.ndarray | None = None) -> dict:
         """The result's ``extra["robot_errors"]`` entry: model, hyperparameters, evidence, and for
