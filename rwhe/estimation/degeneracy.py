@@ -66,11 +66,14 @@ class LinearSystem:
         return np.einsum("ij,jk,ik->i", J, memo[1], J)
 
 
-def linear_system(graph, values, global_keys: list[int], dims: list[int]) -> LinearSystem:
+def linear_system(graph, values, global_keys: list[int], dims: list[int], *,
+                  keep_rows: bool = True) -> LinearSystem:
     """Linearise every factor once and eliminate each local variable (a robot pose).
 
     Each non-global variable must be local to the factors that touch it and
-    to no other non-global variable (true for the robot poses here).
+    to no other non-global variable (true for the robot poses here).  ``keep_rows``
+    False: ``Lam`` and ``blocks`` only (``rows`` left empty: no factor's Jacobian
+    spread over all the globals' columns).
     """
     offs = np.cumsum([0] + dims)
     g_index = {k: (offs[i], dims[i]) for i, k in enumerate(global_keys)}
@@ -85,7 +88,7 @@ def linear_system(graph, values, global_keys: list[int], dims: list[int]) -> Lin
         others = [k for k in keys if k not in g_index]
         if len(others) > 1:
             raise ValueError("a factor ties two eliminated variables")
-        J = np.zeros((A.shape[0], p + (6 if others else 0)))
+        J = np.zeros((A.shape[0], p + (6 if others else 0))) if keep_rows else None
         spans = []                                  # (column of J, column of A, width) of each global
         c_local = None
         c = 0
@@ -95,10 +98,12 @@ def linear_system(graph, values, global_keys: list[int], dims: list[int]) -> Lin
                 spans.append((o, c, d))
             else:
                 o, d, c_local = p, 6, c
-            J[:, o:o + d] = A[:, c:c + d]
+            if keep_rows:
+                J[:, o:o + d] = A[:, c:c + d]
             c += d
-        rows.append((J, bvec))
-        local.append(others[0] if others else None)
+        if keep_rows:
+            rows.append((J, bvec))
+            local.append(others[0] if others else None)
         # the information block by block where the factor has columns: the globals' part straight into
         # Lam, the local's part beside it (a wide global, the robot-error field's weights, would otherwise
         # make every capture's product the size of the whole system)
@@ -118,7 +123,7 @@ def linear_system(graph, values, global_keys: list[int], dims: list[int]) -> Lin
 
 def reduced_information(graph, values, global_keys: list[int], dims: list[int]) -> np.ndarray:
     """Information of ``global_keys`` with every other variable eliminated (see :func:`linear_system`)."""
-    return linear_system(graph, values, global_keys, dims).Lam
+    return linear_system(graph, values, global_keys, dims, keep_rows=False).Lam
 
 
 @dataclass(frozen=True)

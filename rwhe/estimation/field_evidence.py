@@ -182,18 +182,20 @@ def field_evidences(lin: Linearised, e: Eliminated, phi: np.ndarray, amplitudes)
 
 def _shifted_terms(K: np.ndarray, g: np.ndarray, shift: float) -> tuple[float, float]:
     """``(g^T (K + shift I)^-1 g, log det (K + shift I))`` for the field's information ``K`` (PSD up to
-    rounding): a Cholesky factor per amplitude (a third of one eigendecomposition's cost), an
-    eigendecomposition with the rounding's negative eigenvalues clipped where the factor fails."""
-    import scipy.linalg
+    rounding): a Cholesky factor per amplitude (LAPACK's, on a copy: a third of one eigendecomposition's
+    cost), an eigendecomposition with the rounding's negative eigenvalues clipped where it fails."""
+    from scipy.linalg.lapack import dpotrf, dtrtrs
 
-    try:
-        L = scipy.linalg.cho_factor(K + shift * np.eye(len(K)), lower=True, check_finite=False)
-    except np.linalg.LinAlgError:
+    d = np.arange(len(K))
+    M = K.copy()
+    M[d, d] += shift
+    L, info = dpotrf(M, lower=1, clean=0, overwrite_a=1)
+    if info != 0:
         lam, U = np.linalg.eigh(K)
-        d = np.clip(lam, 0.0, None) + shift
-        return float(np.sum((U.T @ g) ** 2 / d)), float(np.sum(np.log(d)))
-    return (float(g @ scipy.linalg.cho_solve(L, g, check_finite=False)),
-            2.0 * float(np.sum(np.log(np.diag(L[0])))))
+        ev = np.clip(lam, 0.0, None) + shift
+        return float(np.sum((U.T @ g) ** 2 / ev)), float(np.sum(np.log(ev)))
+    y, _ = dtrtrs(L, g, lower=1)                    # L^-1 g: g^T (L L^T)^-1 g = |y|^2
+    return float(y @ y), 2.0 * float(np.sum(np.log(L[d, d])))
 
 
 def log_evidence(lin: Linearised, scale: float, board: float, phi: np.ndarray | None, amplitude: float) -> float:
