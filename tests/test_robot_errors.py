@@ -258,6 +258,10 @@ def test_auto_records_the_blocked_check_and_refuses_the_field_where_it_fails(mon
         noise = solve(ds, robot_errors="auto", estimate_noise=True)
     rec = refused.extra["robot_errors"]
     assert rec["model"] == "independent" and rec["predictive_check"] == took["predictive_check"]
+    from rwhe.cli.report import format_result
+    assert (f"blocked check on the training captures: field / independent held-out RMS "
+            f"{rec['predictive_check']['ratio']:.2f}, t {rec['predictive_check']['t']:+.1f} (auto refuses the field "
+            "from t -inf)") in format_result(refused)
     assert np.allclose(refused.X, ref.X, atol=1e-12) and np.allclose(refused.covariance, ref.covariance, atol=1e-15)
     # estimate_noise: not the variance components, which would inflate the independent noise to cover the field
     assert np.allclose(noise.X, ref.X, atol=1e-12) and np.allclose(noise.covariance, ref.covariance, atol=1e-15)

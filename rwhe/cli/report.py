@@ -73,6 +73,11 @@ def _robot_errors_line(rec: dict) -> str:
     li, lf = rec.get("log_evidence_independent"), rec.get("log_evidence_field")
     if li is not None and lf is not None:
         line += f"; log evidence field - independent {lf - li:+.1f} (auto takes the field above +{AUTO_LOG_BF:g})"
+    chk = rec.get("predictive_check")
+    if chk is not None:
+        from rwhe.estimation.field_check import REFUSE_T
+        line += (f"; blocked check on the training captures: field / independent held-out RMS {chk['ratio']:.2f}, "
+                 f"t {chk['t']:+.1f} (auto refuses the field from t {REFUSE_T:+g})")
     if rec.get("pixel_px_pnp") is not None:
         line += f"; pixel sigma from the captures' own PnP {rec['pixel_px_pnp']:.3f} px"
     return line
