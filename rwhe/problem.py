@@ -247,7 +247,10 @@ class Noise:
     ``w ~ N(0, robot_rotation_rad^2 I3)`` and ``v ~ N(0, robot_translation_m^2 I3)``
     (GTSAM Pose3 local coordinates: rotation first).  Corners: each pixel
     coordinate ``N(0, pixel_px^2)``.  Board poses (3D sensors): the same form
-    as the robot's with the ``board_*`` sigmas.
+    as the robot's with the ``board_*`` sigmas.  Joint readings (kinematic calibration,
+    ``SolveOptions.calibrate_kinematics``): each reading ``q_read = q_true + N(0, sigma^2)``
+    with ``joint_rad`` for revolute joints and ``joint_m`` for prismatic ones (file
+    ``noise.joints``; default 0.01 deg and 0.01 mm).
     """
 
     robot_rotation_rad: float = math.radians(0.05)
@@ -255,14 +258,16 @@ class Noise:
     pixel_px: float = 0.5
     board_rotation_rad: float = math.radians(0.1)
     board_translation_m: float = 0.001
+    joint_rad: float = math.radians(0.01)
+    joint_m: float = 1e-5
 
     def __post_init__(self):
         for name in ("robot_rotation_rad", "robot_translation_m", "pixel_px",
-                     "board_rotation_rad", "board_translation_m"):
+                     "board_rotation_rad", "board_translation_m", "joint_rad", "joint_m"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise InputError(f"must be a positive finite number, got {v!r}", field=f"noise.{name}")
-            if name.endswith("rotation_rad") and v > math.pi:
+            if name.endswith("_rad") and v > math.pi:
                 raise InputError(f"a rotation sigma above pi rad (180 deg) is meaningless, got {v!r}",
                                  field=f"noise.{name}")
 

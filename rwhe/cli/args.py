@@ -226,6 +226,11 @@ SOLVE_ARGS = {
                          help="the robot's pose errors: independent per reading (default), correlated (a smooth "
                               "field over the workspace plus independent noise), or auto (the field where the "
                               "evidence favours it); see docs/robot-errors.md"),
+    "calibrate_kinematics": dict(choices=["offsets", "geometric"], nargs="?", const="geometric",
+                                 help="calibrate the robot's kinematics from the captures' joint readings in the "
+                                      "same graph: the joint offsets only, or every joint's geometry (local POE, "
+                                      "the default without a value); "
+                                      "needs joints on every capture; see docs/kinematic-calibration.md"),
 }
 #: Fields without a command-line form, and why.
 NOT_ON_COMMAND_LINE = {

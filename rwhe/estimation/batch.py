@@ -113,6 +113,10 @@ def solve(dataset: Dataset, method: str | None = None, *, options: SolveOptions 
         # HALCON's stochastic method for articulated robots: calibrate the camera first, then refine all
         options = replace(options, refine_intrinsics=True)
     validate(dataset, options)
+    kinematic = None
+    if options.calibrate_kinematics is not None:     # joints through the kinematics (issue 15)
+        from rwhe.estimation.kinematic import kinematic_model
+        kinematic = kinematic_model(dataset, options)
     setup = dataset.setup
     fixed = parse_fixed(setup, options.fix)
     B = dataset.tool_poses
@@ -133,7 +137,7 @@ def solve(dataset: Dataset, method: str | None = None, *, options: SolveOptions 
         X0 = start.get(setup.camera_name, init.X)
         Z0 = start.get(setup.board_name, init.Z)
         init = Initial(X0, Z0, init.method + ("+start" if start else ""), init.score)
-    problem = Problem(dataset, options, fixed, init, A, A_cov, advice)
+    problem = Problem(dataset, options, fixed, init, A, A_cov, advice, kinematic)
     if not options.outliers or options.method == "linear":
         return check_fit(dataset, fit(problem))
     fits: dict = {}      # the plain fits the outlier test makes on the way (with_outlier_decision), reused

@@ -193,10 +193,15 @@ def solve_stochastic(pb: Problem) -> Result:
             cov = full[:12, :12]
             if options.refine_intrinsics:
                 intr_sigma = np.sqrt(np.diag(full[12:21, 12:21]))
-    est = noise_estimate(dataset, noise, sigmas, rounds) if options.estimate_noise or correlated else None
+    est = (noise_estimate(dataset, noise, sigmas, rounds, kinematic=pb.kinematic is not None)
+           if options.estimate_noise or correlated else None)
+    kin = None
+    if pb.kinematic is not None:
+        from rwhe.estimation.kinematic import kinematics_result
+        kin = kinematics_result(pb.kinematic, values, full, noise, 21 if options.refine_intrinsics else 12)
     result = make_result(pb, X, Z, B_corr, cov, history, diagnosis=diag, camera=camera_refined or cam,
                          camera_refined=camera_refined, intr_sigma=intr_sigma, noise_estimated=est,
-                         robot_sigmas=sigmas)
+                         robot_sigmas=sigmas, kinematics=kin)
     return field.apply(result, values, full, options.refine_intrinsics) if field is not None else result
 
 
@@ -221,11 +226,13 @@ def errors_of(dt, dr, reproj_rms) -> Errors:
 
 def make_result(pb: Problem, X, Z, B_used, cov, history, *, diagnosis: Diagnosis | None = None,
                 camera=None, camera_refined=None, intr_sigma=None, noise_estimated=None,
-                robot_sigmas: np.ndarray | None = None) -> Result:
+                robot_sigmas: np.ndarray | None = None, kinematics=None) -> Result:
     """The :class:`rwhe.Result` of estimate X, Z with robot poses ``B_used`` (corrected, or the
     readings), covariance ``cov`` and error history: per-capture errors, the warnings (each a
     :class:`rwhe.result.Note`), and the inputs it came from (options, the noise used, start
-    poses, held components, source)."""
+    poses, held components, source); ``kinematics``: the calibrated kinematics
+    (:class:`rwhe.result.kinematics.KinematicsResult`), whose readings are then the reference of
+    the systematic-error check."""
     dataset, options, A = pb.dataset, pb.options, pb.A
     if not (np.all(np.isfinite(X)) and np.all(np.isfinite(Z))):
         raise DegenerateError("the solve diverged (non-finite estimate). " + pb.advice)
@@ -267,7 +274,7 @@ def make_result(pb: Problem, X, Z, B_used, cov, history, *, diagnosis: Diagnosis
         warnings.append(Note(UNDETERMINED if diagnosis.undetermined else WEAK, None, diagnosis.message()))
     elif pb.advice:
         warnings.append(Note(MOTION_ADVICE, None, pb.advice))
-    if options.method == "stochastic" and not setup.scara:
+    if options.method == "stochastic" and not setup.scara and kinematics is None:
         sigmas = robot_sigmas if robot_sigmas is not None else dataset.noise.robot_sigmas()
         w = systematic_robot_errors(B_rep, B_used, sigmas)
         if w:
@@ -278,6 +285,7 @@ def make_result(pb: Problem, X, Z, B_used, cov, history, *, diagnosis: Diagnosis
                   camera_refined=camera_refined, intrinsics_sigma=intr_sigma, source=dataset.source,
                   fixed=tuple(f.name for f in pb.fixed), diagnosis=diagnosis, warnings=tuple(warnings),
                   noise_estimated=noise_estimated, noise=used, options=options_to_dict(options),
+                  kinematics=kinematics,
                   start_poses=None if pb.init is None else {setup.camera_name: np.asarray(pb.init.X),
                                                             setup.board_name: np.asarray(pb.init.Z)})
 

@@ -109,8 +109,10 @@ class Problem:
     """One fixed-target problem as the solvers see it: the dataset, the options
     (:class:`rwhe.estimation.options.SolveOptions`), the held components (:class:`Fixed`),
     the start (:class:`rwhe.estimation.closed_form.Initial`), the observed board poses
-    ``A`` (n, 4, 4) with their covariances ``A_cov`` (the pose-error methods) and the
-    motion advice for messages."""
+    ``A`` (n, 4, 4) with their covariances ``A_cov`` (the pose-error methods), the
+    motion advice for messages and, with ``calibrate_kinematics``, the
+    :class:`rwhe.estimation.kinematic.KinematicModel` (each capture's robot prior is then
+    its kinematic factor)."""
 
     dataset: Dataset
     options: object
@@ -119,13 +121,17 @@ class Problem:
     A: np.ndarray
     A_cov: list
     advice: str
+    kinematic: object | None = None
 
 
 def subproblem(pb: Problem, keep) -> Problem:
     """``pb`` on the captures ``keep`` (indices) only."""
     ds = pb.dataset
+    kin = pb.kinematic
+    if kin is not None:
+        kin = replace(kin, Q=kin.Q[list(keep)], forward=None)
     return replace(pb, dataset=ds.replace(captures=tuple(ds.captures[i] for i in keep)), A=pb.A[list(keep)],
-                   A_cov=[pb.A_cov[i] for i in keep] if pb.A_cov else pb.A_cov)
+                   A_cov=[pb.A_cov[i] for i in keep] if pb.A_cov else pb.A_cov, kinematic=kin)
 
 
 def robot_sigmas(setup: Setup, noise: Noise, *, held: float = FIX_SIGMA) -> np.ndarray:
@@ -246,24 +252,32 @@ def capture_kernel(n_rows: int, threshold: float):
 
 def stochastic_graph(pb: Problem, noise: Noise, robot_sigmas: np.ndarray, *, robust_capture: bool = False):
     """The full graph; returns (graph, groups) with ``groups[i]`` the noise
-    group of each whitened row of factor i (see :func:`rwhe.estimation.noise.variance_factors`)."""
+    group of each whitened row of factor i (see :func:`rwhe.estimation.noise.variance_factors`).
+    With ``pb.kinematic`` each capture's robot prior is its kinematic factor (noise group
+    "joints", the joint sigmas of ``noise``) and the parameters' prior comes last."""
     import gtsam
 
     dataset, options = pb.dataset, pb.options
-    kx, kz, _, kk = keys()
+    kx, kz, kb, kk = keys()
+    kin = pb.kinematic
     cam = dataset.camera
     intr = kk if options.refine_intrinsics else (cam.intrinsics_vector() if cam is not None else None)
     graph = gtsam.NonlinearFactorGraph()
     groups = []
     for i, c in enumerate(dataset.captures):
-        for f, g in capture_factors(dataset.setup, i, c, dataset.board, noise, robot_sigmas, intr,
-                                    robust=options.robust, robust_threshold=options.robust_threshold,
-                                    robust_capture=robust_capture, outlier_threshold=options.outlier_threshold):
+        fs = capture_factors(dataset.setup, i, c, dataset.board, noise, robot_sigmas, intr,
+                             robust=options.robust, robust_threshold=options.robust_threshold,
+                             robust_capture=robust_capture, outlier_threshold=options.outlier_threshold)
+        if kin is not None:                     # the robot prior (first) through the kinematics instead
+            fs[0] = kin.capture_factor(kb(i), i, noise, robust=3.0 if robust_capture else None)
+        for f, g in fs:
             graph.add(f)
             groups.append(g)
     n_before = graph.size()
     for f in held_component_factors(pb.fixed, kx, kz, pb.init.X, pb.init.Z):
         graph.add(f)
+    if kin is not None:
+        graph.add(kin.prior_factor())
     groups += [()] * (graph.size() - n_before)
     return graph, groups
 
@@ -300,4 +314,7 @@ def initial_values(pb: Problem):
         values.insert(kk, pb.dataset.camera.intrinsics_vector())
     for i, c in enumerate(pb.dataset.captures):
         values.insert(kb(i), gtsam.Pose3(c.tool_pose))
+    if pb.kinematic is not None:
+        from rwhe.estimation.kinematic import params_key
+        values.insert(params_key(), pb.kinematic.start())
     return values

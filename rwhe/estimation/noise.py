@@ -36,7 +36,12 @@ def estimate_noise(pb, graph, groups, values, history, noise: Noise, robot_sigma
     rounds = 0
     for _ in track(range(options.noise_rounds), options.noise_rounds, "estimating the noise (rounds, at most)"):
         gk = [kx, kz] + ([kk] if options.refine_intrinsics else [])
-        factors = variance_factors(graph, values, groups, gk, [6, 6] + ([9] if options.refine_intrinsics else []))
+        dims = [6, 6] + ([9] if options.refine_intrinsics else [])
+        if pb.kinematic is not None:                # the kinematic parameters are global too
+            from rwhe.estimation.kinematic import params_key
+            gk.append(params_key())
+            dims.append(pb.kinematic.n_free)
+        factors = variance_factors(graph, values, groups, gk, dims)
         rounds += 1
         noise, robot_sigmas = scaled_noise(noise, robot_sigmas, factors, pb.dataset.setup.scara)
         graph, groups = stochastic_graph(pb, noise, robot_sigmas)
@@ -46,11 +51,16 @@ def estimate_noise(pb, graph, groups, values, history, noise: Noise, robot_sigma
     return graph, values, history, noise, robot_sigmas, rounds
 
 
-def noise_estimate(dataset, noise: Noise, robot_sigmas: np.ndarray, rounds: int) -> NoiseEstimate:
+def noise_estimate(dataset, noise: Noise, robot_sigmas: np.ndarray, rounds: int,
+                   kinematic: bool = False) -> NoiseEstimate:
     """What :func:`estimate_noise` found, in the file's units; the pixel sigma only with
-    corners, the board-pose sigmas only with board poses."""
-    est = NoiseEstimate(robot_rotation_deg=math.degrees(robot_sigmas[2]), robot_translation_m=float(robot_sigmas[3]),
-                        rounds=rounds)
+    corners, the board-pose sigmas only with board poses; with ``kinematic`` (the robot
+    poses through the joint readings) the joint sigma instead of the robot's."""
+    if kinematic:
+        est = NoiseEstimate(joints_deg=math.degrees(noise.joint_rad), joints_m=noise.joint_m, rounds=rounds)
+    else:
+        est = NoiseEstimate(robot_rotation_deg=math.degrees(robot_sigmas[2]),
+                            robot_translation_m=float(robot_sigmas[3]), rounds=rounds)
     if dataset.has_corners:
         est = replace(est, pixel_px=noise.pixel_px)
     if dataset.has_board_poses:
@@ -100,7 +110,9 @@ def scaled_noise(noise: Noise, robot_sigmas: np.ndarray, factors: dict[str, floa
                     pixel_px=scaled(noise.pixel_px, "pixel", "pixel"),
                     board_rotation_rad=scaled(noise.board_rotation_rad, "board_rotation", "rotation"),
                     board_translation_m=scaled(noise.board_translation_m, "board_translation", "translation"),
-                    robot_rotation_rad=float(sr[2]), robot_translation_m=float(sr[3]))
+                    robot_rotation_rad=float(sr[2]), robot_translation_m=float(sr[3]),
+                    joint_rad=scaled(noise.joint_rad, "joints", "rotation"),
+                    joint_m=scaled(noise.joint_m, "joints", "translation"))
     return noise, sr
 
 
@@ -121,6 +133,8 @@ def noise_used(noise: Noise, estimated: NoiseEstimate | dict | None, robot_sigma
     if "board_rotation_deg" in est:
         ch.update(board_rotation_rad=math.radians(est["board_rotation_deg"]),
                   board_translation_m=est["board_translation_m"])
+    if "joints_deg" in est:
+        ch.update(joint_rad=math.radians(est["joints_deg"]), joint_m=est["joints_m"])
     return replace(noise, **ch)
 
 

@@ -102,6 +102,10 @@ def covariance_and_diagnosis(graph, values, pb, with_intrinsics: bool):
     if values.exists(kw):                          # the robot-error field's weights: eliminated like K
         unknowns.append(kw)
         dims.append(values.atVector(kw).size)
+    from rwhe.estimation.kinematic import params_key
+    if values.exists(params_key()):                # the kinematic error parameters: eliminated like K
+        unknowns.append(params_key())
+        dims.append(values.atVector(params_key()).size)
     Lam = reduced_information(graph, values, unknowns, dims)
     L12 = Lam[:12, :12]
     if len(unknowns) > 2:

@@ -14,6 +14,7 @@ INIT_METHODS = ("auto",) + INIT_CLOSED_FORMS + ("scara",)
 
 
 ROBOT_ERRORS = ("independent", "correlated", "auto")      # rwhe.estimation.robot_field
+KINEMATICS = (None, "offsets", "geometric")               # rwhe.estimation.kinematic
 
 
 @dataclass(frozen=True)
@@ -64,6 +65,12 @@ class SolveOptions:
     field, the field model's estimate is the noise estimate; where ``auto`` refuses a field
     the evidence favours, ``estimate_noise`` leaves the noise as given (with a warning): the
     variance components would inflate the independent noise to cover the correlated error.
+
+    ``calibrate_kinematics``: None (default: every capture's tool pose is its reading);
+    "offsets" or "geometric" calibrate the robot's kinematics from the captures' joint
+    readings in the same graph (:mod:`rwhe.estimation.kinematic`): the joint offsets only,
+    or all seven local-POE error parameters of every joint; the parameters the data cannot
+    separate from X, Z or each other are held at nominal and named.
     """
 
     method: str = "stochastic"
@@ -81,6 +88,7 @@ class SolveOptions:
     outliers: str | None = "drop"
     outlier_threshold: float = 6.0
     robot_errors: str = "independent"
+    calibrate_kinematics: str | None = None
 
     def __post_init__(self):
         if self.method not in METHODS:
@@ -98,6 +106,9 @@ class SolveOptions:
         if self.robot_errors not in ROBOT_ERRORS:
             raise InputError(f"unknown robot error model {self.robot_errors!r}; expected one of "
                              f"{', '.join(ROBOT_ERRORS)}", field="robot_errors")
+        if self.calibrate_kinematics not in KINEMATICS:
+            raise InputError(f"unknown kinematic calibration {self.calibrate_kinematics!r}; expected offsets or "
+                             "geometric", field="calibrate_kinematics")
         if self.outliers not in (None, "flag", "drop"):
             raise InputError(f"unknown outlier mode {self.outliers!r}; expected flag or drop", field="outliers")
         fix = self.fix.items() if isinstance(self.fix, dict) else self.fix

@@ -82,8 +82,13 @@ def robust_flags(pb: Problem, shared: list | None = None, start: Result | None =
         v0 = initial_values(rpb) if start is None or options.refine_intrinsics else start_values(rpb, start)
         values, _ = levenberg_marquardt(graph, v0, robust_opts)
         B_corr = np.stack([values.atPose3(kb(i)).matrix() for i in range(len(dataset.captures))])
-        flags = flag_outliers(rpb, values.atPose3(kx).matrix(), values.atPose3(kz).matrix(), B_corr)
-        common = shared_with_neighbours(pb, flags, B_corr)
+        ref = None
+        if pb.kinematic is not None:        # the readings through the estimated kinematics (issue 15)
+            from rwhe.estimation.kinematic import robot_reference
+            ref = robot_reference(rpb.kinematic, values, B_corr, dataset.noise)
+        flags = flag_outliers(rpb, values.atPose3(kx).matrix(), values.atPose3(kz).matrix(), B_corr,
+                              robot_reference=ref)
+        common = shared_with_neighbours(pb, flags, B_corr) if ref is None else set()
         if shared is not None:
             shared.extend((i, why) for i, why in flags if i in common)
         return [(i, why) for i, why in flags if i not in common]
@@ -311,7 +316,8 @@ def noise_model_warning(flagged, n: int, options) -> Note:
 
 
 def flag_outliers(pb: Problem, X, Z, B_corr, noise: Noise | None = None,
-                  robot_sigmas: np.ndarray | None = None, residuals_px: list | None = None) -> list[tuple[int, Note]]:
+                  robot_sigmas: np.ndarray | None = None, residuals_px: list | None = None,
+                  robot_reference: tuple | None = None) -> list[tuple[int, Note]]:
     """Captures whose standardised residuals exceed ``outlier_threshold`` sigmas: ``[(index, reason)]``,
     each reason a :class:`rwhe.result.Note` (its code: what disagrees, ``REASONS`` joined by "+").
 
@@ -320,6 +326,9 @@ def flag_outliers(pb: Problem, X, Z, B_corr, noise: Noise | None = None,
     pose-chain error (nonlinear).  Corners: the capture's RMS whitened
     residual per coordinate, as a normal score of its chi-square
     (``residuals_px``: the per-capture corner residuals, if already computed).
+    ``robot_reference``: ``(poses (n, 4, 4), scores (n,))`` the robot poses are compared with
+    instead of the readings, and the standardised distances (a kinematic calibration:
+    :func:`rwhe.estimation.kinematic.robot_reference`).
     """
     dataset, options = pb.dataset, pb.options
     noise = noise or dataset.noise
@@ -329,7 +338,11 @@ def flag_outliers(pb: Problem, X, Z, B_corr, noise: Noise | None = None,
     from rwhe.factors.posechain import pose_residual, sqrt_information
     if options.method == "stochastic":
         sig = robot_sigmas if robot_sigmas is not None else model_robot_sigmas(setup, noise)
-        d = np.linalg.norm(se3_log(invert(dataset.tool_poses) @ B_corr) / sig, axis=1)
+        if robot_reference is None:
+            ref = dataset.tool_poses
+            d = np.linalg.norm(se3_log(invert(ref) @ B_corr) / sig, axis=1)
+        else:
+            ref, d = robot_reference
         cam = dataset.camera
         k = cam.intrinsics_vector() if cam is not None else None
         board_R = sqrt_information(np.diag(noise.board_sigmas() ** 2))
@@ -337,7 +350,7 @@ def flag_outliers(pb: Problem, X, Z, B_corr, noise: Noise | None = None,
             reasons, codes = [], []
             if d[i] > thr:
                 codes.append("robot_pose")
-                dr, dt = pose_delta(dataset.tool_poses[i], B_corr[i])
+                dr, dt = pose_delta(ref[i], B_corr[i])
                 reasons.append(f"robot pose inconsistent with the rest ({d[i]:.1f} sigma: {dr:.2f} deg, "
                                f"{dt * 1e3:.1f} mm from the reading)")
             if c.corners is not None:

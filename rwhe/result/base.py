@@ -93,7 +93,7 @@ class Outlier(tuple):
 
 
 _NOISE_KEYS = ("robot_rotation_deg", "robot_translation_m", "rounds", "pixel_px", "board_rotation_deg",
-               "board_translation_m")
+               "board_translation_m", "joints_deg", "joints_m")
 
 
 @dataclass(frozen=True, eq=False)
@@ -110,6 +110,8 @@ class NoiseEstimate(Mapping):
     pixel_px: float | None = None
     board_rotation_deg: float | None = None
     board_translation_m: float | None = None
+    joints_deg: float | None = None                # joint readings (kinematic calibration)
+    joints_m: float | None = None
 
     def __getitem__(self, key):
         if key not in _NOISE_KEYS or getattr(self, key) is None:
@@ -148,6 +150,8 @@ class NoiseEstimate(Mapping):
         if self.board_rotation_deg is not None:
             ch.update(board_rotation_rad=math.radians(self.board_rotation_deg),
                       board_translation_m=self.board_translation_m)
+        if self.joints_deg is not None:
+            ch.update(joint_rad=math.radians(self.joints_deg), joint_m=self.joints_m)
         return replace(noise, **ch)
 
 

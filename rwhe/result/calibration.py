@@ -54,6 +54,7 @@ class Result(ResultBase):
     source: str | None = None                      # the dataset file solved
     start_poses: dict | None = None                # the start values by name (4x4), where the solve began
     extra: dict = field(default_factory=dict)
+    kinematics: object | None = None               # rwhe.result.kinematics.KinematicsResult (calibrate_kinematics)
 
     @property
     def poses(self) -> dict[str, np.ndarray]:
@@ -127,6 +128,8 @@ class Result(ResultBase):
             d["noise_estimated"] = dict(self.noise_estimated)
         if self.noise is not None:
             d["noise"] = noise_to_dict(self.noise)
+        if self.kinematics is not None:
+            d["kinematics"] = self.kinematics.to_dict(self.covariance_order)
         if self.options is not None:
             d["options"] = dict(self.options)
         d["captures"] = [{
@@ -170,6 +173,10 @@ def result_from_dict(d: dict, *, source: str | None = None) -> Result:
         outliers = tuple(Outlier(o["name"], o["reason"], dropped=bool(o.get("dropped", str(o["reason"]).startswith(
             "dropped"))), codes=tuple(o.get("codes", ()))) for o in d.get("outliers", []))
         noise_estimated = NoiseEstimate.from_dict(d.get("noise_estimated"), source=source)
+        kinematics = None
+        if d.get("kinematics") is not None:
+            from rwhe.result.kinematics import KinematicsResult
+            kinematics = KinematicsResult.from_dict(d["kinematics"], source=source)
         cam = None
         if "camera" in d:
             c = d["camera"]
@@ -183,4 +190,5 @@ def result_from_dict(d: dict, *, source: str | None = None) -> Result:
                   captures=caps, iterations=tuple(float(i["error"]) for i in d.get("iterations", [])),
                   init_method=str(d.get("init_method", "")), camera_refined=cam,
                   fixed=tuple(d.get("fixed", ())),
-                  outliers=outliers, source=source, noise_estimated=noise_estimated, **inputs)
+                  outliers=outliers, source=source, noise_estimated=noise_estimated, kinematics=kinematics,
+                  **inputs)
