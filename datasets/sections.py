@@ -174,7 +174,7 @@ class Sections(Fields):
         if n is None:
             return Noise()
         self.mapping(n, "noise")
-        self.keys(n, ("robot", "pixel", "board_pose"), "noise.")
+        self.keys(n, ("robot", "pixel", "board_pose", "joints"), "noise.")
         kw: dict[str, float] = {}
         for key, prefix in (("robot", "robot"), ("board_pose", "board")):
             sub = n.get(key)
@@ -196,10 +196,29 @@ class Sections(Fields):
         if n.get("pixel") is not None:
             kw["pixel_px"] = self.number(n["pixel"], "noise.pixel", positive=True)
             self.sigma_bound(kw["pixel_px"], "pixel", "noise.pixel")
+        if n.get("joints") is not None:
+            kw.update(self.read_joint_noise(n["joints"]))
         try:
             return Noise(**kw)
         except InputError as e:  # a sigma that underflows to 0 after unit conversion
             raise e.located(file=self.source) from None
+
+    def read_joint_noise(self, j: Any) -> dict[str, float]:
+        """``noise.joints``: the joint readings' sigma (kinematic calibration), a revolute sigma in
+        ``units.angle``, or ``{revolute: angle, prismatic: length}`` (default 0.01 deg, 0.01 mm)."""
+        scalar = not isinstance(j, dict)
+        if scalar:
+            j = {"revolute": j}
+        self.mapping(j, "noise.joints")
+        self.keys(j, ("revolute", "prismatic"), "noise.joints.")
+        kw = {}
+        for key, name, scale, kind in (("revolute", "joint_rad", self.angle, "rotation"),
+                                       ("prismatic", "joint_m", self.length, "translation")):
+            if j.get(key) is not None:
+                f = "noise.joints" + ("" if scalar else f".{key}")
+                kw[name] = self.number(j[key], f, positive=True) * scale
+                self.sigma_bound(kw[name], kind, f)
+        return kw
 
     def observation(self, c: dict, i: int, robot_only: bool = False) -> str:
         if c.get("tool_pose") is not None and c.get("joints") is not None:

@@ -54,7 +54,14 @@ def prediction_document(result, dataset) -> dict:
         raise InputError(f"the result {what}: nothing to predict T_camera_board with",
                          file=result.source, field="covariance")
     noise = None if getattr(result, "noise", None) is not None else dataset.noise
-    pred = predict(result, dataset.tool_poses, dataset.camera, noise=noise)
+    joints = None
+    if getattr(result, "kinematics", None) is not None:       # calibrated kinematics: through the joints
+        missing = [i for i, c in enumerate(dataset.captures) if c.joints is None]
+        if missing:
+            raise InputError("the result calibrated the robot's kinematics: every capture needs joints",
+                             file=dataset.source, capture=missing[0], field="joints")
+        joints = np.stack([c.joints for c in dataset.captures])
+    pred = predict(result, dataset.tool_poses, dataset.camera, noise=noise, joints=joints)
     cam = pred.camera
     return {"format": FORMAT,
             "camera": None if cam is None else {"K": np.asarray(cam.K).tolist(), "dist": np.asarray(cam.dist).tolist()},

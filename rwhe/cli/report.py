@@ -53,7 +53,11 @@ def _held_lines(result: Result) -> list[str]:
 
 
 def _noise_line(est: dict) -> str:
-    parts = [f"robot {est['robot_rotation_deg']:.4g} deg, {est['robot_translation_m'] * 1e3:.4g} mm"]
+    parts = []
+    if est.get("robot_rotation_deg") is not None:
+        parts.append(f"robot {est['robot_rotation_deg']:.4g} deg, {est['robot_translation_m'] * 1e3:.4g} mm")
+    if est.get("joints_deg") is not None:
+        parts.append(f"joints {est['joints_deg']:.4g} deg ({est['joints_m'] * 1e3:.4g} mm prismatic)")
     if est.get("pixel_px") is not None:
         parts.append(f"pixel {est['pixel_px']:.4g} px")
     if est.get("board_rotation_deg") is not None:
@@ -83,6 +87,28 @@ def _robot_errors_line(rec: dict) -> str:
     return line
 
 
+def kinematics_lines(kin) -> list[str]:
+    """The calibrated kinematics (``Result.kinematics``) in a few lines: how many parameters were
+    calibrated, the largest changes with their sigmas, the held ones with why, the weak ones."""
+    names = kin.nominal.param_names()
+    sig = kin.sigmas
+    free = np.flatnonzero(kin.free)
+
+    def fmt(i):
+        mm = (i % 7) in (3, 4, 5) or (i % 7 == 6 and kin.nominal.joints[i // 7].type == "prismatic")
+        f, unit = (1e3, "mm") if mm else (180 / np.pi, "deg")
+        return f"{names[i]} {kin.params[i] * f:+.3g} ± {sig[i] * f:.2g} {unit}"
+
+    big = sorted(free, key=lambda i: -abs(kin.params[i]) / (sig[i] if np.isfinite(sig[i]) and sig[i] > 0 else 1))
+    lines = [f"kinematics ({kin.mode}): {len(free)} parameter(s) calibrated, {len(kin.held)} held at nominal"
+             + ("; largest changes: " + ", ".join(fmt(i) for i in big[:3]) if len(free) else "")]
+    if kin.held:
+        lines.append("  held: " + "; ".join(f"{n} ({r})" for n, r in kin.held))
+    if kin.weak:
+        lines.append("  weak (the data alone determine them worse than their prior tolerance): " + ", ".join(kin.weak))
+    return lines
+
+
 def format_result(result: Result) -> str:
     """The result as a few lines of text: poses, sigmas, errors, worst captures."""
     lines = [f"setup {result.setup.value}, method {result.method} (initialised by {result.init_method}), "
@@ -99,6 +125,8 @@ def format_result(result: Result) -> str:
     rec = (getattr(result, "extra", None) or {}).get("robot_errors")
     if rec:
         lines.append(_robot_errors_line(rec))
+    if getattr(result, "kinematics", None) is not None:
+        lines += kinematics_lines(result.kinematics)
     e = result.errors
     lines.append(f"pose-chain error (reported tool poses): translation rms {e.translation_rms * 1e3:.3f} mm, "
                  f"max {e.translation_max * 1e3:.3f} mm; rotation rms {e.rotation_rms_deg:.4f} deg, "

@@ -15,11 +15,14 @@ per joint; of those, the ones the data can separate from X, Z and each other.  T
 stacked Jacobians of ``T_base_tool(q_k)`` (right tool tangent, over the captures) on a
 constant tool-side perturbation (what the unknown on the tool takes up: X eye-in-hand,
 Z eye-to-hand), a constant base-side one (the unknown on the base) and the candidate
-parameters, each column scaled by its prior tolerance, are taken greedily in a
-preference order (:func:`preference_order`: offsets, then origin rotations and
-translations perpendicular to the joint axis, those along the axis last; the
-parameters of a joint that never moved after all others); a column that adds no rank
-(relative residual below :data:`RANK_TOL`) is held and named with what takes it up.
+parameters, each column scaled by its prior tolerance, are taken greedily in tiers of
+preference (:func:`preference_order`: offsets, then origin rotations and translations
+perpendicular to the joint axis, those along the axis last; the parameters of a joint
+that never moved after all others); within a tier the column that adds the most (the
+largest residual after projection on the columns taken, in tolerance units) first, so
+that a held parameter is expressed by the free ones with small coefficients.  A column
+that adds no rank (relative residual below :data:`RANK_TOL`) is held and named with
+what takes it up.
 
 Prior: every free parameter ~ N(0, tolerance^2) about nominal (:data:`TOLERANCE`:
 1 mm per origin translation, 0.1 deg per origin rotation, 0.1 deg per revolute
@@ -75,8 +78,10 @@ def still_joints(Q: np.ndarray) -> list[int]:
     return [i for i in range(Q.shape[1]) if float(np.ptp(Q[:, i])) < STILL]
 
 
-def preference_order(chain, mode: str, still=()) -> list[int]:
-    """The candidate parameters in the order :func:`identify` takes them."""
+def preference_order(chain, mode: str, still=()) -> list[list[int]]:
+    """The candidate parameters in the tiers :func:`identify` takes them in: the joint offsets, then
+    the origin rotations and translations perpendicular to the joint's axis, then those along it,
+    then every parameter of a joint that never moved (``still``)."""
     if mode not in MODES:
         raise InputError(f"unknown kinematic calibration {mode!r}; expected offsets or geometric",
                          field="calibrate_kinematics")
@@ -90,7 +95,8 @@ def preference_order(chain, mode: str, still=()) -> list[int]:
             for c in range(3):
                 (along if c == a else perp).append(7 * i + base + c)
     last = [7 * i + 6 for i in still] + ([7 * i + c for i in still for c in range(6)] if mode == "geometric" else [])
-    return first + (perp + along if mode == "geometric" else []) + last
+    tiers = [first] + ([perp, along] if mode == "geometric" else []) + [last]
+    return [t for t in tiers if t]
 
 
 @dataclass(frozen=True)
@@ -149,13 +155,26 @@ def identify(chain, Q: np.ndarray, setup, mode: str) -> Identification:
             labels.append(tool_side if g < 6 else base_side)
     free = np.zeros(chain.n_params, dtype=bool)
     held = []
-    for k in preference_order(chain, mode, still):
-        if add(J[:, k]):
+    held_idx = []
+    for tier in preference_order(chain, mode, still):
+        left = list(tier)
+        while left:                  # the candidate of the tier that adds the most, while any adds rank
+            r = J[:, left] - basis @ (basis.T @ J[:, left])
+            r = r - basis @ (basis.T @ r)
+            gain = np.linalg.norm(r, axis=0)
+            norm = np.linalg.norm(J[:, left], axis=0)
+            ok = gain > RANK_TOL * np.maximum(norm, 1e-300)
+            if not ok.any():
+                break
+            j = int(np.argmax(np.where(ok, gain, -1.0)))
+            k = left.pop(j)
+            add(J[:, k])
             free[k] = True
             cols.append(J[:, k])
             labels.append(names[k])
-            continue
-        held.append((names[k], _reason(J[:, k], np.stack(cols, axis=1), labels, k // 7 in still, k // 7 + 1)))
+        held_idx += left
+    A = np.stack(cols, axis=1)
+    held = [(names[k], _reason(J[:, k], A, labels, k // 7 in still, k // 7 + 1)) for k in sorted(held_idx)]
     return Identification(free, tuple(held))
 
 
@@ -208,7 +227,8 @@ def joint_sigmas(chain, noise) -> np.ndarray:
 
 
 def residual_covariances(chain, Q: np.ndarray, noise, params=None) -> np.ndarray:
-    """(n, 6, 6): ``J_q diag(sigma_q^2) J_q^T`` at readings ``Q`` plus the floor (tool tangent, [w, v])."""
+    """(n, 6, 6): ``J_q diag(sigma_q^2) J_q^T`` at readings ``Q`` plus the floor (tool tangent, [w, v]);
+    ``noise``: anything with ``joint_rad`` and ``joint_m`` (a :class:`rwhe.Noise`)."""
     _, _, J_q = chain.forward(Q, params, jacobians=True)
     s2 = joint_sigmas(chain, noise) ** 2
     C = np.einsum("...ij,j,...kj->...ik", J_q, s2, J_q)
@@ -318,6 +338,32 @@ def kinematics_result(kin: KinematicModel, values, full_cov: np.ndarray | None, 
                             float(noise.joint_rad), float(noise.joint_m))
 
 
+def predict_kinematic(kres, setup, X: np.ndarray, Z: np.ndarray, joints) -> tuple[np.ndarray, np.ndarray]:
+    """Predicted ``T_camera_board`` (n, 4, 4) and covariances (n, 6, 6) at joint readings ``joints``
+    (n, dof; SI) through the calibrated kinematics ``kres`` (:class:`rwhe.result.kinematics.KinematicsResult`):
+    the joint covariance of [X, Z, p] and the readings' noise (with the floor) carried through the
+    chain; NaN covariance where the result has none."""
+    from rwhe.estimation.model import chain_jacobians
+
+    chain = kres.nominal
+    Q = np.asarray(joints, float).reshape(-1, chain.dof)
+    F, J_p, _ = chain.forward(Q, kres.params, jacobians=True)
+    J_p = J_p[:, :, kres.free]
+    C_q = residual_covariances(chain, Q, kres, kres.params)
+    C = kres.covariance_xzp
+    Ts, covs = [], []
+    for i in range(len(Q)):
+        T, J_X, J_Z, J_B = chain_jacobians(setup, X, F[i], Z)
+        if C is None:
+            P = np.full((6, 6), np.nan)
+        else:
+            J = np.hstack([J_X, J_Z, J_B @ J_p[i]])
+            P = J @ C @ J.T + J_B @ C_q[i] @ J_B.T
+        Ts.append(T)
+        covs.append(0.5 * (P + P.T))
+    return np.stack(Ts), np.stack(covs)
+
+
 def kinematic_model(dataset, options) -> KinematicModel:
     """The :class:`KinematicModel` of ``dataset`` under ``options.calibrate_kinematics``; InputError
     for data or options it cannot work with."""
@@ -339,5 +385,6 @@ def kinematic_model(dataset, options) -> KinematicModel:
 
 __all__ = ["TOLERANCE", "FLOOR_ROTATION_RAD", "FLOOR_TRANSLATION_M", "RANK_TOL", "MODES", "BatchForward",
            "Identification", "KinematicModel", "check_joints", "identify", "joint_sigmas", "kinematic_model",
-           "kinematics_result", "robot_reference", "params_key", "preference_order", "residual_covariances",
+           "kinematics_result", "predict_kinematic", "robot_reference", "params_key", "preference_order",
+           "residual_covariances",
            "stacked_jacobian", "still_joints", "tolerances"]

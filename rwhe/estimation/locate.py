@@ -111,6 +111,9 @@ class Calibration:
         :class:`rwhe.robot.kinematics.Kinematics`; revolute joints in ``joint_unit``).  The robot noise is
         the one the result's solve used; ``noise`` overrides it (and is needed for a result file that
         records none).  The same prediction as ``rwhe predict`` (:func:`rwhe.estimation.validation.predict`).
+        A result that calibrated the kinematics (``result.kinematics``) predicts from ``joints`` alone,
+        through its calibrated chain, with the parameters' covariance carried into the prediction
+        (``kinematics`` is then not needed, and a different one is refused).
         """
         from rwhe.estimation.validation import predict
 
@@ -119,6 +122,9 @@ class Calibration:
         if np.shape(self.result.covariance) != (12, 12):
             raise InputError("the result has no board pose (a motion-pair result): nothing to predict "
                              "T_camera_board with", file=self.result.source, field="covariance")
+        kin = getattr(self.result, "kinematics", None)
+        if kin is not None:
+            return self._predict_calibrated(kin, joints, kinematics, joint_unit)
         if joints is not None:
             if kinematics is None:
                 raise InputError("joints need kinematics (a model name such as 'UR5e', or a Kinematics)",
@@ -132,6 +138,29 @@ class Calibration:
         except ValueError as e:
             raise InputError(str(e), field="joints" if joints is not None else "tool_pose") from None
         if B.ndim == 2:
+            return p.T_camera_board[0], p.covariance[0]
+        return p.T_camera_board, p.covariance
+
+    def _predict_calibrated(self, kin, joints, kinematics, joint_unit: str):
+        """:meth:`predict` of a result with calibrated kinematics (``kin``)."""
+        from rwhe.estimation.validation import predict
+        from rwhe.robot.kinematics import JOINT_UNITS
+
+        if joints is None:
+            raise InputError("the result calibrated the robot's kinematics: give joints, not tool poses",
+                             file=self.result.source, field="joints")
+        if kinematics is not None:
+            raise InputError("the result carries its calibrated kinematics: give joints without kinematics",
+                             field="kinematics")
+        if joint_unit not in JOINT_UNITS:
+            raise InputError(f"unknown joint unit {joint_unit!r}; expected rad or deg", field="joint_unit")
+        q = np.array(joints, float)
+        if q.shape[-1:] != (kin.nominal.dof,):
+            raise InputError(f"expected {kin.nominal.dof} joint values, got shape {q.shape}", field="joints")
+        revolute = np.array([j.type == "revolute" for j in kin.nominal.joints])
+        q[..., revolute] *= JOINT_UNITS[joint_unit]
+        p = predict(self.result, None, self.camera, joints=q.reshape(-1, kin.nominal.dof))
+        if q.ndim == 1:
             return p.T_camera_board[0], p.covariance[0]
         return p.T_camera_board, p.covariance
 

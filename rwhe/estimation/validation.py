@@ -83,14 +83,26 @@ def robot_sigmas(result, noise: Noise | None = None) -> np.ndarray:
     return model_robot_sigmas(result.setup, used, held=0.0)
 
 
-def predict(result, tool_poses, camera: Camera | None = None, *, noise: Noise | None = None) -> Prediction:
+def predict(result, tool_poses, camera: Camera | None = None, *, noise: Noise | None = None,
+            joints=None) -> Prediction:
     """Predicted ``T_camera_board`` and its covariance at each robot reading.
 
     ``tool_poses``: the controller's ``T_base_tool`` (4, 4) or (n, 4, 4), metres.
     ``noise``: overrides the robot noise the result records it used (needed
     only for old result files that record none; see :func:`robot_sigmas`).
     Without a covariance in the result (degenerate data) the covariance is NaN.
+    A result that calibrated the kinematics (``result.kinematics``) predicts from
+    the joint readings ``joints`` (dof,) or (n, dof) (SI) through its calibrated
+    chain, with the parameters' covariance (:func:`rwhe.estimation.kinematic.predict_kinematic`);
+    ``tool_poses`` are then ignored (may be None).
     """
+    kin = getattr(result, "kinematics", None)
+    if kin is not None:
+        if joints is None:
+            raise ValueError("the result calibrated the robot's kinematics: predict from joint readings")
+        from rwhe.estimation.kinematic import predict_kinematic
+        Ts, covs = predict_kinematic(kin, Setup.parse(result.setup), result.X, result.Z, joints)
+        return Prediction(Ts, covs, getattr(result, "camera_refined", None) or camera)
     B = np.asarray(tool_poses, dtype=float)
     if B.ndim == 2:
         B = B[None]
@@ -199,8 +211,11 @@ def held_out_errors(result, dataset: Dataset, indices, fold: int = 0) -> list[He
 
     idx = [int(i) for i in indices]
     caps = [dataset.captures[i] for i in idx]
+    joints = None
+    if getattr(result, "kinematics", None) is not None:      # calibrated kinematics: from the joint readings
+        joints = np.stack([c.joints for c in caps])
     pred = predict(result, np.stack([c.tool_pose for c in caps]), dataset.camera,
-                   noise=None if getattr(result, "noise", None) is not None else dataset.noise)
+                   noise=None if getattr(result, "noise", None) is not None else dataset.noise, joints=joints)
     cam = pred.camera
     obs_noise = _used_noise(result, dataset.noise)
     pts = dataset.board.points if dataset.board is not None else np.zeros((1, 3))
