@@ -52,8 +52,8 @@ FLOOR_TRANSLATION_M = 1e-6
 RANK_TOL = 1e-6
 #: metres per radian weighing the rotation rows of the identifiability analysis
 LEVER_M = 0.5
-#: a joint whose readings span less than this (rad or m) never moved
-STILL = 1e-6
+#: a joint whose readings span less than this many joint sigmas (and at least 1e-6 rad or m) never moved
+STILL_SIGMAS = 20.0
 #: GTSAM key character of the parameter vector
 PARAMS_CHAR = "p"
 MODES = ("offsets", "geometric")
@@ -73,9 +73,11 @@ def tolerances(chain) -> np.ndarray:
     return np.array(out)
 
 
-def still_joints(Q: np.ndarray) -> list[int]:
-    """Indices of the joints whose readings never changed."""
-    return [i for i in range(Q.shape[1]) if float(np.ptp(Q[:, i])) < STILL]
+def still_joints(Q: np.ndarray, sigmas=None) -> list[int]:
+    """Indices of the joints whose readings ``Q`` (n, dof) never changed beyond their noise:
+    a span below :data:`STILL_SIGMAS` times the joint's sigma (``sigmas`` (dof,); None: 1e-6)."""
+    lim = np.full(Q.shape[1], 1e-6) if sigmas is None else np.maximum(STILL_SIGMAS * np.asarray(sigmas), 1e-6)
+    return [i for i in range(Q.shape[1]) if float(np.ptp(Q[:, i])) < lim[i]]
 
 
 def preference_order(chain, mode: str, still=()) -> list[list[int]]:
@@ -120,16 +122,17 @@ def stacked_jacobian(chain, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return (w[:, None] * G).reshape(6 * n, 12), (w[:, None] * J_p).reshape(6 * n, -1)
 
 
-def identify(chain, Q: np.ndarray, setup, mode: str) -> Identification:
+def identify(chain, Q: np.ndarray, setup, mode: str, joint_sigmas=None) -> Identification:
     """Which error parameters the joint configurations ``Q`` (n, dof) can determine beside
-    X and Z; see the module docstring."""
+    X and Z; see the module docstring.  The parameters of a joint that never moved (its readings
+    within their noise, ``joint_sigmas`` (dof,)) are all held."""
     from rwhe.setups import Setup
 
     setup = Setup.parse(setup)
     tool_side = setup.camera_name if setup.moving_camera else setup.board_name
     base_side = setup.board_name if setup.moving_camera else setup.camera_name
     names = chain.param_names()
-    still = still_joints(Q)
+    still = still_joints(Q, joint_sigmas)
     G, J = stacked_jacobian(chain, Q)
     J = J * tolerances(chain)
     gauge_scale = np.r_[np.full(3, TOLERANCE["rotation"]), np.full(3, TOLERANCE["translation"])]
@@ -156,7 +159,10 @@ def identify(chain, Q: np.ndarray, setup, mode: str) -> Identification:
     free = np.zeros(chain.n_params, dtype=bool)
     held = []
     held_idx = []
-    for tier in preference_order(chain, mode, still):
+    tiers = preference_order(chain, mode, still)
+    if still:                                       # a joint that never moved: all its parameters held
+        held_idx += tiers.pop()
+    for tier in tiers:
         left = list(tier)
         while left:                  # the candidate of the tier that adds the most, while any adds rank
             r = J[:, left] - basis @ (basis.T @ J[:, left])
@@ -199,7 +205,8 @@ def _reason(c: np.ndarray, A: np.ndarray, labels: list[str], still: bool, joint:
         if params:
             parts.append("indistinguishable from " + " and ".join(params))
         why = "; ".join(parts)
-    return (f"joint {joint} never moved in these captures; " if still else "") + why
+    return (f"joint {joint} never moved in these captures (its readings within their noise); " if still else
+            "") + why
 
 
 # --------------------------------------------------------------------------- the model in the graph
@@ -379,7 +386,7 @@ def kinematic_model(dataset, options) -> KinematicModel:
                          "robot_errors='independent'", field="robot_errors")
     chain = dataset.kinematics
     Q = np.stack([c.joints for c in dataset.captures])
-    ident = identify(chain, Q, dataset.setup, options.calibrate_kinematics)
+    ident = identify(chain, Q, dataset.setup, options.calibrate_kinematics, joint_sigmas(chain, dataset.noise))
     return KinematicModel(chain, options.calibrate_kinematics, ident.free, tolerances(chain), ident.held, Q)
 
 
@@ -387,4 +394,4 @@ __all__ = ["TOLERANCE", "FLOOR_ROTATION_RAD", "FLOOR_TRANSLATION_M", "RANK_TOL",
            "Identification", "KinematicModel", "check_joints", "identify", "joint_sigmas", "kinematic_model",
            "kinematics_result", "predict_kinematic", "robot_reference", "params_key", "preference_order",
            "residual_covariances",
-           "stacked_jacobian", "still_joints", "tolerances"]
+           "stacked_jacobian", "still_joints", "tolerances", "STILL_SIGMAS"]

@@ -1,0 +1,251 @@
+"""Kinematic calibration in the graph (issue 15, item 2): the factor's Jacobians, the parameters
+the data cannot determine held and named, the truth from noise-free data, the refusals, the result
+file and the prediction through the calibrated chain."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+import yaml
+
+from rwhe.datasets.synthetic_kinematics import equivalent_parameters, simulate_kinematic
+from rwhe.errors import InputError
+from rwhe.estimation.batch import SolveOptions, solve
+from rwhe.estimation.kinematic import identify, kinematic_model, params_key, predict_kinematic
+from rwhe.factors.kinematic import kinematic_residual
+from rwhe.geometry import inverse, se3_exp, se3_log
+from rwhe.problem import Noise
+from rwhe.result import load_result
+
+
+def _numerical(f, x, eps=1e-7):
+    f0 = f(x)
+    return np.stack([(f(x + eps * e) - f0) / eps for e in np.eye(len(x))], axis=1)
+
+
+@pytest.fixture(scope="module")
+def ur5e():
+    return simulate_kinematic("UR5e", "eye_in_hand", n_captures=20, seed=3)
+
+
+def test_residual_jacobians_match_numerical_ones():
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        F = se3_exp(rng.normal(size=6))
+        T = F @ se3_exp(rng.normal(size=6) * 0.05)
+        J_p = rng.normal(size=(6, 4))
+        _, (J_T, J_P) = kinematic_residual(T, F, J_p, jacobians=True)
+        num_T = _numerical(lambda x: kinematic_residual(T @ se3_exp(x), F, J_p), np.zeros(6))
+        num_P = _numerical(lambda x: kinematic_residual(T, F @ se3_exp(J_p @ x), J_p), np.zeros(4))
+        assert np.abs(J_T - num_T).max() < 1e-5
+        assert np.abs(J_P - num_P).max() < 1e-5
+
+
+def test_factor_linearises_to_the_numerical_jacobian_of_the_chain(ur5e):
+    """Through GTSAM and the batch forward kinematics: the whitened Jacobian on (b_i, p) equals the
+    numerical derivative of the whitened error, and the error is zero at the chain's own pose."""
+    import gtsam
+
+    ds, _ = ur5e
+    kin = kinematic_model(ds, SolveOptions(calibrate_kinematics="geometric"))
+    rng = np.random.default_rng(1)
+    p = rng.normal(size=kin.n_free) * 1e-3
+    F = ds.kinematics.forward(ds.captures[4].joints, kin.forward.full(p))
+    f, groups = kin.capture_factor(7, 4, ds.noise)
+    assert groups == ("joints",) * 6
+    v = gtsam.Values()
+    v.insert(7, gtsam.Pose3(F))
+    v.insert(params_key(), p)
+    assert f.error(v) < 1e-16
+    T = F @ se3_exp(rng.normal(size=6) * 1e-4)
+    v.update(7, gtsam.Pose3(T))
+    A, _ = f.linearize(v).jacobian()
+
+    def whitened(pose, pv):
+        w = gtsam.Values()
+        w.insert(7, gtsam.Pose3(pose))
+        w.insert(params_key(), pv)
+        return f.whitenedError(w)
+
+    num_T = _numerical(lambda x: whitened(T @ se3_exp(x), p), np.zeros(6), 1e-8)
+    num_P = _numerical(lambda x: whitened(T, p + x), np.zeros(kin.n_free), 1e-8)
+    scale = np.abs(A).max()
+    assert np.abs(A[:, :6] - num_T).max() < 1e-5 * scale
+    assert np.abs(A[:, 6:] - num_P).max() < 1e-5 * scale
+
+
+@pytest.mark.parametrize("setup, base, tool", [("eye_in_hand", "T_base_board", "T_tool_camera"),
+                                               ("eye_to_hand", "T_base_camera", "T_tool_board")])
+def test_the_first_and_last_joints_are_named_absorbed_by_the_unknowns(setup, base, tool):
+    ds, _ = simulate_kinematic("UR5e", setup, n_captures=20, seed=4)
+    Q = np.stack([c.joints for c in ds.captures])
+    geo = identify(ds.kinematics, Q, setup, "geometric")
+    held = dict(geo.held)
+    assert geo.free.sum() == 18            # 4 per revolute joint + 6, less the 12 that X and Z take up
+    assert held["joint 1 offset"] == f"absorbed by {base}"
+    assert held["joint 6 offset"] == f"absorbed by {tool}"
+    assert held["joint 3 origin rotation z"] == "indistinguishable from joint 3 offset"
+    off = identify(ds.kinematics, Q, setup, "offsets")
+    assert [n for n, _ in off.held] == ["joint 1 offset", "joint 6 offset"]
+    assert off.free.sum() == 4
+
+
+def test_a_joint_that_never_moved_is_named():
+    ds, _ = simulate_kinematic("UR5e", "eye_in_hand", n_captures=20, seed=5, freeze=(3,))
+    Q = np.stack([c.joints for c in ds.captures])
+    sig = np.full(6, ds.noise.joint_rad)
+    assert 0 < np.ptp(Q[:, 3]) < 20 * sig[3]          # still, up to the readings' noise
+    geo = identify(ds.kinematics, Q, "eye_in_hand", "geometric", sig)
+    held = dict(geo.held)
+    for lab in ("offset", "origin rotation x", "origin translation z"):
+        assert held[f"joint 4 {lab}"].startswith("joint 4 never moved in these captures (its readings within "
+                                                 "their noise); ")
+    assert not geo.free[21:28].any()
+    off = dict(identify(ds.kinematics, Q, "eye_in_hand", "offsets", sig).held)
+    assert off["joint 4 offset"].startswith("joint 4 never moved")
+    r = solve(ds, calibrate_kinematics="geometric", outliers=None)
+    assert dict(r.kinematics.held)["joint 4 offset"] == held["joint 4 offset"]
+
+
+def test_one_wrist_orientation_names_the_wrist():
+    """All captures with the wrist (joints 4-6) at one orientation: their offsets and origins are
+    held as never moved; the arm's joints 2 and 3 stay free."""
+    ds, _ = simulate_kinematic("UR5e", "eye_in_hand", n_captures=20, seed=6, freeze=(3, 4, 5), max_tilt_deg=15.0,
+                               min_corners=20)
+    Q = np.stack([c.joints for c in ds.captures])
+    ident = identify(ds.kinematics, Q, "eye_in_hand", "geometric", np.full(6, ds.noise.joint_rad))
+    held = dict(ident.held)
+    for j in (4, 5, 6):
+        assert held[f"joint {j} offset"].startswith(f"joint {j} never moved")
+    names = ds.kinematics.param_names()
+    assert {names[i] for i in np.flatnonzero(ident.free)} >= {"joint 2 offset", "joint 3 offset"}
+
+
+def test_calibrate_kinematics_needs_joints_on_every_capture(ur5e):
+    ds, _ = ur5e
+    caps = list(ds.captures)
+    from dataclasses import replace
+    caps[2] = replace(caps[2], joints=None)
+    with pytest.raises(InputError) as e:
+        solve(ds.replace(captures=tuple(caps)), calibrate_kinematics="geometric")
+    assert e.value.field == "joints" and e.value.capture == 2
+    assert "calibrate_kinematics needs joint readings on every capture" in str(e.value)
+    with pytest.raises(InputError, match="needs the stochastic method") as e:
+        solve(ds, "nonlinear", calibrate_kinematics="offsets")
+    with pytest.raises(InputError, match="unknown kinematic calibration 'all'"):
+        SolveOptions(calibrate_kinematics="all")
+
+
+def test_noise_free_data_give_the_truth():
+    """Readings and corners without noise (the priors as usual): the free parameters are the
+    truth in the calibration's terms (:func:`equivalent_parameters`) to a small fraction of their
+    sigma (the prior's pull is the rest), and X, Z the matching ones."""
+    ds, tr = simulate_kinematic("UR5e", "eye_in_hand", n_captures=25, seed=7, joint_sigma_deg=0.0, pixel_px=0.0,
+                                noise=Noise(pixel_px=0.3, joint_rad=math.radians(0.005)))
+    r = solve(ds, calibrate_kinematics="geometric", outliers=None)
+    k = r.kinematics
+    p_eq, X_eq, Z_eq = equivalent_parameters(tr, k.free)
+    z = (k.params - p_eq)[k.free] / k.sigmas[k.free]
+    assert np.abs(z).max() < 0.3
+    e = np.r_[se3_log(inverse(X_eq) @ r.X), se3_log(inverse(Z_eq) @ r.Z)]
+    assert np.abs(e / np.sqrt(np.diag(r.covariance))).max() < 0.3
+    assert r.errors.reprojection_rms_px < 0.01         # the prior's pull, far below the 0.3 px model
+
+
+def test_result_file_round_trip_and_prediction(ur5e, tmp_path):
+    ds, tr = ur5e
+    r = solve(ds, calibrate_kinematics="geometric")
+    k = r.kinematics
+    assert k.covariance_xzp.shape == (12 + k.free.sum(),) * 2
+    path = tmp_path / "r.json"
+    r.write(path)
+    d = json.loads(path.read_text())["kinematics"]
+    assert len(d["chain"]) == 6 and len(d["parameters"]) == 42
+    assert {p["name"] for p in d["parameters"] if p["held"]} == {n for n, _ in k.held}
+    back = load_result(path).kinematics
+    np.testing.assert_allclose(back.params, k.params, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(back.covariance_xzp, k.covariance_xzp, rtol=1e-12)
+    assert back.held == k.held and back.mode == "geometric"
+    q = tr.joints[:3]
+    T = back.chain.forward(q)
+    np.testing.assert_allclose(T, ds.kinematics.forward(q, k.params), atol=1e-12)
+    from rwhe.estimation.locate import Calibration
+    cal = Calibration.load(path)
+    T1, P1 = cal.predict(joints=np.degrees(q[0]), joint_unit="deg")
+    T2, P2 = predict_kinematic(k, r.setup, r.X, r.Z, q[:1])
+    np.testing.assert_allclose(T1, T2[0], atol=1e-12)
+    np.testing.assert_allclose(P1, P2[0], rtol=1e-9, atol=1e-20)
+    with pytest.raises(InputError, match="give joints, not tool poses"):
+        cal.predict(np.eye(4))
+
+
+def test_prediction_covariance_is_the_first_order_propagation(ur5e):
+    """The predicted covariance equals a numerical Jacobian of T_camera_board on [X, Z, p, q]
+    applied to the joint covariance of [X, Z, p] and the readings' noise."""
+    ds, _ = ur5e
+    r = solve(ds, calibrate_kinematics="offsets", outliers=None)
+    k = r.kinematics
+    q = ds.captures[0].joints + 0.1
+    T0, P = predict_kinematic(k, r.setup, r.X, r.Z, q[None])
+    idx = np.flatnonzero(k.free)
+
+    def tcb(x):
+        X = r.X @ se3_exp(x[:6])
+        Z = r.Z @ se3_exp(x[6:12])
+        p = k.params.copy()
+        p[idx] += x[12:12 + len(idx)]
+        B = k.nominal.forward(q + x[12 + len(idx):], p)
+        return se3_log(inverse(T0[0]) @ inverse(X) @ inverse(B) @ Z)
+
+    J = _numerical(tcb, np.zeros(12 + len(idx) + 6), 1e-7)
+    from rwhe.estimation.kinematic import FLOOR_ROTATION_RAD, FLOOR_TRANSLATION_M
+    from rwhe.estimation.model import chain_jacobians
+    S_q = np.diag(np.full(6, k.joint_rad ** 2))
+    floor = np.diag(np.r_[np.full(3, FLOOR_ROTATION_RAD), np.full(3, FLOOR_TRANSLATION_M)] ** 2)
+    J_B = chain_jacobians(r.setup, r.X, k.nominal.forward(q, k.params), r.Z)[3]
+    expected = J[:, :-6] @ k.covariance_xzp @ J[:, :-6].T + J[:, -6:] @ S_q @ J[:, -6:].T + J_B @ floor @ J_B.T
+    assert np.abs(P[0] - expected).max() < 1e-4 * np.abs(expected).max()
+
+
+def test_joint_noise_is_estimated_as_a_variance_component():
+    ds, _ = simulate_kinematic("UR5e", "eye_in_hand", n_captures=30, seed=8, joint_sigma_deg=0.02, pixel_px=0.1,
+                               noise=Noise(pixel_px=0.1, joint_rad=math.radians(0.005)))
+    r = solve(ds, calibrate_kinematics="geometric", estimate_noise=True, outliers=None)
+    assert 0.014 < r.noise_estimated["joints_deg"] < 0.028
+    assert math.isclose(r.kinematics.joint_rad, math.radians(r.noise_estimated["joints_deg"]))
+
+
+def _dataset_file(ds, path):
+    cam = ds.camera
+    doc = {"format": "rwhe-dataset/1", "setup": ds.setup.value, "units": {"length": "m", "angle": "rad"},
+           "camera": {"K": cam.K.tolist(), "dist": cam.dist.tolist(), "image_size": list(cam.image_size)},
+           "board": {"type": "chessboard", "cols": 11, "rows": 8, "square": 0.02},
+           "kinematics": {"model": "UR5e"},
+           "noise": {"pixel": 0.3, "joints": float(ds.noise.joint_rad)},
+           "captures": [{"joints": c.joints.tolist(), "corners": {"ids": c.corners.ids.tolist(),
+                                                                  "uv": c.corners.uv.tolist()}}
+                        for c in ds.captures]}
+    path.write_text(yaml.safe_dump(doc))
+
+
+def test_command_line_calibrates_the_kinematics(ur5e, tmp_path, capsys):
+    from rwhe.cli import main
+
+    ds, _ = ur5e
+    f = tmp_path / "d.yaml"
+    _dataset_file(ds, f)
+    out = tmp_path / "r.json"
+    assert main(["calibrate", str(f), "--calibrate-kinematics", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "kinematics (geometric): 18 parameter(s) calibrated, 24 held at nominal" in text
+    assert "joint 1 offset (absorbed by T_base_board)" in text
+    assert json.loads(out.read_text())["kinematics"]["mode"] == "geometric"
+    assert main(["calibrate", str(f), "--calibrate-kinematics", "offsets", "--out", str(tmp_path / "o.json")]) == 0
+    assert "kinematics (offsets): 4 parameter(s) calibrated, 2 held at nominal" in capsys.readouterr().out
+    pred = tmp_path / "p.json"
+    assert main(["predict", str(out), str(f), "--out", str(pred)]) == 0
+    doc = json.loads(pred.read_text())
+    r = load_result(out)
+    T, _ = predict_kinematic(r.kinematics, r.setup, r.X, r.Z, ds.captures[0].joints[None])
+    np.testing.assert_allclose(doc["captures"][0]["T_camera_board"], T[0], atol=1e-12)
