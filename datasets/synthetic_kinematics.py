@@ -118,8 +118,9 @@ def simulate_kinematic(robot: str = "UR5e", setup: Setup | str = Setup.EYE_IN_HA
     """A synthetic dataset with joint readings and its truth (see the module docstring).
 
     ``freeze``: joint indices (0-based) held at their home value in every capture (the
-    degenerate plans).  ``noise``: the dataset's priors (default: the generated pixel and
-    joint sigmas, rwhe's robot sigmas)."""
+    degenerate plans); the other joints are then spread about home (normal, 0.25 rad) instead
+    of aimed at views, and kept where the board is seen.  ``noise``: the dataset's priors
+    (default: the generated pixel and joint sigmas, rwhe's robot sigmas)."""
     from rwhe.datasets.synthetic import default_board, default_camera, look_at
 
     setup = Setup.parse(setup)
@@ -148,8 +149,8 @@ def simulate_kinematic(robot: str = "UR5e", setup: Setup | str = Setup.EYE_IN_HA
                     up=np.array([0.0, -1.0, 0.0]))
         target = Z @ V @ invert(X) if setup.moving_camera else X @ invert(V) @ invert(Z)
         seed_q = home + np.where(free, rng.normal(size=chain.dof) * 0.2, 0.0)
-        if freeze:
-            q = _frozen_ik(chain, p, target, seed_q, free)
+        if freeze:                  # the frozen joints at home, the others spread about it
+            q = home + np.where(free, rng.normal(size=chain.dof) * 0.25, 0.0)
         else:
             q = inverse_kinematics(chain, p, target, seed_q)
         if q is None or np.any(q < limits[:, 0]) or np.any(q > limits[:, 1]):
@@ -172,22 +173,6 @@ def simulate_kinematic(robot: str = "UR5e", setup: Setup | str = Setup.EYE_IN_HA
     return ds, KinematicTruth(X, Z, chain, p, np.stack(Q), limits, setup.value)
 
 
-def _frozen_ik(chain, params, target, q0, free):
-    """Inverse kinematics with the joints not ``free`` held: the best pose the others reach (None where
-    it misses the target by more than 1 mm / 0.5 deg; the view is then taken as the pose reached)."""
-    from rwhe.geometry import se3_log
-
-    q = np.array(q0, float)
-    for _ in range(100):
-        T, _, J = chain.forward(q, params, jacobians=True)
-        e = se3_log(invert(T) @ target)
-        Jf = J[:, free]
-        q[free] += Jf.T @ np.linalg.solve(Jf @ Jf.T + 1e-4 * np.eye(6), e)
-    T = chain.forward(q, params)
-    e = se3_log(invert(T) @ target)
-    return q if np.linalg.norm(e[:3]) < math.radians(10) and np.linalg.norm(e[3:]) < 0.05 else None
-
-
 def heldout_joints(truth: KinematicTruth, dataset: Dataset, n: int, rng, joint_sigma_deg: float = 0.005, **kw):
     """``n`` new joint configurations of the same scene: (true joints (n, dof), readings (n, dof),
     true ``T_camera_board`` (n, 4, 4))."""
@@ -205,11 +190,11 @@ __all__ = ["FR3_DH", "KinematicTruth", "heldout_joints", "inverse_kinematics", "
            "true_parameters", "equivalent_parameters"]
 
 
-def equivalent_parameters(truth: KinematicTruth, free: np.ndarray, Q: np.ndarray | None = None, iterations: int = 6):
+def equivalent_parameters(truth: KinematicTruth, free: np.ndarray, Q: np.ndarray | None = None, iterations: int = 4):
     """The truth in the calibration's own terms: the error parameters with only ``free`` (7 dof,) set
     whose forward kinematics equals the true chain's up to a constant tool-side and base-side
     pose (what X and Z take up), fitted by Gauss-Newton over configurations ``Q`` (default: the
-    truth's and 200 random ones).  Returns ``(params (7 dof,), X, Z)`` with X and Z the unknowns
+    truth's and 50 random ones).  Returns ``(params (7 dof,), X, Z)`` with X and Z the unknowns
     that, with those parameters, give the same ``T_camera_board`` as the truth."""
     from rwhe.geometry import se3_log
 
@@ -217,7 +202,7 @@ def equivalent_parameters(truth: KinematicTruth, free: np.ndarray, Q: np.ndarray
     rng = np.random.default_rng(1)
     if Q is None:
         lo, hi = np.maximum(truth.limits[:, 0], -math.pi), np.minimum(truth.limits[:, 1], math.pi)
-        Q = np.vstack([truth.joints, rng.uniform(lo, hi, (200, chain.dof))])
+        Q = np.vstack([truth.joints, rng.uniform(lo, hi, (50, chain.dof))])
     B_true = chain.forward(Q, truth.params)
     idx = np.flatnonzero(free)
     x = np.r_[truth.params[idx], np.zeros(12)]
@@ -227,12 +212,13 @@ def equivalent_parameters(truth: KinematicTruth, free: np.ndarray, Q: np.ndarray
         p[idx] = x[:len(idx)]
         xi, eta = x[len(idx):len(idx) + 6], x[len(idx) + 6:]
         ref = se3_exp(eta) @ B_true @ se3_exp(xi)
-        return np.concatenate([se3_log(invert(ref[k]) @ F) for k, F in enumerate(chain.forward(Q, p))])
+        return se3_log(invert(ref) @ chain.forward(Q, p)).reshape(-1)
 
     for _ in range(iterations):
         r = residual(x)
         J = np.stack([(residual(x + 1e-7 * e) - r) / 1e-7 for e in np.eye(len(x))], axis=1)
         x = x - np.linalg.lstsq(J, r, rcond=None)[0]
+    assert np.abs(residual(x)).max() < 1e-9, "the held parameters are not absorbed exactly"
     p = np.zeros(chain.n_params)
     p[idx] = x[:len(idx)]
     xi, eta = x[len(idx):len(idx) + 6], x[len(idx) + 6:]

@@ -249,3 +249,26 @@ def test_command_line_calibrates_the_kinematics(ur5e, tmp_path, capsys):
     r = load_result(out)
     T, _ = predict_kinematic(r.kinematics, r.setup, r.X, r.Z, ds.captures[0].joints[None])
     np.testing.assert_allclose(doc["captures"][0]["T_camera_board"], T[0], atol=1e-12)
+
+
+def test_monte_carlo_acceptance_quick():
+    """Four trials of the acceptance run (UR5e, eye-in-hand, 30 captures): the parameters near the
+    truth, the held-out prediction near the floor and far better than the nominal kinematics'."""
+    from support.kinematic_trials import summary, trial
+
+    s = summary([trial("UR5e", "eye_in_hand", seed) for seed in range(4)])
+    assert s["worst_within_3_sigma"] >= 0.75
+    assert 0.4 <= s["mean_nees_dof"] <= 2.0
+    assert s["calibrated_over_floor"] <= 1.5
+    assert s["calibrated_over_nominal"] <= 0.5
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("robot, setup", [("UR5e", "eye_in_hand"), ("UR5e", "eye_to_hand"), ("FR3", "eye_in_hand"),
+                                          ("FR3", "eye_to_hand")])
+def test_monte_carlo_acceptance(robot, setup):
+    """Issue 15's acceptance: 100 trials (bench/kinematic_calibration.py, docs/benchmarks.md)."""
+    from support.kinematic_trials import passes, summary, trial
+
+    s = summary([trial(robot, setup, seed) for seed in range(100)])
+    assert all(passes(s).values()), (passes(s), s)
