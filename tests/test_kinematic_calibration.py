@@ -12,7 +12,8 @@ import yaml
 from rwhe.datasets.synthetic_kinematics import equivalent_parameters, simulate_kinematic
 from rwhe.errors import InputError
 from rwhe.estimation.batch import SolveOptions, solve
-from rwhe.estimation.kinematic import identify, kinematic_model, params_key, predict_kinematic
+from rwhe.estimation.kinematic import identify, kinematic_model, params_key
+from rwhe.estimation.kinematic_predict import predict_kinematic
 from rwhe.factors.kinematic import kinematic_residual
 from rwhe.geometry import inverse, se3_exp, se3_log
 from rwhe.problem import Noise

@@ -345,32 +345,6 @@ def kinematics_result(kin: KinematicModel, values, full_cov: np.ndarray | None, 
                             float(noise.joint_rad), float(noise.joint_m))
 
 
-def predict_kinematic(kres, setup, X: np.ndarray, Z: np.ndarray, joints) -> tuple[np.ndarray, np.ndarray]:
-    """Predicted ``T_camera_board`` (n, 4, 4) and covariances (n, 6, 6) at joint readings ``joints``
-    (n, dof; SI) through the calibrated kinematics ``kres`` (:class:`rwhe.result.kinematics.KinematicsResult`):
-    the joint covariance of [X, Z, p] and the readings' noise (with the floor) carried through the
-    chain; NaN covariance where the result has none."""
-    from rwhe.estimation.model import chain_jacobians
-
-    chain = kres.nominal
-    Q = np.asarray(joints, float).reshape(-1, chain.dof)
-    F, J_p, _ = chain.forward(Q, kres.params, jacobians=True)
-    J_p = J_p[:, :, kres.free]
-    C_q = residual_covariances(chain, Q, kres, kres.params)
-    C = kres.covariance_xzp
-    Ts, covs = [], []
-    for i in range(len(Q)):
-        T, J_X, J_Z, J_B = chain_jacobians(setup, X, F[i], Z)
-        if C is None:
-            P = np.full((6, 6), np.nan)
-        else:
-            J = np.hstack([J_X, J_Z, J_B @ J_p[i]])
-            P = J @ C @ J.T + J_B @ C_q[i] @ J_B.T
-        Ts.append(T)
-        covs.append(0.5 * (P + P.T))
-    return np.stack(Ts), np.stack(covs)
-
-
 def kinematic_model(dataset, options) -> KinematicModel:
     """The :class:`KinematicModel` of ``dataset`` under ``options.calibrate_kinematics``; InputError
     for data or options it cannot work with."""
@@ -392,6 +366,6 @@ def kinematic_model(dataset, options) -> KinematicModel:
 
 __all__ = ["TOLERANCE", "FLOOR_ROTATION_RAD", "FLOOR_TRANSLATION_M", "RANK_TOL", "MODES", "BatchForward",
            "Identification", "KinematicModel", "check_joints", "identify", "joint_sigmas", "kinematic_model",
-           "kinematics_result", "predict_kinematic", "robot_reference", "params_key", "preference_order",
+           "kinematics_result", "robot_reference", "params_key", "preference_order",
            "residual_covariances",
            "stacked_jacobian", "still_joints", "tolerances", "STILL_SIGMAS"]

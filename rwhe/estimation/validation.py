@@ -93,14 +93,14 @@ def predict(result, tool_poses, camera: Camera | None = None, *, noise: Noise | 
     Without a covariance in the result (degenerate data) the covariance is NaN.
     A result that calibrated the kinematics (``result.kinematics``) predicts from
     the joint readings ``joints`` (dof,) or (n, dof) (SI) through its calibrated
-    chain, with the parameters' covariance (:func:`rwhe.estimation.kinematic.predict_kinematic`);
+    chain, with the parameters' covariance (:func:`rwhe.estimation.kinematic_predict.predict_kinematic`);
     ``tool_poses`` are then ignored (may be None).
     """
     kin = getattr(result, "kinematics", None)
     if kin is not None:
         if joints is None:
             raise ValueError("the result calibrated the robot's kinematics: predict from joint readings")
-        from rwhe.estimation.kinematic import predict_kinematic
+        from rwhe.estimation.kinematic_predict import predict_kinematic
         Ts, covs = predict_kinematic(kin, Setup.parse(result.setup), result.X, result.Z, joints)
         return Prediction(Ts, covs, getattr(result, "camera_refined", None) or camera)
     B = np.asarray(tool_poses, dtype=float)

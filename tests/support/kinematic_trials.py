@@ -16,7 +16,8 @@ import numpy as np
 
 from rwhe import solve
 from rwhe.datasets.synthetic_kinematics import equivalent_parameters, heldout_joints, simulate_kinematic
-from rwhe.estimation.kinematic import predict_kinematic, residual_covariances
+from rwhe.estimation.kinematic import residual_covariances
+from rwhe.estimation.kinematic_predict import predict_kinematic
 from rwhe.estimation.validation import predict
 from rwhe.geometry import inverse, se3_log
 
