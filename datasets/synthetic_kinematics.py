@@ -130,7 +130,8 @@ def simulate_kinematic(robot: str = "UR5e", setup: Setup | str = Setup.EYE_IN_HA
     chain, limits = nominal_chain(robot)
     p = true_parameters(chain, rng, rotation_deg, translation_m) if params is None else np.asarray(params, float)
     home = np.array((HOME if setup.moving_camera else HOME_ETH)[robot], float)
-    X, Z = _scene(setup, chain, p, home, board, distance_m)
+    true_chain = chain.perturbed(p)         # the same forward kinematics as chain.forward(q, p), faster
+    X, Z = _scene(setup, true_chain, None, home, board, distance_m)
     k_vec = camera.intrinsics_vector()
     w, h = camera.image_size
     free = np.array([i not in freeze for i in range(chain.dof)])
@@ -152,10 +153,10 @@ def simulate_kinematic(robot: str = "UR5e", setup: Setup | str = Setup.EYE_IN_HA
         if freeze:                  # the frozen joints at home, the others spread about it
             q = home + np.where(free, rng.normal(size=chain.dof) * 0.25, 0.0)
         else:
-            q = inverse_kinematics(chain, p, target, seed_q)
+            q = inverse_kinematics(true_chain, None, target, seed_q)
         if q is None or np.any(q < limits[:, 0]) or np.any(q > limits[:, 1]):
             continue
-        B = chain.forward(q, p)
+        B = true_chain.forward(q)
         T = invert(X) @ (invert(B) if setup.moving_camera else B) @ Z
         P = board.points @ T[:3, :3].T + T[:3, 3]
         uv = project(P, k_vec)
