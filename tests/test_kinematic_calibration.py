@@ -209,6 +209,22 @@ def test_prediction_covariance_is_the_first_order_propagation(ur5e):
     assert np.abs(P[0] - expected).max() < 1e-4 * np.abs(expected).max()
 
 
+def test_a_gross_joint_reading_is_an_outlier_against_the_calibrated_kinematics():
+    """One capture's joint 2 read 1 deg off: named and dropped by its robot pose, measured against
+    the calibrated forward kinematics (not the nominal, which every capture misses by millimetres)."""
+    from dataclasses import replace
+
+    ds, _ = simulate_kinematic("UR5e", "eye_in_hand", n_captures=25, seed=11)
+    assert solve(ds, calibrate_kinematics="geometric").outliers == ()
+    caps = list(ds.captures)
+    q = caps[7].joints.copy()
+    q[1] += math.radians(1.0)
+    caps[7] = replace(caps[7], joints=q, tool_pose=ds.kinematics.forward(q))
+    r = solve(ds.replace(captures=tuple(caps)), calibrate_kinematics="geometric")
+    assert [(o.name, o.codes, o.dropped) for o in r.outliers] == [("007", ("robot_pose",), True)]
+    assert "1.02 deg" in r.outliers[0].reason
+
+
 def test_joint_noise_is_estimated_as_a_variance_component():
     ds, _ = simulate_kinematic("UR5e", "eye_in_hand", n_captures=30, seed=8, joint_sigma_deg=0.02, pixel_px=0.1,
                                noise=Noise(pixel_px=0.1, joint_rad=math.radians(0.005)))
