@@ -289,3 +289,41 @@ def test_monte_carlo_acceptance(robot, setup):
 
     s = summary([trial(robot, setup, seed) for seed in range(100)])
     assert all(passes(s).values()), (passes(s), s)
+
+
+def test_locate_from_joints_carries_the_kinematics_and_its_correlation_with_x(ur5e, tmp_path, capsys):
+    ds, _ = ur5e
+    r = solve(ds, calibrate_kinematics="offsets", outliers=None)
+    k = r.kinematics
+    from rwhe.estimation.kinematic import FLOOR_ROTATION_RAD, FLOOR_TRANSLATION_M
+    from rwhe.estimation.locate import Calibration
+
+    cal = Calibration(r)
+    q = ds.captures[2].joints
+    T_co = se3_exp(np.r_[0.1, -0.2, 0.3, 0.02, 0.01, 0.4])
+    T, P = cal.locate(joints=q, T_camera_object=T_co)
+    idx = np.flatnonzero(k.free)
+
+    def tbo(x):
+        p = k.params.copy()
+        p[idx] += x[6:6 + len(idx)]
+        B = k.nominal.forward(q + x[6 + len(idx):], p)
+        return se3_log(inverse(T) @ B @ r.X @ se3_exp(x[:6]) @ T_co)
+
+    J = _numerical(tbo, np.zeros(6 + len(idx) + 6), 1e-7)
+    C = k.covariance_xzp[np.ix_(np.r_[0:6, 12:12 + len(idx)], np.r_[0:6, 12:12 + len(idx)])]
+    floor = np.diag(np.r_[np.full(3, FLOOR_ROTATION_RAD), np.full(3, FLOOR_TRANSLATION_M)] ** 2)
+    from rwhe.geometry import adjoint
+    J_B = adjoint(inverse(r.X @ T_co))
+    expected = J[:, :-6] @ C @ J[:, :-6].T + J[:, -6:] @ np.diag(np.full(6, k.joint_rad ** 2)) @ J[:, -6:].T \
+        + J_B @ floor @ J_B.T
+    assert np.abs(P - expected).max() < 1e-4 * np.abs(expected).max()
+    np.testing.assert_allclose(T, k.chain.forward(q) @ r.X @ T_co, atol=1e-12)
+    path = tmp_path / "r.json"
+    r.write(path)
+    from rwhe.cli import main
+    qs = " ".join(f"{v:.12f}" for v in np.degrees(q))
+    Ts = " ".join(f"{v:.15g}" for v in T_co.reshape(-1))
+    assert main(["locate-object", str(path), "--joints", qs, "--object-pose", Ts, "--object-noise",
+                 "1e-6deg,1e-6mm"]) == 0
+    assert "T_base_object from the given object pose" in capsys.readouterr().out

@@ -21,6 +21,9 @@ def register(subparsers) -> None:
                     "rx ry rz rad, tx ty tz m).")
     A.add_input(p, "result", help="rwhe-result/1 file (with a covariance)")
     p.add_argument("--tool-pose", help="T_base_tool at the image, in --pose-format (eye-in-hand), e.g. 16 numbers")
+    p.add_argument("--joints", help="the joint readings at the image in place of --tool-pose (eye-in-hand, a result "
+                                    "that calibrated the kinematics): revolute in --angle-unit, prismatic in "
+                                    "--length-unit")
     A.add_pose_format(p, halcon=True)
     p.add_argument("--length-unit", default="m", choices=["m", "mm"])
     p.add_argument("--angle-unit", default="deg", choices=["deg", "rad"])
@@ -56,7 +59,8 @@ def cmd_locate(args) -> int:
     cal = Calibration(result)
     robot_cov = None if args.robot_noise is None else A.pose_covariance(args.robot_noise)
     tool = pose(args.tool_pose, "--tool-pose") if args.tool_pose else None
-    if cal.setup.moving_camera and tool is None:
+    joints = _joints(args, cal) if args.joints else None
+    if cal.setup.moving_camera and tool is None and joints is None:
         raise InputError("eye-in-hand: --tool-pose (the robot's pose at the image) is required", field="--tool-pose")
     if (args.image is None) == (args.object_pose is None):
         raise InputError("give exactly one of --image and --object-pose", field="--image")
@@ -72,12 +76,12 @@ def cmd_locate(args) -> int:
         if not rep.found:
             raise InputError(f"board not found: {rep.reason}", file=args.image, field="--image")
         T, cov = cal.locate(tool, corners=rep.corners, board=board, camera=camera, robot_cov=robot_cov,
-                            pixel_px=args.pixel_noise)
+                            pixel_px=args.pixel_noise, joints=joints)
         observed = f"{rep.n_corners} corners in {args.image}"
     else:
         T_co = pose(args.object_pose, "--object-pose")
         T, cov = cal.locate(tool, T_camera_object=T_co, object_cov=A.pose_covariance(args.object_noise),
-                            robot_cov=robot_cov)
+                            robot_cov=robot_cov, joints=joints)
         observed = "the given object pose"
     s = np.sqrt(np.diag(cov))
     p, P = point_covariance(T, cov, np.zeros(3))
@@ -97,3 +101,20 @@ def cmd_locate(args) -> int:
             yaml_out=str(args.out).endswith((".yaml", ".yml"))))
         print(f"wrote {args.out}")
     return 0
+
+
+def _joints(args, cal):
+    """``--joints`` in SI (revolute in --angle-unit, prismatic in --length-unit)."""
+    kin = getattr(cal.result, "kinematics", None)
+    if kin is None:
+        raise InputError("--joints needs a result that calibrated the robot's kinematics", field="--joints")
+    try:
+        q = np.array([float(v) for v in args.joints.replace(",", " ").replace("[", " ").replace("]", " ").split()])
+    except ValueError:
+        raise InputError(f"expected numbers, got {args.joints!r}", field="--joints") from None
+    if q.shape != (kin.nominal.dof,):
+        raise InputError(f"expected {kin.nominal.dof} joint values, got {q.size}", field="--joints")
+    revolute = np.array([j.type == "revolute" for j in kin.nominal.joints])
+    q[revolute] *= math.pi / 180 if args.angle_unit == "deg" else 1.0
+    q[~revolute] *= 1e-3 if args.length_unit == "mm" else 1.0
+    return q

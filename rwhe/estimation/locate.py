@@ -164,6 +164,26 @@ class Calibration:
             return p.T_camera_board[0], p.covariance[0]
         return p.T_camera_board, p.covariance
 
+    def _locate_from_joints(self, joints, T_co, S_obs, J_B, J_X):
+        """:meth:`locate` from joint readings through the calibrated kinematics."""
+        from rwhe.estimation.kinematic import residual_covariances
+
+        kin = getattr(self.result, "kinematics", None)
+        if kin is None or not self.setup.moving_camera:
+            raise InputError("joints locate an object only eye-in-hand, with a result that calibrated the robot's "
+                             "kinematics", file=self.result.source, field="joints")
+        q = np.asarray(joints, float).reshape(-1)
+        if q.shape != (kin.nominal.dof,):
+            raise InputError(f"expected {kin.nominal.dof} joint values, got {q.size}", field="joints")
+        B, J_p, _ = kin.nominal.forward(q, kin.params, jacobians=True)
+        J_B = adjoint(invert(self.X @ T_co))
+        C = kin.covariance_xzp
+        idx = np.r_[0:6, 12:len(C)]
+        J = np.hstack([J_X, J_B @ J_p[:, kin.free]])
+        cov = J @ C[np.ix_(idx, idx)] @ J.T + J_B @ residual_covariances(kin.nominal, q, kin, kin.params) @ J_B.T
+        cov = cov + S_obs
+        return B @ self.X @ T_co, 0.5 * (cov + cov.T)
+
     def jacobians(self, T_camera_object: np.ndarray) -> tuple[np.ndarray | None, np.ndarray, np.ndarray]:
         """``d T_base_object / d [robot, X, observation]`` (each 6x6, right tangents; robot None eye-to-hand)."""
         J_X = adjoint(invert(T_camera_object))
@@ -172,8 +192,8 @@ class Calibration:
 
     def locate(self, T_base_tool: np.ndarray | None = None, *, T_camera_object: np.ndarray | None = None,
                object_cov: np.ndarray | None = None, corners: Corners | None = None, board: Board | None = None,
-               camera: Camera | None = None, robot_cov: np.ndarray | None = None, pixel_px: float = 0.5
-               ) -> tuple[np.ndarray, np.ndarray]:
+               camera: Camera | None = None, robot_cov: np.ndarray | None = None, pixel_px: float = 0.5,
+               joints=None) -> tuple[np.ndarray, np.ndarray]:
         """``T_base_object`` (4, 4, metres) and its covariance (6, 6), see the module docstring.
 
         ``T_base_tool``: the robot's reading when the image was taken
@@ -181,7 +201,10 @@ class Calibration:
         (4, 4, metres) with ``object_cov`` (6, 6, [w, v], None = exact), or
         ``corners`` of ``board`` in an image from ``camera`` (default the
         calibration's), corner sigma ``pixel_px``.  ``robot_cov`` (6, 6,
-        [w, v]; default :attr:`robot_cov_default`).
+        [w, v]; default :attr:`robot_cov_default`).  ``joints`` (dof,, SI) in place of
+        ``T_base_tool`` where the result calibrated the kinematics (eye-in-hand): the tool pose is
+        their forward kinematics through the calibrated chain, and the covariance carries the
+        kinematic parameters' (with their correlation with X) and the readings' noise.
         """
         from rwhe.poses import check_transform
 
@@ -197,6 +220,8 @@ class Calibration:
             S_c = np.zeros((6, 6)) if object_cov is None else _cov6(object_cov, "object_cov")
         J_B, J_X, J_C = self.jacobians(T_co)
         cov = J_X @ self.X_cov @ J_X.T + J_C @ S_c @ J_C.T
+        if joints is not None:
+            return self._locate_from_joints(joints, T_co, cov - J_X @ self.X_cov @ J_X.T, J_B, J_X)
         if self.setup.moving_camera:
             if T_base_tool is None:
                 raise InputError("eye-in-hand: the robot's tool pose at the image is needed", field="T_base_tool")
