@@ -327,3 +327,23 @@ def test_locate_from_joints_carries_the_kinematics_and_its_correlation_with_x(ur
     assert main(["locate-object", str(path), "--joints", qs, "--object-pose", Ts, "--object-noise",
                  "1e-6deg,1e-6mm"]) == 0
     assert "T_base_object from the given object pose" in capsys.readouterr().out
+
+
+def test_weak_parameters_are_those_the_data_alone_determine_worse_than_their_tolerance(monkeypatch):
+    """Ten captures within 15 deg of the board normal: the weak ones are exactly those whose sigma,
+    solved again with a prior a thousand times wider (the data alone), exceeds their tolerance (the
+    two solves linearise at slightly different estimates: those within 5 % of the line not compared)."""
+    from rwhe.estimation import kinematic
+
+    ds, _ = simulate_kinematic("UR5e", "eye_in_hand", n_captures=10, seed=2, max_tilt_deg=15.0)
+    r = solve(ds, calibrate_kinematics="geometric", outliers=None)
+    k = r.kinematics
+    assert k.weak and set(k.weak) <= set(k.free_names)
+    tol = kinematic.tolerances(ds.kinematics)
+    monkeypatch.setattr(kinematic, "TOLERANCE", {key: 1e3 * v for key, v in kinematic.TOLERANCE.items()})
+    wide = solve(ds, calibrate_kinematics="geometric", outliers=None).kinematics
+    assert np.array_equal(wide.free, k.free)
+    names = ds.kinematics.param_names()
+    clear = [i for i in np.flatnonzero(k.free) if abs(wide.sigmas[i] / tol[i] - 1) > 0.05]   # not on the line
+    assert len(clear) >= 12
+    assert {names[i] for i in clear if names[i] in k.weak} == {names[i] for i in clear if wide.sigmas[i] > tol[i]}
