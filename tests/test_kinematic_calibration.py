@@ -347,3 +347,16 @@ def test_weak_parameters_are_those_the_data_alone_determine_worse_than_their_tol
     clear = [i for i in np.flatnonzero(k.free) if abs(wide.sigmas[i] / tol[i] - 1) > 0.05]   # not on the line
     assert len(clear) >= 12
     assert {names[i] for i in clear if names[i] in k.weak} == {names[i] for i in clear if wide.sigmas[i] > tol[i]}
+
+
+def test_cross_validation_predicts_held_out_captures_from_their_joints():
+    """Spatially blocked folds: each held-out capture predicted from its joint readings through the
+    kinematics its training folds calibrated; far closer than the nominal kinematics' prediction."""
+    from rwhe.estimation.validation import cross_validate
+
+    ds, _ = simulate_kinematic("UR5e", "eye_in_hand", n_captures=30, seed=3)
+    nominal = cross_validate(ds, SolveOptions(outliers=None), k=3, folds="blocked")
+    cal = cross_validate(ds, SolveOptions(outliers=None, calibrate_kinematics="geometric"), k=3, folds="blocked")
+    assert not cal.failed and len(cal.rows) == 30
+    assert cal.rms_mm < 0.5 * nominal.rms_mm
+    assert 0.3 < cal.mean_nees_dof < 2.0
