@@ -26,11 +26,7 @@ from rwhe.poses import se3_exp, so3_exp
 from rwhe.problem import Capture, Corners, Dataset, Noise
 from rwhe.setups import Setup, invert
 
-#: Franka's published modified-DH table (a, alpha, d) and flange offset, FR3 and Panda
-#: (franka_fr3_philnad/NOTES.md); joint limits of the FR3 (rad)
-FR3_DH = ((0.0, 0.0, 0.333), (0.0, -math.pi / 2, 0.0), (0.0, math.pi / 2, 0.316), (0.0825, math.pi / 2, 0.0),
-          (-0.0825, -math.pi / 2, 0.384), (0.0, math.pi / 2, 0.0), (0.088, math.pi / 2, 0.0))
-FR3_FLANGE_M = 0.107
+#: joint limits of the FR3 (rad, Franka's specifications)
 FR3_LIMITS = ((-2.74, 2.74), (-1.78, 1.78), (-2.90, 2.90), (-3.04, -0.15), (-2.81, 2.81), (0.54, 4.52), (-3.02, 3.02))
 #: home configurations: eye-in-hand the tool points down at the table, eye-to-hand it holds the board up
 HOME = {"UR5e": (0.0, -1.75, 1.6, -1.42, -1.57, 0.0), "FR3": (0.0, -0.3, 0.0, -2.2, 0.0, 1.9, 0.785)}
@@ -38,17 +34,15 @@ HOME_ETH = {"UR5e": (0.0, -1.75, 1.6, -1.42, 1.57, 0.0), "FR3": (0.0, -0.3, 0.0,
 
 
 def nominal_chain(robot: str):
-    """The nominal :class:`rwhe.robot.chain.Chain` of ``"UR5e"`` or ``"FR3"`` with its joint limits (dof, 2)."""
+    """The nominal :class:`rwhe.robot.chain.Chain` of a built-in model (``"UR5e"``, ``"FR3"``:
+    :func:`rwhe.robot.kinematics.robot`) with its joint limits (dof, 2)."""
     from rwhe.robot.chain import from_dh
-    from rwhe.robot.kinematics import Joint, Kinematics
     from rwhe.robot.kinematics import robot as builtin
 
+    chain = from_dh(builtin(robot))
     if robot == "FR3":
-        F = np.eye(4)
-        F[2, 3] = FR3_FLANGE_M
-        kin = Kinematics(tuple(Joint(a, al, d) for a, al, d in FR3_DH), "modified", F, "FR3")
-        return from_dh(kin), np.array(FR3_LIMITS)
-    return from_dh(builtin(robot)), np.tile([-2 * math.pi, 2 * math.pi], (6, 1))
+        return chain, np.array(FR3_LIMITS)
+    return chain, np.tile([-2 * math.pi, 2 * math.pi], (chain.dof, 1))
 
 
 def true_parameters(chain, rng, rotation_deg: float = 0.05, translation_m: float = 0.0005) -> np.ndarray:
@@ -187,8 +181,8 @@ def heldout_joints(truth: KinematicTruth, dataset: Dataset, n: int, rng, joint_s
     return tr.joints, np.stack([c.joints for c in ds.captures]), np.stack(T)
 
 
-__all__ = ["FR3_DH", "KinematicTruth", "heldout_joints", "inverse_kinematics", "nominal_chain", "simulate_kinematic",
-           "true_parameters", "equivalent_parameters"]
+__all__ = ["FR3_LIMITS", "KinematicTruth", "equivalent_parameters", "heldout_joints", "inverse_kinematics",
+           "nominal_chain", "simulate_kinematic", "true_parameters"]
 
 
 def equivalent_parameters(truth: KinematicTruth, free: np.ndarray, Q: np.ndarray | None = None, iterations: int = 4):
