@@ -228,7 +228,7 @@ def test_a_gross_joint_reading_is_an_outlier_against_the_calibrated_kinematics()
 def test_joint_noise_is_estimated_as_a_variance_component():
     ds, _ = simulate_kinematic("UR5e", "eye_in_hand", n_captures=30, seed=8, joint_sigma_deg=0.02, pixel_px=0.1,
                                noise=Noise(pixel_px=0.1, joint_rad=math.radians(0.005)))
-    r = solve(ds, calibrate_kinematics="geometric", estimate_noise=True, outliers=None)
+    r = solve(ds, calibrate_kinematics="geometric", estimate_noise=True)      # the outlier test's fits too
     assert 0.014 < r.noise_estimated["joints_deg"] < 0.028
     assert math.isclose(r.kinematics.joint_rad, math.radians(r.noise_estimated["joints_deg"]))
 

@@ -114,6 +114,11 @@ def start_values(pb: Problem, start: Result):
     values.insert(kz, gtsam.Pose3(start.Z))
     for i, c in enumerate(pb.dataset.captures):
         values.insert(kb(i), gtsam.Pose3(corrected.get(c.name, c.tool_pose)))
+    if pb.kinematic is not None:            # the fit's kinematic parameters, where it freed the same ones
+        from rwhe.estimation.kinematic import params_key
+        k = getattr(start, "kinematics", None)
+        same = k is not None and np.array_equal(k.free, pb.kinematic.free)
+        values.insert(params_key(), k.params[k.free] if same else pb.kinematic.start())
     return values
 
 
