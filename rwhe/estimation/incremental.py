@@ -44,6 +44,9 @@ def replay(session_class, dataset: Dataset, options=None, *, rrd: str | None = N
             raise InputError("--incremental solves the stochastic model with fixed intrinsics and noise: "
                              "method, refine_intrinsics, estimate_noise and start are not available",
                              file=dataset.source, field="incremental")
+        if so.calibrate_kinematics is not None:
+            raise InputError("--incremental does not calibrate the kinematics: solve in one batch "
+                             "(without --incremental)", file=dataset.source, field="calibrate_kinematics")
         if so.outliers == "drop":
             batch = solve(dataset, options=so)
             dropped = tuple(o for o in batch.outliers if o.dropped)
