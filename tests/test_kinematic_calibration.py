@@ -136,6 +136,9 @@ def test_calibrate_kinematics_needs_joints_on_every_capture(ur5e):
         solve(ds, "nonlinear", calibrate_kinematics="offsets")
     with pytest.raises(InputError, match="unknown kinematic calibration 'all'"):
         SolveOptions(calibrate_kinematics="all")
+    from rwhe.estimation.motion_data import as_motion_pairs
+    with pytest.raises(InputError, match="needs the fixed-target formulation"):
+        solve(as_motion_pairs(ds), calibrate_kinematics="geometric")
     from rwhe.estimation.session import calibrate_incremental
     with pytest.raises(InputError, match="--incremental does not calibrate the kinematics") as e:
         calibrate_incremental(ds, SolveOptions(calibrate_kinematics="geometric"))

@@ -105,6 +105,9 @@ def solve(dataset: Dataset, method: str | None = None, *, options: SolveOptions 
     if overrides:
         options = replace(options, **overrides)
     if getattr(dataset, "formulation", "fixed_target") == "motion_pairs":
+        if options.calibrate_kinematics is not None:
+            raise InputError("calibrate_kinematics needs the fixed-target formulation (a board seen by every "
+                             "capture), not motion_pairs", file=dataset.source, field="calibrate_kinematics")
         return solve_motion_pairs(dataset, options=options)          # AX=XB between capture pairs, X alone
     if dataset.camera is None and dataset.has_corners:
         from rwhe.vision.intrinsics import with_estimated_camera

@@ -18,7 +18,7 @@ Options (:class:`rwhe.estimation.options.SolveOptions`) as for one camera: the t
 camera's own), ``robust`` with ``robust_threshold``, ``estimate_noise`` with ``noise_rounds``,
 ``fix`` (``T_tool_left.tz`` or ``left.tz``), ``outliers`` with ``outlier_threshold``, ``start``.
 Not with several cameras (InputError naming the option): ``robot_errors`` other than
-``independent``; SCARA setups are refused by the file reader.
+``independent``, ``calibrate_kinematics``; SCARA setups are refused by the file reader.
 """
 
 from __future__ import annotations
@@ -61,6 +61,9 @@ def check_multi_options(ds: MultiDataset, options: SolveOptions) -> None:
         raise InputError(f"robot_errors={options.robot_errors!r} is not available with several cameras yet (the "
                          "robot error field of docs/robot-errors.md is a single-camera model); use independent",
                          field="robot_errors")
+    if options.calibrate_kinematics is not None:
+        raise InputError("calibrate_kinematics is not available with several cameras yet (the kinematic factors "
+                         "are a single-camera model)", field="calibrate_kinematics")
     if options.method != "stochastic":
         for name, bad in (("refine_intrinsics", options.refine_intrinsics), ("robust", options.robust),
                           ("estimate_noise", options.estimate_noise)):
