@@ -105,6 +105,9 @@ def solve(dataset: Dataset, method: str | None = None, *, options: SolveOptions 
     if overrides:
         options = replace(options, **overrides)
     if getattr(dataset, "formulation", "fixed_target") == "motion_pairs":
+        if options.calibrate_kinematics is not None:
+            raise InputError("calibrate_kinematics needs the fixed-target formulation (a board seen by every "
+                             "capture), not motion_pairs", file=dataset.source, field="calibrate_kinematics")
         return solve_motion_pairs(dataset, options=options)          # AX=XB between capture pairs, X alone
     if dataset.camera is None and dataset.has_corners:
         from rwhe.vision.intrinsics import with_estimated_camera
@@ -113,6 +116,10 @@ def solve(dataset: Dataset, method: str | None = None, *, options: SolveOptions 
         # HALCON's stochastic method for articulated robots: calibrate the camera first, then refine all
         options = replace(options, refine_intrinsics=True)
     validate(dataset, options)
+    kinematic = None
+    if options.calibrate_kinematics is not None:     # joints through the kinematics (issue 15)
+        from rwhe.estimation.kinematic import kinematic_model
+        kinematic = kinematic_model(dataset, options)
     setup = dataset.setup
     fixed = parse_fixed(setup, options.fix)
     B = dataset.tool_poses
@@ -133,7 +140,7 @@ def solve(dataset: Dataset, method: str | None = None, *, options: SolveOptions 
         X0 = start.get(setup.camera_name, init.X)
         Z0 = start.get(setup.board_name, init.Z)
         init = Initial(X0, Z0, init.method + ("+start" if start else ""), init.score)
-    problem = Problem(dataset, options, fixed, init, A, A_cov, advice)
+    problem = Problem(dataset, options, fixed, init, A, A_cov, advice, kinematic)
     if not options.outliers or options.method == "linear":
         return check_fit(dataset, fit(problem))
     fits: dict = {}      # the plain fits the outlier test makes on the way (with_outlier_decision), reused
