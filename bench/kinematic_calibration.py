@@ -2,8 +2,6 @@
 
     OPENBLAS_NUM_THREADS=1 nice -n 10 python bench/kinematic_calibration.py --trials 100
     OPENBLAS_NUM_THREADS=1 nice -n 10 python bench/kinematic_calibration.py --timing
-    OPENBLAS_NUM_THREADS=1 nice -n 10 python bench/kinematic_calibration.py --real franka_fr3_philnad \
-        positioner_industrial_calibration
 
 Per robot (UR5e, FR3) and setup (eye-in-hand, eye-to-hand), ``--trials`` seeded scenes of
 :func:`rwhe.datasets.synthetic_kinematics.simulate_kinematic` (true parameters off the nominal by
@@ -19,9 +17,7 @@ Per robot (UR5e, FR3) and setup (eye-in-hand, eye-to-hand), ``--trials`` seeded 
   chain's tool poses, the robot sigmas those of the joint noise at the tool) and today's solve
   with the nominal chain; and the prediction's NEES/dof.
 
-``--real SET ...``: the public sets with joints, spatially blocked 5-fold held-out prediction
-(:func:`rwhe.estimation.validation.cross_validate`) with the nominal kinematics (today's solve),
-``geometric`` and ``offsets``, each with and without ``estimate_noise``.
+The public sets with joints (random and blocked folds, beside OpenCV's closed forms): bench/kinematic_holdout.py.
 
 ``--timing``: 100 captures (UR5e, eye-in-hand), the geometric solve against today's hand-eye
 solve on the same captures (best of 3, outliers on as by default, and off).
@@ -62,42 +58,13 @@ def timing(n: int = 100, repeats: int = 3) -> dict:
     return out
 
 
-def real(names, shared: str = "../shared/datasets") -> None:
-    """Spatially blocked 5-fold held-out prediction on public sets with joints: nominal kinematics
-    (today's solve) against "geometric" and "offsets", each with and without estimate_noise."""
-    import warnings
-
-    from rwhe.datasets.public import load_public
-    from rwhe.estimation.validation import cross_validate
-
-    for name in names:
-        ds = load_public(Path(shared) / name)
-        for kin in (None, "geometric", "offsets"):
-            for en in (False, True):
-                t = time.perf_counter()
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore")
-                    cv = cross_validate(ds, SolveOptions(calibrate_kinematics=kin, estimate_noise=en), k=5,
-                                        folds="blocked")
-                s = cv.summary()
-                print(f"{name} {len(ds.captures)} captures, kinematics {kin or 'nominal'}"
-                      f"{', estimate_noise' if en else ''}: {s['rms_mm']:.3f} mm {s['rms_deg']:.4f} deg NEES/dof "
-                      f"{s['mean_nees_dof']:.2f}, {s['failed_folds']} failed folds ({time.perf_counter() - t:.0f} s)",
-                      flush=True)
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--trials", type=int, default=100)
     ap.add_argument("--cases", nargs="*", default=[f"{r}:{s}" for r, s in CASES])
     ap.add_argument("--timing", action="store_true")
     ap.add_argument("--out", help="write every trial's row and the summaries (JSON)")
-    ap.add_argument("--real", nargs="*", help="public sets with joints (e.g. franka_fr3_philnad "
-                                              "positioner_industrial_calibration): blocked 5-fold held-out")
     a = ap.parse_args(argv)
-    if a.real:
-        real(a.real)
-        return 0
     if a.timing:
         print(json.dumps(timing(), indent=1))
         return 0

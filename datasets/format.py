@@ -78,6 +78,8 @@ def read_dataset(path: str | os.PathLike, *, detect: bool = True, log=None, robo
     line) receives the detection summary (how many came from the cache).
     ``robot_only`` reads only the robot readings (``rwhe predict``): see :func:`parse_dataset`.
     """
+    if robot_only and Path(path).is_dir():      # a folder: its captures without detecting their images
+        return read_dataset_document(path, detect=False)[0]
     if robot_only:
         return parse_dataset(read_document(path), source=str(path), base_dir=Path(path).resolve().parent,
                              robot_only=True)

@@ -18,6 +18,7 @@ from rwhe.factors.kinematic import kinematic_residual
 from rwhe.geometry import inverse, se3_exp, se3_log
 from rwhe.problem import Noise
 from rwhe.result import load_result
+from support.shared_data import dataset_path, needs
 
 
 def _numerical(f, x, eps=1e-7):
@@ -367,3 +368,24 @@ def test_cross_validation_predicts_held_out_captures_from_their_joints():
     assert not cal.failed and len(cal.rows) == 30
     assert cal.rms_mm < 0.5 * nominal.rms_mm
     assert 0.3 < cal.mean_nees_dof < 2.0
+
+
+@needs("franka_fr3_philnad")
+def test_fr3_folder_through_calibrate_and_predict(tmp_path, capsys):
+    """The public FR3 folder as a user gives it: calibrate with the kinematics, then predict at the
+    folder's own joint readings; the prediction at each reading lies near the camera's board pose
+    (within the calibrated model's ~1.3 mm pose-chain error, far below the nominal 6-9 mm)."""
+    from rwhe.cli import main
+    from rwhe.datasets.public_more import load_franka_fr3
+
+    folder = dataset_path("franka_fr3_philnad")
+    out, pred = tmp_path / "r.json", tmp_path / "p.json"
+    assert main(["calibrate", str(folder), "--calibrate-kinematics", "--out", str(out)]) == 0
+    assert "kinematics (geometric): 22 parameter(s) calibrated, 27 held at nominal" in capsys.readouterr().out
+    assert main(["predict", str(out), str(folder), "--out", str(pred)]) == 0
+    doc = json.loads(pred.read_text())
+    ds = load_franka_fr3(folder)
+    assert [c["name"] for c in doc["captures"]] == [c.name for c in ds.captures]
+    err = [1e3 * np.linalg.norm(np.asarray(c["T_camera_board"])[:3, 3] - d.board_pose[:3, 3])
+           for c, d in zip(doc["captures"], ds.captures)]
+    assert np.sqrt(np.mean(np.square(err))) < 3.0
