@@ -131,7 +131,8 @@ def register(subparsers) -> None:
                     "calibration predicts, with its 6x6 covariance (GTSAM Pose3 tangent of T_camera_board: "
                     "rx ry rz rad, tx ty tz m) from X, Z and the robot noise the result used.")
     A.add_input(p, "result", help="rwhe-result/1 file (with a covariance)")
-    A.add_input(p, "dataset", metavar="CAPTURES.yaml", help="rwhe-dataset/1 file or a dataset folder: the robot readings to predict at")
+    A.add_input(p, "dataset", metavar="CAPTURES.yaml",
+                help="rwhe-dataset/1 file or a dataset folder: the robot readings to predict at")
     A.add_output(p, "--out", required=True, help="rwhe-prediction/1 JSON file to write")
     p.add_argument("--camera-name", default=None, metavar="NAME",
                    help="with a several-camera result: the camera to predict for")
