@@ -150,13 +150,12 @@ def main():
                      *_pair("compare 88", rwhe + ["compare", str(demo)], opencv, env, cwd, 1)))
     # the solve alone, in process, as bench/speed.py
     import numpy as np
-    from speed import opencv_pipeline, timed
+    from speed import opencv_pipeline, rwhe_solve, timed
 
-    from rwhe import solve
     from rwhe.datasets.synthetic import simulate
 
     ds, _ = simulate("eye_in_hand", n_captures=30, seed=3)
-    ours = timed(lambda: solve(ds, "stochastic"), 15)
+    ours = timed(lambda: rwhe_solve(ds), 15)
     cv = timed(lambda: opencv_pipeline(ds), 15)
     q = lambda xs, p: float(np.percentile(xs, p)) * 1e3  # noqa: E731
     solve_ratio = statistics.median(ours) / statistics.median(cv)

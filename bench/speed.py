@@ -19,6 +19,7 @@ import numpy as np
 
 from rwhe import solve
 from rwhe.datasets.synthetic import simulate
+from rwhe.vision.pnp import clear_pnp_memo
 
 
 def opencv_pipeline(ds):
@@ -31,6 +32,14 @@ def opencv_pipeline(ds):
         Rg.append(c.tool_pose[:3, :3])
         tg.append(c.tool_pose[:3, 3:4])
     return cv2.calibrateHandEye(Rg, tg, Rt, tt, method=cv2.CALIB_HAND_EYE_PARK)
+
+
+def rwhe_solve(ds):
+    """rwhe's default stochastic solve of ``ds`` as a first solve of these data: the PnP poses a
+    process remembers (rwhe.vision.pnp) forgotten first, so every repeat pays for its PnP as
+    OpenCV's pipeline does."""
+    clear_pnp_memo()
+    return solve(ds, "stochastic")
 
 
 def timed(fn, repeats):
@@ -50,7 +59,7 @@ def main():
     args = ap.parse_args()
     ds, _ = simulate("eye_in_hand", n_captures=args.captures, seed=3)
     n_corners = sum(len(c.corners) for c in ds.captures)
-    ours = timed(lambda: solve(ds, "stochastic"), args.repeats)
+    ours = timed(lambda: rwhe_solve(ds), args.repeats)
     cv = timed(lambda: opencv_pipeline(ds), args.repeats)
     q = lambda xs, p: float(np.percentile(xs, p)) * 1e3
     print(f"data: eye_in_hand, {len(ds)} captures, {n_corners} corners")

@@ -265,6 +265,39 @@ def test_solve_pnp_recovers_pose_and_fails_clearly():
     assert poses.shape == (2, 4, 4) and np.allclose(poses[1], A[1])
 
 
+def test_solve_pnp_computes_each_pose_once_per_process(monkeypatch):
+    """The convention check and the solve ask for the same PnP (rwhe calibrate): the second is the
+    first's pose, a copy, while any change of pixels, intrinsics or mode computes anew."""
+    from rwhe.vision import pnp
+
+    rng = np.random.default_rng(7)
+    board, A, _ = eye_in_hand_views([0, 30], rng)
+    cam = Camera(K, [0.01, -0.02, 0, 0, 0], SIZE)
+    uv, _ = cv2.projectPoints(board.points, cv2.Rodrigues(A[0][:3, :3])[0], A[0][:3, 3], K, cam.dist)
+    corners = Corners(board.ids, uv.reshape(-1, 2) + rng.normal(0, 0.2, (len(board.ids), 2)))
+    calls = []
+    real = cv2.solvePnP
+    monkeypatch.setattr(pnp.cv2, "solvePnP", lambda *a, **k: calls.append(1) or real(*a, **k))
+    pnp.clear_pnp_memo()
+    first = V.solve_pnp(corners, board, cam, fast=True)
+    n = len(calls)
+    assert n >= 1
+    again = V.solve_pnp(Corners(board.ids, corners.uv.copy()), board, cam, fast=True)
+    assert len(calls) == n and np.array_equal(again, first) and again is not first
+    again[0, 3] = 99.0                                 # the caller's copy: the memo keeps its own
+    assert np.array_equal(V.solve_pnp(corners, board, cam, fast=True), first)
+    V.solve_pnp(corners, board, cam)                   # the other mode
+    assert len(calls) > n
+    n = len(calls)
+    moved = Corners(board.ids, corners.uv + np.array([0.5, 0.0]))
+    V.solve_pnp(moved, board, cam, fast=True)
+    V.solve_pnp(corners, board, Camera(K * [[1.01], [1.0], [1.0]], cam.dist, SIZE), fast=True)
+    assert len(calls) == n + 2
+    pnp.clear_pnp_memo()
+    assert np.array_equal(V.solve_pnp(corners, board, cam, fast=True), first) and len(calls) > n + 2
+
+
+
 # ---------------------------------------------------------------------------
 # (c) the real Tabb dataset
 

@@ -6,6 +6,8 @@ camera (z forward).
 
 from __future__ import annotations
 
+import hashlib
+
 import cv2
 import numpy as np
 
@@ -23,6 +25,11 @@ def _pnp_rms(obj, uv, rvec, tvec, camera) -> float:
     return float(np.sqrt(np.mean(np.sum((proj.reshape(-1, 2) - uv) ** 2, axis=1))))
 
 
+#: Poses already computed, by the content of their inputs (:func:`solve_pnp`); at most this many kept.
+PNP_MEMO_SIZE = 4096
+_memo: dict[bytes, np.ndarray] = {}
+
+
 def solve_pnp(corners: Corners, board: Board, camera: Camera, *, fast: bool = False) -> np.ndarray:
     """``T_camera_board`` (4, 4), metres, from the corners of one image.
 
@@ -31,12 +38,37 @@ def solve_pnp(corners: Corners, board: Board, camera: Camera, *, fast: bool = Fa
     smallest reprojection RMS wins.  ``fast`` (for initial values that a
     solver refines anyway) takes the first valid of IPPE (planar boards) and
     SQPNP, polished by ``solvePnPRefineLM``.  Raises :class:`PnPError`.
+
+    The same inputs give the same pose, so each is computed once per process: a command that
+    checks the conventions and then solves (``rwhe calibrate``) ran the same PnP twice.  The memo
+    is keyed by a digest of everything the pose depends on (board points, pixels, K, distortion,
+    ``fast``) and returns a copy.
     """
     n = len(corners)
     if n < 4:
         raise PnPError(f"PnP needs at least 4 corners, got {n}")
     obj = board.lookup(corners.ids).astype(np.float64)
     uv = corners.uv.astype(np.float64)
+    h = hashlib.blake2b(digest_size=20)
+    for a in (obj, uv, np.asarray(camera.K, dtype=np.float64), np.asarray(camera.dist, dtype=np.float64)):
+        h.update(np.ascontiguousarray(a).tobytes())
+        h.update(repr(a.shape).encode())
+    key = h.digest() + (b"f" if fast else b"a")
+    if key in _memo:
+        return _memo[key].copy()
+    T = _solve_pnp(obj, uv, camera, n, fast)
+    if len(_memo) >= PNP_MEMO_SIZE:
+        _memo.clear()
+    _memo[key] = T
+    return T.copy()
+
+
+def clear_pnp_memo() -> None:
+    """Forget the poses :func:`solve_pnp` remembers (for timing it, or to free the memory)."""
+    _memo.clear()
+
+
+def _solve_pnp(obj: np.ndarray, uv: np.ndarray, camera: Camera, n: int, fast: bool) -> np.ndarray:
     planar = np.linalg.svd(obj - obj.mean(axis=0), compute_uv=False)[-1] < 1e-9
     if not planar and n < 6:
         raise PnPError(f"PnP on a non-planar board needs at least 6 points, got {n}")
