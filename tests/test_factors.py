@@ -496,3 +496,52 @@ def test_one_pass_residual_equals_the_plain_formulas(signs, loss):
     np.testing.assert_allclose(Jk, Jk_ref, rtol=1e-12, atol=1e-9)
     assert reprojection_residual(mats, signs, pts, uv, k, 0.7, jacobians=True, loss=loss,
                                  intrinsics_jacobian=False)[2] is None
+
+
+@pytest.mark.parametrize("intrinsics_key", [False, True])
+@pytest.mark.parametrize("loss", [None, "cauchy"])
+def test_batched_factors_equal_the_factors_alone(intrinsics_key, loss):
+    """A ReprojectionBatch evaluates all its factors in one pass at the first factor's call: each gets
+    the error, whitened residual and Jacobians it gets alone (captures of different sizes, so the
+    padding must not leak), and values lacking another member's variables still evaluate."""
+    from rwhe.factors.reprojection import ReprojectionBatch
+
+    rng = np.random.default_rng(11)
+    signs = (-1, 1, 1)
+    mats = []
+    for _ in signs:
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = gtsam.Rot3.Expmap(rng.normal(0, 0.3, 3)).matrix(), rng.normal(0, 0.05, 3)
+        mats.append(T)
+    shared = {0: gtsam.Pose3(mats[0]), 2: gtsam.Pose3(mats[2])}   # X and Z, common to every capture
+    values = gtsam.Values()
+    for key, pose in shared.items():
+        values.insert(key, pose)
+    if intrinsics_key:
+        values.insert(K_KEY, INTR.copy())
+    batch = ReprojectionBatch()
+    alone, together = [], []
+    for i in range(5):
+        B = mats[1] @ gtsam.Pose3.Expmap(rng.normal(0, 0.05, 6)).matrix()
+        values.insert(10 + i, gtsam.Pose3(B))
+        T = chain([mats[0], B, mats[2]], signs)
+        n = 6 + 5 * i
+        pts = rng.uniform(-0.1, 0.1, (n, 3)) * [1, 1, 0]
+        pts = (pts - T[:3, 3] + [0, 0, 0.6]) @ T[:3, :3]
+        uv = project(pts @ T[:3, :3].T + T[:3, 3], INTR) + rng.normal(0, 2.0, (n, 2))
+        links = [Link(-1, key=0), Link(1, key=10 + i), Link(1, key=2)]
+        k = K_KEY if intrinsics_key else INTR.copy()
+        alone.append(reprojection_factor(links, pts, uv, 0.5, k, loss=loss))
+        together.append(reprojection_factor(links, pts, uv, 0.5, k, loss=loss, batch=batch))
+    v = perturbed(values, list(values.keys()), rng, 0.01)
+    for a, b in zip(reversed(alone), reversed(together)):        # the last member asks first
+        assert b.error(v) == pytest.approx(a.error(v), rel=1e-12)
+        la, lb = a.linearize(v), b.linearize(v)
+        Aa, ba = la.jacobian()
+        Ab, bb = lb.jacobian()
+        np.testing.assert_allclose(Ab, Aa, rtol=0, atol=1e-9 * np.abs(Aa).max())
+        np.testing.assert_allclose(bb, ba, rtol=0, atol=1e-9 * np.abs(ba).max())
+    lone = gtsam.Values()                                        # only the first capture's variables
+    for key in [0, 2, 10] + ([K_KEY] if intrinsics_key else []):
+        lone.insert(key, v.atPose3(key) if key != K_KEY else v.atVector(key))
+    assert together[0].error(lone) == pytest.approx(alone[0].error(lone), rel=1e-12)

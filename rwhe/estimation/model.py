@@ -26,7 +26,7 @@ from rwhe.estimation.closed_form import Initial
 from rwhe.factors.chain import Link
 from rwhe.factors.posechain import pose_factor
 from rwhe.factors.priors import COMPONENTS, FIX_SIGMA, component_factor
-from rwhe.factors.reprojection import reprojection_factor
+from rwhe.factors.reprojection import ReprojectionBatch, reprojection_factor
 from rwhe.geometry import adjoint
 from rwhe.problem import Dataset, Noise
 from rwhe.setups import Setup, invert
@@ -187,7 +187,7 @@ def robot_to_board_jacobian(setup, X, B_i, Z) -> np.ndarray:
 
 def capture_factors(setup: Setup, i: int, capture, board, noise: Noise, robot_sigmas: np.ndarray,
                     intrinsics, *, robust: str | None = None, robust_threshold: float = 3.0,
-                    robust_capture: bool = False, outlier_threshold: float = 6.0):
+                    robust_capture: bool = False, outlier_threshold: float = 6.0, batch=None):
     """The factors of capture ``i`` in the stochastic graph, with their noise groups.
 
     A prior on ``b<i>`` (the true ``T_base_tool_i``) from the reading, and one
@@ -198,7 +198,9 @@ def capture_factors(setup: Setup, i: int, capture, board, noise: Noise, robot_si
     solver and the incremental Session build their graphs from this alone.
     ``robust_capture`` puts a Cauchy loss (threshold 3 sigma) on the robot
     prior and the board-pose factor and :func:`capture_kernel` on the
-    capture's corners as a whole, for finding outlier captures.
+    capture's corners as a whole, for finding outlier captures.  ``batch``: the graph's
+    :class:`rwhe.factors.reprojection.ReprojectionBatch`, if its corner factors are to be
+    evaluated together (a batch solve; not iSAM2).
     """
     import gtsam
 
@@ -214,7 +216,7 @@ def capture_factors(setup: Setup, i: int, capture, board, noise: Noise, robot_si
         out.append((reprojection_factor(links, board.lookup(capture.corners.ids), capture.corners.uv,
                                         noise.pixel_px, intrinsics, loss=robust, loss_c=robust_threshold,
                                         capture_loss=capture_kernel(n_rows, outlier_threshold)
-                                        if robust_capture else None),
+                                        if robust_capture else None, batch=batch),
                     ("pixel",) * (2 * len(capture.corners))))
     else:
         out.append((pose_factor(links, capture.board_pose, np.diag(noise.board_sigmas() ** 2),
@@ -264,10 +266,12 @@ def stochastic_graph(pb: Problem, noise: Noise, robot_sigmas: np.ndarray, *, rob
     intr = kk if options.refine_intrinsics else (cam.intrinsics_vector() if cam is not None else None)
     graph = gtsam.NonlinearFactorGraph()
     groups = []
+    batch = ReprojectionBatch()
     for i, c in enumerate(dataset.captures):
         fs = capture_factors(dataset.setup, i, c, dataset.board, noise, robot_sigmas, intr,
                              robust=options.robust, robust_threshold=options.robust_threshold,
-                             robust_capture=robust_capture, outlier_threshold=options.outlier_threshold)
+                             robust_capture=robust_capture, outlier_threshold=options.outlier_threshold,
+                             batch=batch)
         if kin is not None:                     # the robot prior (first) through the kinematics instead
             fs[0] = kin.capture_factor(kb(i), i, noise, robust=3.0 if robust_capture else None)
         for f, g in fs:
