@@ -1,8 +1,8 @@
 """Pose math: rotation parameterisations and file pose formats.
 
 SE(3)/SO(3) kernels live in :mod:`rwhe.geometry` (re-exported here under their
-old names); quaternion and Euler conversions wrap scipy's ``Rotation``,
-imported inside the functions.  Conventions, fixed here once:
+old names); the quaternion conversions are computed here, the Euler conversions wrap scipy's
+``Rotation``, imported inside the functions.  Conventions, fixed here once:
 
 * ``T_a_b`` (4, 4) is the pose of frame ``b`` in frame ``a``: ``p_a = T_a_b @ p_b``.
   Rotations are active, right-handed, and act on column vectors.
@@ -144,10 +144,9 @@ def quat_to_matrix(q: Any, order: str = "wxyz") -> np.ndarray:
     """Rotations (..., 3, 3) of Hamilton quaternions (..., 4) in ``order``.
 
     Non-unit quaternions are normalised; a zero (or non-finite) one raises
-    :class:`InputError`.  (scipy's ``Rotation.from_quat``.)
+    :class:`InputError`.  (The same matrices as scipy's ``Rotation.from_quat``, computed here
+    so that reading a file does not import scipy: about 0.9 s on a 2-core machine.)
     """
-    from scipy.spatial.transform import Rotation
-
     _check_quat_order(order)
     q = np.asarray(q, dtype=float)
     if q.shape[-1:] != (4,):
@@ -161,22 +160,52 @@ def quat_to_matrix(q: Any, order: str = "wxyz") -> np.ndarray:
         raise InputError(f"quaternion has zero norm: {_fmt_values(q[n < 1e-12][0][[3, 0, 1, 2]])}")
     if q.size == 0:
         return np.zeros(q.shape[:-1] + (3, 3))
-    return Rotation.from_quat(q.reshape(-1, 4)).as_matrix().reshape(q.shape[:-1] + (3, 3))
+    x, y, z, w = np.moveaxis(q / n[..., None], -1, 0)
+    R = np.empty(q.shape[:-1] + (3, 3))
+    R[..., 0, 0] = w * w + x * x - y * y - z * z
+    R[..., 1, 1] = w * w - x * x + y * y - z * z
+    R[..., 2, 2] = w * w - x * x - y * y + z * z
+    R[..., 0, 1] = 2.0 * (x * y - z * w)
+    R[..., 1, 0] = 2.0 * (x * y + z * w)
+    R[..., 0, 2] = 2.0 * (x * z + y * w)
+    R[..., 2, 0] = 2.0 * (x * z - y * w)
+    R[..., 1, 2] = 2.0 * (y * z - x * w)
+    R[..., 2, 1] = 2.0 * (y * z + x * w)
+    return R
 
 
 def matrix_to_quat(R: Any, order: str = "wxyz") -> np.ndarray:
     """Unit quaternions (..., 4) in ``order`` of rotations (..., 3, 3).
 
-    scipy's ``Rotation.as_quat``.  Sign: ``w >= 0``; for ``w == 0`` (half
-    turns) the first non-zero of x, y, z is positive.
+    From the largest of the trace and the three diagonal elements (the well-conditioned one of
+    the four ways to read a quaternion off a rotation matrix), normalised.  Sign: ``w >= 0``;
+    for ``w == 0`` (half turns) the first non-zero of x, y, z is positive.  (scipy's
+    ``Rotation.as_quat(canonical=True)`` agrees to rounding; not imported: about 0.9 s.)
     """
-    from scipy.spatial.transform import Rotation
-
     _check_quat_order(order)
     R = np.asarray(R, dtype=float)
     if R.size == 0:
         return np.zeros(R.shape[:-2] + (4,))
-    q = Rotation.from_matrix(R.reshape(-1, 3, 3)).as_quat(canonical=True).reshape(R.shape[:-2] + (4,))
+    M = R.reshape(-1, 3, 3)
+    tr = M[:, 0, 0] + M[:, 1, 1] + M[:, 2, 2]
+    choice = np.argmax(np.stack([M[:, 0, 0], M[:, 1, 1], M[:, 2, 2], tr], axis=1), axis=1)
+    q = np.empty((len(M), 4))                    # x y z w
+    s = choice == 3
+    q[s, 0] = M[s, 2, 1] - M[s, 1, 2]
+    q[s, 1] = M[s, 0, 2] - M[s, 2, 0]
+    q[s, 2] = M[s, 1, 0] - M[s, 0, 1]
+    q[s, 3] = 1.0 + tr[s]
+    for i in range(3):
+        s = choice == i
+        j, k = (i + 1) % 3, (i + 2) % 3
+        q[s, i] = 1.0 - tr[s] + 2.0 * M[s, i, i]
+        q[s, j] = M[s, j, i] + M[s, i, j]
+        q[s, k] = M[s, k, i] + M[s, i, k]
+        q[s, 3] = M[s, k, j] - M[s, j, k]
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    first = np.take_along_axis(q[:, :3], np.argmax(q[:, :3] != 0, axis=1)[:, None], axis=1)[:, 0]
+    q[(q[:, 3] < 0) | ((q[:, 3] == 0) & (first < 0))] *= -1.0
+    q = q.reshape(R.shape[:-2] + (4,))
     return q if order == "xyzw" else q[..., [3, 0, 1, 2]]
 
 
