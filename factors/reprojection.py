@@ -146,12 +146,25 @@ def _map(T, points):
     return points @ np.swapaxes(T[:, :3, :3], 1, 2) + T[:, None, :3, 3]
 
 
+def _buffer(work: dict | None, name: str, shape: tuple) -> np.ndarray:
+    """An array of ``shape`` for ``name``: the one kept in ``work`` where it has that shape (a batch
+    evaluates at every step: fresh arrays of a few hundred kB cost their page faults each time, more
+    than the arithmetic), else a new one (kept there)."""
+    if work is None:
+        return np.empty(shape)
+    a = work.get(name)
+    if a is None or a.shape != shape:
+        a = work[name] = np.empty(shape)
+    return a
+
+
 def _evaluate_stacked(T, left_R, right_T, signs, points, uv, k, sigma_px, jacobians, loss, loss_c,
-                      intrinsics_jacobian):
+                      intrinsics_jacobian, work: dict | None = None):
     """:func:`_evaluate` of m captures at once: the chain's parts (:func:`_chain_parts`) stacked over the
     captures (:func:`_chain_parts_many`), ``points`` (m, n, 3) and ``uv`` (m, n, 2) their corners (the
     rows past a capture's own corners are padding, whose results are ignored).  Residuals (m, 2n),
-    Jacobians (m, 2n, 6) per link and (m, 2n, 9)."""
+    Jacobians (m, 2n, 6) per link and (m, 2n, 9).  ``work``: arrays to reuse (:func:`_buffer`); the
+    results are then views into them, valid until the next call with the same ``work``."""
     P = _map(T, points)
     m, n = points.shape[:2]
     fx, fy, cx, cy, k1, k2, p1, p2, k3 = (float(v) for v in k)
@@ -164,7 +177,7 @@ def _evaluate_stacked(T, left_R, right_T, signs, points, uv, k, sigma_px, jacobi
     radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
     xd = x * radial + (2.0 * p1) * xy + p2 * (r2 + 2.0 * xx)
     yd = y * radial + p1 * (r2 + 2.0 * yy) + (2.0 * p2) * xy
-    r = np.empty((m, n, 2))
+    r = _buffer(work, "r", (m, n, 2))
     r[..., 0] = (fx * xd + cx - uv[..., 0]) / sigma_px       # as (project(P) - uv) / sigma, bit for bit
     r[..., 1] = (fy * yd + cy - uv[..., 1]) / sigma_px
     if loss is not None:
@@ -185,7 +198,7 @@ def _evaluate_stacked(T, left_R, right_T, signs, points, uv, k, sigma_px, jacobi
     b = fxw * cross * iz
     c = fyw * cross * iz
     d = fyw * (radial + 2.0 * yy * drad + (6.0 * p1) * y + (2.0 * p2) * x) * iz
-    J_P = np.empty((m, n, 2, 3))                    # d r / d P, whitened (and weighted)
+    J_P = _buffer(work, "J_P", (m, n, 2, 3))                  # d r / d P, whitened (and weighted)
     J_P[..., 0, 0] = a
     J_P[..., 0, 1] = b
     J_P[..., 0, 2] = -(a * x + b * y)
@@ -195,14 +208,14 @@ def _evaluate_stacked(T, left_R, right_T, signs, points, uv, k, sigma_px, jacobi
     J2 = J_P.reshape(m, 2 * n, 3)
     L = len(signs)
     # all links at once: M_k = J_P R(P_k) (2n, 3) and q_k = Q_k p (n, 3); J_k = s_k [q_k x m, m] per row m
-    M = np.empty((L, m, 2 * n, 3))
-    q = np.empty((L, m, n, 3))
+    M = _buffer(work, "M", (L, m, 2 * n, 3))
+    q = _buffer(work, "q", (L, m, n, 3))
     for j, (RL, Q) in enumerate(zip(left_R, right_T)):
         M[j] = J2 if RL is None else J2 @ RL
         q[j] = points if Q is None else _map(Q, points)
     M4 = M.reshape(L, m, n, 2, 3)
     q4 = q[:, :, :, None, :]
-    out = np.empty((L, m, n, 2, 6))
+    out = _buffer(work, "out", (L, m, n, 2, 6))
     out[..., 0] = q4[..., 1] * M4[..., 2] - q4[..., 2] * M4[..., 1]
     out[..., 1] = q4[..., 2] * M4[..., 0] - q4[..., 0] * M4[..., 2]
     out[..., 2] = q4[..., 0] * M4[..., 1] - q4[..., 1] * M4[..., 0]
@@ -213,7 +226,8 @@ def _evaluate_stacked(T, left_R, right_T, signs, points, uv, k, sigma_px, jacobi
     J_links = [o.reshape(m, 2 * n, 6) for o in out]
     if not intrinsics_jacobian:
         return r_err, r.reshape(m, -1), J_links, None
-    J_k = np.zeros((m, n, 2, 9))
+    J_k = _buffer(work, "J_k", (m, n, 2, 9))
+    J_k[...] = 0.0
     r2x, r2y = x * r2, y * r2
     J_k[..., 0, 0] = xd
     J_k[..., 1, 1] = yd
@@ -240,6 +254,25 @@ def corner_residuals_px(mats, signs, points, uv, k) -> np.ndarray:
     return project(P, k) - uv
 
 
+def corner_residuals_px_many(chains, signs, points, uv, k) -> list[np.ndarray]:
+    """:func:`corner_residuals_px` of several captures at once: ``chains`` a list of m chains (each
+    its L matrices, all of the same ``signs``), ``points`` and ``uv`` the m captures' own corner arrays;
+    one (n_i, 2) array per capture (equal to the one-by-one results up to the rounding of the chain's
+    products)."""
+    if not chains:
+        return []
+    sizes = [len(p) for p in points]
+    n = max(sizes)
+    P = np.zeros((len(sizes), n, 3))
+    U = np.zeros((len(sizes), n, 2))
+    for j, (p, u) in enumerate(zip(points, uv)):
+        P[j, :len(p)] = p
+        U[j, :len(u)] = u
+    T, _, _ = _chain_parts_many(np.array([np.stack(c) for c in chains], dtype=float), signs)
+    r = project(_map(T, P).reshape(-1, 3), k).reshape(len(sizes), n, 2) - U
+    return [r[j, :s] for j, s in enumerate(sizes)]
+
+
 class ReprojectionBatch:
     """The reprojection factors of one graph, evaluated together.
 
@@ -257,12 +290,14 @@ class ReprojectionBatch:
         self._members: list = []
         self._config = None
         self._stacked = None
+        self._work: dict = {}
 
     def accepts(self, config) -> bool:
         return self._config is None or self._config == config
 
     def add(self, config, inputs, memo, points: np.ndarray, uv: np.ndarray) -> None:
-        """A member: ``inputs(values)`` gives its ``(mats, k, memo key)``; ``memo`` receives
+        """A member: ``inputs(values, pose)`` gives its ``(mats, k, memo key)`` (``pose(key)``: a variable's
+        matrix); ``memo`` receives
         ``[key, (error residual, linearisation residual, link Jacobians, intrinsics Jacobian)]``."""
         if not self.accepts(config):
             raise ValueError("a reprojection batch holds factors of one chain, sigma, loss and intrinsics only")
@@ -284,11 +319,20 @@ class ReprojectionBatch:
     def evaluate(self, values) -> None:
         """Evaluate every member at ``values`` and leave each its rows in its memo."""
         signs, sigma_px, loss, loss_c, k_var, _ = self._config
-        got = [inputs(values) for inputs, _, _, _ in self._members]
+        known: dict = {}             # each variable read once (X and Z are in every member)
+
+        def pose(key):
+            m = known.get(key)
+            if m is None:
+                m = known[key] = values.atPose3(key).matrix()
+            return m
+        got = [inputs(values, pose) for inputs, _, _, _ in self._members]
         points, uv, sizes = self._stack()
+        for _, memo, _, _ in self._members:     # the results below overwrite the arrays the memos show
+            memo[0] = None
         T, left_R, right_T = _chain_parts_many(np.array([g[0] for g in got]), signs)
         r_err, r_lin, J_links, J_k = _evaluate_stacked(T, left_R, right_T, signs, points, uv, got[0][1],
-                                                       sigma_px, True, loss, loss_c, k_var)
+                                                       sigma_px, True, loss, loss_c, k_var, self._work)
         for j, ((_, memo, _, _), g, n) in enumerate(zip(self._members, got, sizes)):
             memo[0] = g[2]
             memo[1] = (r_err[j, :2 * n], r_lin[j, :2 * n], [J[j, :2 * n] for J in J_links],
@@ -329,10 +373,10 @@ def reprojection_factor(links: Sequence[Link], points: np.ndarray, uv: np.ndarra
 
     memo: list = [None, None]     # the inputs of the last evaluation and its result
 
-    def inputs(values):
+    def inputs(values, pose=None):
         mats = list(const)
         for i in var_pos:
-            mats[i] = values.atPose3(links[i].key).matrix()
+            mats[i] = values.atPose3(links[i].key).matrix() if pose is None else pose(links[i].key)
         k = values.atVector(keys[-1]) if k_var else k_fixed
         return mats, k, b"".join(mats[i].tobytes() for i in var_pos) + (k.tobytes() if k_var else b"")
 
