@@ -53,6 +53,7 @@ importable from here too).
 
 from __future__ import annotations
 
+import bisect
 import math
 import time
 from pathlib import Path
@@ -136,12 +137,17 @@ def unit_slips(ds: Dataset) -> list[tuple[int, str, str]]:
         if len(idx) < 4:
             continue
         norms = np.array([float(np.linalg.norm(get(ds.captures[i])[:3, 3])) for i in idx])
+        pos = np.sort(norms[norms > 0]).tolist()     # the positive norms; "rest": these without capture j's
+        r = len(pos) - 1
         for j, i in enumerate(idx):
-            rest = np.delete(norms, j)
-            rest = rest[rest > 0]
-            if rest.size < 3 or norms[j] <= 0:
+            if r < 3 or norms[j] <= 0:
                 continue
-            med, lo, hi = float(np.median(rest)), float(rest.min()), float(rest.max())
+            q = bisect.bisect_left(pos, float(norms[j]))
+
+            def rest(t, q=q):
+                return pos[t] if t < q else pos[t + 1]
+            med = rest(r // 2) if r % 2 else (rest(r // 2 - 1) + rest(r // 2)) / 2.0   # as np.median
+            lo, hi = rest(0), rest(r - 1)
             # m file: a capture in mm is 1000x too large; mm file: a capture in m is 1000x too small
             k = 1e3 if unit == "m" else 1e-3
             off = norms[j] > SLIP_RATIO * med if k > 1 else norms[j] < med / SLIP_RATIO

@@ -19,7 +19,7 @@ from rwhe.estimation.model import Problem, initial_values, keys, pose_error_grap
 from rwhe.estimation.noise import estimate_noise, noise_estimate, noise_used
 from rwhe.estimation.observations import convention_findings
 from rwhe.estimation.optimize import covariance_and_diagnosis, levenberg_marquardt
-from rwhe.factors.reprojection import corner_residuals_px
+from rwhe.factors.reprojection import corner_residuals_px_many
 from rwhe.geometry import rotation_angle, se3_exp, se3_log
 from rwhe.problem import Camera, Dataset
 from rwhe.result import CaptureResult, Errors, Note, Result, options_to_dict
@@ -224,6 +224,20 @@ def errors_of(dt, dr, reproj_rms) -> Errors:
                   reprojection_rms_px=reproj_rms)
 
 
+def capture_corner_residuals(dataset: Dataset, X, Z, B, k) -> list:
+    """Per capture its corners' reprojection residuals (n, 2) in pixels at X, Z and robot poses ``B``
+    (None for a capture without corners), all captures in one vectorised pass."""
+    rows = [i for i, c in enumerate(dataset.captures) if c.corners is not None]
+    sign = dataset.setup.robot_sign
+    res = corner_residuals_px_many([[X, B[i], Z] for i in rows], [-1, sign, 1],
+                                   [dataset.board.lookup(dataset.captures[i].corners.ids) for i in rows],
+                                   [dataset.captures[i].corners.uv for i in rows], k)
+    out = [None] * len(dataset.captures)
+    for i, r in zip(rows, res):
+        out[i] = r
+    return out
+
+
 def make_result(pb: Problem, X, Z, B_used, cov, history, *, diagnosis: Diagnosis | None = None,
                 camera=None, camera_refined=None, intr_sigma=None, noise_estimated=None,
                 robot_sigmas: np.ndarray | None = None, kinematics=None) -> Result:
@@ -242,13 +256,11 @@ def make_result(pb: Problem, X, Z, B_used, cov, history, *, diagnosis: Diagnosis
     per_rms = []
     sq_sum, count = 0.0, 0
     if dataset.has_corners:
-        k = camera.intrinsics_vector()
-        for i, c in enumerate(dataset.captures):
-            if c.corners is None:
+        res = capture_corner_residuals(dataset, X, Z, B_used, camera.intrinsics_vector())
+        for r in res:
+            if r is None:
                 per_rms.append(None)
                 continue
-            r = corner_residuals_px([X, B_used[i], Z], [-1, setup.robot_sign, 1],
-                                                   dataset.board.lookup(c.corners.ids), c.corners.uv, k)
             s = float(np.sum(r ** 2))
             sq_sum += s
             count += len(r)

@@ -76,8 +76,8 @@ def motion_mismatch(B: np.ndarray, A: np.ndarray) -> tuple[float, float, float]:
     n = len(B)
     off = ~np.eye(n, dtype=bool)
 
-    def med(M):
-        return float(np.median([np.median(M[i][off[i]]) for i in range(n)]))
+    def med(M):                     # of each row's off-diagonal median (one call for all rows)
+        return float(np.median(np.median(M[off].reshape(n, n - 1), axis=1)))
     return med(np.abs(tb - ta)), med(tb), med(ta)
 
 
