@@ -22,7 +22,7 @@ from dataclasses import replace
 import numpy as np
 
 from rwhe.errors import DegenerateError
-from rwhe.estimation.fit import check_fit, fit
+from rwhe.estimation.fit import capture_corner_residuals, check_fit, fit
 from rwhe.estimation.model import (
     Problem,
     corner_chi2_limit,
@@ -36,7 +36,6 @@ from rwhe.estimation.model import (
 from rwhe.estimation.model import robot_sigmas as model_robot_sigmas
 from rwhe.estimation.optimize import levenberg_marquardt
 from rwhe.factors.chain import evaluate
-from rwhe.factors.reprojection import corner_residuals_px
 from rwhe.geometry import rotation_angle, se3_log
 from rwhe.problem import Noise
 from rwhe.result import NoiseEstimate, Note, Outlier, Result, options_to_dict
@@ -178,11 +177,19 @@ def name_outliers(pb: Problem, solve, fits: dict | None = None
     A robust fit (:func:`robust_flags`) names the captures that disagree with the
     rest; it is repeated on the remaining captures (up to ``OUTLIER_ROUNDS`` fits, only
     while it names new ones), so that an outlier masked by worse ones is found too.
-    With ``estimate_noise`` they are judged by the noise the data show; ``fits`` (a dict, if
-    given) then receives the plain fits made for that (:func:`with_clean_noise_estimate`), and
-    each robust fit starts from the one of its captures, or of the most captures."""
+    With ``estimate_noise`` they are judged by the noise the data show.  ``fits`` (a dict, if
+    given) receives the plain fits made on the way: with ``estimate_noise`` those of
+    :func:`with_clean_noise_estimate`, else the plain fit of all captures (``fits[None]``); each
+    robust fit starts from the one of its captures, or of the most captures (the robust fit from
+    the closed form took 7 iterations on 30 clean captures, from the plain fit 5)."""
     if pb.options.estimate_noise:
         pb = with_clean_noise_estimate(pb, solve, fits)
+    elif fits is not None and None not in fits:
+        # the plain fit first: the result where nothing is named, and where the robust fit starts
+        try:
+            fits[None] = fit(replace(pb, options=replace(pb.options, outliers=None)))
+        except DegenerateError:             # no plain fit of all captures: the robust fit starts alone
+            pass
     n = len(pb.dataset.captures)
     keep = list(range(n))
     clean = next((k for k in (fits or {}) if k is not None), None)     # the fit without the suspects
@@ -350,6 +357,8 @@ def flag_outliers(pb: Problem, X, Z, B_corr, noise: Noise | None = None,
             ref, d = robot_reference
         cam = dataset.camera
         k = cam.intrinsics_vector() if cam is not None else None
+        if residuals_px is None and dataset.has_corners:
+            residuals_px = capture_corner_residuals(dataset, X, Z, B_corr, k)
         board_R = sqrt_information(np.diag(noise.board_sigmas() ** 2))
         for i, c in enumerate(dataset.captures):
             reasons, codes = [], []
@@ -359,10 +368,7 @@ def flag_outliers(pb: Problem, X, Z, B_corr, noise: Noise | None = None,
                 reasons.append(f"robot pose inconsistent with the rest ({d[i]:.1f} sigma: {dr:.2f} deg, "
                                f"{dt * 1e3:.1f} mm from the reading)")
             if c.corners is not None:
-                r = residuals_px[i] if residuals_px is not None else corner_residuals_px(
-                    [X, B_corr[i], Z], [-1, setup.robot_sign, 1], dataset.board.lookup(c.corners.ids),
-                    c.corners.uv, k)
-                r = r / noise.pixel_px
+                r = residuals_px[i] / noise.pixel_px
                 if float(np.sum(r ** 2)) > corner_chi2_limit(r.size, thr):
                     codes.append("board_detection")
                     reasons.append(f"board detection inconsistent (corner RMS "
