@@ -4,7 +4,9 @@
 
 Every command runs as a fresh process (``python -m rwhe.cli ...``), as a user
 starts it, interleaved with its baseline (who goes first alternates); the
-table gives the median and the spread of the repeats.  Baselines:
+table gives the median and the spread of the repeats, and the CPU seconds (user +
+system, every thread) of the same runs: on a machine other jobs share, the CPU
+ratio moves less than the wall ratio.  Baselines:
 
 - ``bare``: a Python process that imports cv2 and gtsam and loads the same
   dataset file with PyYAML's C loader (what no calibration tool can beat);
@@ -30,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import shutil
 import statistics
 import subprocess
@@ -77,19 +80,27 @@ def _env() -> dict:
     return env
 
 
-def _run(argv, env, cwd, before=None) -> float:
+def _children_cpu() -> float:
+    u = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return u.ru_utime + u.ru_stime
+
+
+def _run(argv, env, cwd, before=None) -> tuple[float, float]:
+    """Wall seconds of one run of ``argv`` and its CPU seconds (user + system, every thread)."""
     if before:
         before()
+    c = _children_cpu()
     t = time.perf_counter()
     p = subprocess.run(argv, env=env, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     dt = time.perf_counter() - t
     if p.returncode != 0:
         raise RuntimeError(f"{' '.join(map(str, argv))} failed ({p.returncode}): {p.stderr[-2000:]}")
-    return dt
+    return dt, _children_cpu() - c
 
 
 def _pair(name, cmd, base, env, cwd, repeats, before=None):
-    """Interleaved repeats of a command and its baseline; returns (command times, baseline times)."""
+    """Interleaved repeats of a command and its baseline: (command wall times, baseline wall times,
+    command CPU times, baseline CPU times)."""
     a, b = [], []
     for r in range(repeats):
         order = (0, 1) if r % 2 == 0 else (1, 0)
@@ -98,8 +109,11 @@ def _pair(name, cmd, base, env, cwd, repeats, before=None):
                 a.append(_run(cmd, env, cwd, before))
             else:
                 b.append(_run(base, env, cwd))
-    print(f"{name}: {statistics.median(a):.2f} s vs {statistics.median(b):.2f} s", flush=True)
-    return a, b
+    wa, ca = [x[0] for x in a], [x[1] for x in a]
+    wb, cb = [x[0] for x in b], [x[1] for x in b]
+    print(f"{name}: {statistics.median(wa):.2f} s vs {statistics.median(wb):.2f} s (CPU "
+          f"{statistics.median(ca):.2f} s vs {statistics.median(cb):.2f} s)", flush=True)
+    return wa, wb, ca, cb
 
 
 def _fmt(xs) -> str:
@@ -150,16 +164,16 @@ def main():
                      *_pair("compare 88", rwhe + ["compare", str(demo)], opencv, env, cwd, 1)))
     # the solve alone, in process, as bench/speed.py
     import numpy as np
-    from speed import opencv_pipeline, rwhe_solve, timed
+    from speed import opencv_pipeline, rwhe_solve, timed_pair
 
     from rwhe.datasets.synthetic import simulate
 
     ds, _ = simulate("eye_in_hand", n_captures=30, seed=3)
-    ours = timed(lambda: rwhe_solve(ds), 15)
-    cv = timed(lambda: opencv_pipeline(ds), 15)
+    (ours, ours_cpu), (cv, cv_cpu) = timed_pair(lambda: rwhe_solve(ds), lambda: opencv_pipeline(ds), 15)
     q = lambda xs, p: float(np.percentile(xs, p)) * 1e3  # noqa: E731
     solve_ratio = statistics.median(ours) / statistics.median(cv)
-    print(f"solve: {q(ours, 50):.1f} ms vs {q(cv, 50):.1f} ms: {solve_ratio:.2f}")
+    cpu_ratio = statistics.median(ours_cpu) / statistics.median(cv_cpu)
+    print(f"solve: {q(ours, 50):.1f} ms vs {q(cv, 50):.1f} ms: {solve_ratio:.2f} (CPU {cpu_ratio:.2f})")
     load1 = _load()
     lines = [
         "## Whole commands (issue 16)", "",
@@ -168,13 +182,16 @@ def main():
         "the end): absolute times are inflated and vary; the ratios, each against a baseline run interleaved "
         "with the command in the same run, are what count. Fresh processes, modules from bytecode, "
         "times in seconds: median (min-max).", "",
-        "| command | seconds | baseline | seconds | ratio (medians) |", "|---|---|---|---|---|"]
-    for name, base, a, b in rows:
+        "| command | seconds | baseline | seconds | ratio (medians) | CPU s: command / baseline | CPU ratio |",
+        "|---|---|---|---|---|---|---|"]
+    for name, base, a, b, ca, cb in rows:
+        ca, cb = statistics.median(ca), statistics.median(cb)
         lines.append(f"| {name} | {_fmt(a)} | {base} | {_fmt(b)} | "
-                     f"{statistics.median(a) / statistics.median(b):.2f} |")
+                     f"{statistics.median(a) / statistics.median(b):.2f} | {ca:.2f} / {cb:.2f} | {ca / cb:.2f} |")
     lines += ["", f"The solve alone (`bench/speed.py`'s data, 30 captures, 2,627 corners, in process, 15 repeats): "
               f"rwhe stochastic median {q(ours, 50):.1f} ms (p90 {q(ours, 90):.1f}), OpenCV solvePnP per capture + "
-              f"calibrateHandEye PARK {q(cv, 50):.1f} ms (p90 {q(cv, 90):.1f}): ratio **{solve_ratio:.2f}**."]
+              f"calibrateHandEye PARK {q(cv, 50):.1f} ms (p90 {q(cv, 90):.1f}): ratio **{solve_ratio:.2f}**; CPU "
+              f"{q(ours_cpu, 50):.1f} / {q(cv_cpu, 50):.1f} ms: {cpu_ratio:.2f} (repeats interleaved)."]
     text = "\n".join(lines) + "\n"
     print(text)
     if not args.no_write:

@@ -3,9 +3,11 @@
     python bench/speed.py [--captures 30] [--repeats 30]
 
 Prints the median and p90 wall time of rwhe's stochastic solve (PnP
-initialisation, closed form, Levenberg-Marquardt, marginal covariance) and
-of OpenCV's pipeline (solvePnP per capture, then calibrateHandEye PARK) on
-the same synthetic 30 x 88-corner eye-in-hand data, and their ratio.
+initialisation, closed form, Levenberg-Marquardt, marginal covariance, the
+outlier test) and of OpenCV's pipeline (solvePnP per capture, then
+calibrateHandEye PARK) on the same synthetic 30 x 88-corner eye-in-hand data,
+their repeats interleaved, and their ratios of wall and of CPU time (the CPU
+ratio moves less when other jobs share the machine).
 """
 
 from __future__ import annotations
@@ -52,6 +54,22 @@ def timed(fn, repeats):
     return out
 
 
+def timed_pair(fa, fb, repeats):
+    """Wall and CPU seconds (process time: every thread of this process) of ``fa`` and ``fb``, their
+    repeats interleaved so that a load that comes and goes on a shared machine meets both alike:
+    ``((wall a, cpu a), (wall b, cpu b))``, lists."""
+    fa(), fb()                               # warm up (imports, caches)
+    out = ([], [], [], [])
+    for r in range(repeats):
+        for j in ((0, 1) if r % 2 == 0 else (1, 0)):
+            f = (fa, fb)[j]
+            t, c = time.perf_counter(), time.process_time()
+            f()
+            out[2 * j].append(time.perf_counter() - t)
+            out[2 * j + 1].append(time.process_time() - c)
+    return (out[0], out[1]), (out[2], out[3])
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--captures", type=int, default=30)
@@ -59,13 +77,15 @@ def main():
     args = ap.parse_args()
     ds, _ = simulate("eye_in_hand", n_captures=args.captures, seed=3)
     n_corners = sum(len(c.corners) for c in ds.captures)
-    ours = timed(lambda: rwhe_solve(ds), args.repeats)
-    cv = timed(lambda: opencv_pipeline(ds), args.repeats)
+    (ours, ours_cpu), (cv, cv_cpu) = timed_pair(lambda: rwhe_solve(ds), lambda: opencv_pipeline(ds), args.repeats)
     q = lambda xs, p: float(np.percentile(xs, p)) * 1e3
-    print(f"data: eye_in_hand, {len(ds)} captures, {n_corners} corners")
-    print(f"rwhe stochastic (init + LM + marginals): median {q(ours, 50):.1f} ms, p90 {q(ours, 90):.1f} ms")
-    print(f"OpenCV PnP + calibrateHandEye PARK:      median {q(cv, 50):.1f} ms, p90 {q(cv, 90):.1f} ms")
-    print(f"ratio rwhe / OpenCV (median): {statistics.median(ours) / statistics.median(cv):.2f}")
+    print(f"data: eye_in_hand, {len(ds)} captures, {n_corners} corners; {args.repeats} repeats each, interleaved")
+    print(f"rwhe stochastic (init + LM + marginals): median {q(ours, 50):.1f} ms, p90 {q(ours, 90):.1f} ms "
+          f"(CPU median {q(ours_cpu, 50):.1f} ms)")
+    print(f"OpenCV PnP + calibrateHandEye PARK:      median {q(cv, 50):.1f} ms, p90 {q(cv, 90):.1f} ms "
+          f"(CPU median {q(cv_cpu, 50):.1f} ms)")
+    print(f"ratio rwhe / OpenCV (median): {statistics.median(ours) / statistics.median(cv):.2f} wall, "
+          f"{statistics.median(ours_cpu) / statistics.median(cv_cpu):.2f} CPU")
 
 
 if __name__ == "__main__":
