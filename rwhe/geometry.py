@@ -28,6 +28,7 @@ __all__ = [
     "skew", "make_transform", "inverse", "adjoint", "rotation_angle", "pose_difference",
     "so3_exp", "so3_log", "se3_exp", "se3_log", "numerical_jacobian",
     "project_to_rotation", "kabsch_rotation", "kabsch", "average_transforms",
+    "quat_xyzw_to_rotation", "rotation_to_quat_xyzw",
 ]
 
 _SMALL_ANGLE = 0.02      # rad: below it, series (error < 1e-16) replace the closed forms
@@ -277,3 +278,50 @@ def average_transforms(Ts: Any, weights: Any = None) -> np.ndarray:
     w = w / w.sum()
     R = project_to_rotation(np.einsum("n,nij->ij", w, Ts[:, :3, :3]))
     return make_transform(R, w @ Ts[:, :3, 3])
+
+
+# --------------------------------------------------------------------------- quaternions
+
+def quat_xyzw_to_rotation(q: Any) -> np.ndarray:
+    """Rotations (..., 3, 3) of unit Hamilton quaternions (..., 4) ``[x, y, z, w]`` (not checked:
+    :func:`rwhe.poses.quat_to_matrix` validates and normalises)."""
+    x, y, z, w = np.moveaxis(np.asarray(q, dtype=float), -1, 0)
+    R = np.empty(np.shape(x) + (3, 3))
+    R[..., 0, 0] = w * w + x * x - y * y - z * z
+    R[..., 1, 1] = w * w - x * x + y * y - z * z
+    R[..., 2, 2] = w * w - x * x - y * y + z * z
+    R[..., 0, 1] = 2.0 * (x * y - z * w)
+    R[..., 1, 0] = 2.0 * (x * y + z * w)
+    R[..., 0, 2] = 2.0 * (x * z + y * w)
+    R[..., 2, 0] = 2.0 * (x * z - y * w)
+    R[..., 1, 2] = 2.0 * (y * z - x * w)
+    R[..., 2, 1] = 2.0 * (y * z + x * w)
+    return R
+
+
+def rotation_to_quat_xyzw(R: Any) -> np.ndarray:
+    """Unit quaternions (n, 4) ``[x, y, z, w]`` of rotations (n, 3, 3), canonical sign: ``w >= 0``, and
+    for ``w == 0`` (half turns) the first non-zero of x, y, z positive.
+
+    Read off the largest of the trace and the three diagonal elements (the well-conditioned one of
+    the four ways), then normalised."""
+    M = np.asarray(R, dtype=float)
+    tr = M[:, 0, 0] + M[:, 1, 1] + M[:, 2, 2]
+    choice = np.argmax(np.stack([M[:, 0, 0], M[:, 1, 1], M[:, 2, 2], tr], axis=1), axis=1)
+    q = np.empty((len(M), 4))
+    s = choice == 3
+    q[s, 0] = M[s, 2, 1] - M[s, 1, 2]
+    q[s, 1] = M[s, 0, 2] - M[s, 2, 0]
+    q[s, 2] = M[s, 1, 0] - M[s, 0, 1]
+    q[s, 3] = 1.0 + tr[s]
+    for i in range(3):
+        s = choice == i
+        j, k = (i + 1) % 3, (i + 2) % 3
+        q[s, i] = 1.0 - tr[s] + 2.0 * M[s, i, i]
+        q[s, j] = M[s, j, i] + M[s, i, j]
+        q[s, k] = M[s, k, i] + M[s, i, k]
+        q[s, 3] = M[s, k, j] - M[s, j, k]
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    first = np.take_along_axis(q[:, :3], np.argmax(q[:, :3] != 0, axis=1)[:, None], axis=1)[:, 0]
+    q[(q[:, 3] < 0) | ((q[:, 3] == 0) & (first < 0))] *= -1.0
+    return q

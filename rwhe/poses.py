@@ -40,6 +40,7 @@ from rwhe.errors import InputError
 # isort: off
 from rwhe.geometry import average_transforms, make_transform, numerical_jacobian, pose_difference
 from rwhe.geometry import project_to_rotation, rotation_angle, se3_exp, se3_log, skew, so3_exp, so3_log
+from rwhe.geometry import quat_xyzw_to_rotation, rotation_to_quat_xyzw
 # isort: on
 from rwhe.units import FILE_ANGLE_UNITS, FILE_LENGTH_UNITS
 
@@ -160,51 +161,21 @@ def quat_to_matrix(q: Any, order: str = "wxyz") -> np.ndarray:
         raise InputError(f"quaternion has zero norm: {_fmt_values(q[n < 1e-12][0][[3, 0, 1, 2]])}")
     if q.size == 0:
         return np.zeros(q.shape[:-1] + (3, 3))
-    x, y, z, w = np.moveaxis(q / n[..., None], -1, 0)
-    R = np.empty(q.shape[:-1] + (3, 3))
-    R[..., 0, 0] = w * w + x * x - y * y - z * z
-    R[..., 1, 1] = w * w - x * x + y * y - z * z
-    R[..., 2, 2] = w * w - x * x - y * y + z * z
-    R[..., 0, 1] = 2.0 * (x * y - z * w)
-    R[..., 1, 0] = 2.0 * (x * y + z * w)
-    R[..., 0, 2] = 2.0 * (x * z + y * w)
-    R[..., 2, 0] = 2.0 * (x * z - y * w)
-    R[..., 1, 2] = 2.0 * (y * z - x * w)
-    R[..., 2, 1] = 2.0 * (y * z + x * w)
-    return R
+    return quat_xyzw_to_rotation(q / n[..., None])
 
 
 def matrix_to_quat(R: Any, order: str = "wxyz") -> np.ndarray:
     """Unit quaternions (..., 4) in ``order`` of rotations (..., 3, 3).
 
-    From the largest of the trace and the three diagonal elements (the well-conditioned one of
-    the four ways to read a quaternion off a rotation matrix), normalised.  Sign: ``w >= 0``;
-    for ``w == 0`` (half turns) the first non-zero of x, y, z is positive.  (scipy's
+    :func:`rwhe.geometry.rotation_to_quat_xyzw`.  Sign: ``w >= 0``; for ``w == 0`` (half turns)
+    the first non-zero of x, y, z is positive.  (scipy's
     ``Rotation.as_quat(canonical=True)`` agrees to rounding; not imported: about 0.9 s.)
     """
     _check_quat_order(order)
     R = np.asarray(R, dtype=float)
     if R.size == 0:
         return np.zeros(R.shape[:-2] + (4,))
-    M = R.reshape(-1, 3, 3)
-    tr = M[:, 0, 0] + M[:, 1, 1] + M[:, 2, 2]
-    choice = np.argmax(np.stack([M[:, 0, 0], M[:, 1, 1], M[:, 2, 2], tr], axis=1), axis=1)
-    q = np.empty((len(M), 4))                    # x y z w
-    s = choice == 3
-    q[s, 0] = M[s, 2, 1] - M[s, 1, 2]
-    q[s, 1] = M[s, 0, 2] - M[s, 2, 0]
-    q[s, 2] = M[s, 1, 0] - M[s, 0, 1]
-    q[s, 3] = 1.0 + tr[s]
-    for i in range(3):
-        s = choice == i
-        j, k = (i + 1) % 3, (i + 2) % 3
-        q[s, i] = 1.0 - tr[s] + 2.0 * M[s, i, i]
-        q[s, j] = M[s, j, i] + M[s, i, j]
-        q[s, k] = M[s, k, i] + M[s, i, k]
-        q[s, 3] = M[s, k, j] - M[s, j, k]
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
-    first = np.take_along_axis(q[:, :3], np.argmax(q[:, :3] != 0, axis=1)[:, None], axis=1)[:, 0]
-    q[(q[:, 3] < 0) | ((q[:, 3] == 0) & (first < 0))] *= -1.0
+    q = rotation_to_quat_xyzw(R.reshape(-1, 3, 3))
     q = q.reshape(R.shape[:-2] + (4,))
     return q if order == "xyzw" else q[..., [3, 0, 1, 2]]
 
