@@ -54,26 +54,7 @@ def _chain_parts(mats: Sequence[np.ndarray], signs: Sequence[int]):
             inv[:3, 3] = -(Rt @ m[:3, 3])
             inv[3] = (0.0, 0.0, 0.0, 1.0)
             E.append(inv)
-    L = len(E)
-    prefix = [None] * (L + 1)          # prefix[k] = E_1..E_k; prefix[0] is the identity (None)
-    acc = None
-    for k, e in enumerate(E):
-        acc = e if acc is None else acc @ e
-        prefix[k + 1] = acc
-    suffix = [None] * (L + 1)          # suffix[k] = E_{k+1}..E_L (0-based: E[k:]); suffix[L] identity (None)
-    acc = None
-    for k in range(L - 1, 0, -1):
-        acc = E[k] if acc is None else E[k] @ acc
-        suffix[k] = acc
-    left, right = [], []
-    for k, s in enumerate(signs):
-        if s > 0:
-            left.append(prefix[k + 1][:3, :3])
-            right.append(suffix[k + 1])
-        else:
-            left.append(None if prefix[k] is None else prefix[k][:3, :3])
-            right.append(suffix[k] if k > 0 else (E[0] if suffix[1] is None else E[0] @ suffix[1]))
-    return prefix[L], left, right
+    return _chain_products(E, signs, lambda a: a[:3, :3])
 
 
 def _chain_parts_many(mats: np.ndarray, signs: Sequence[int]):
@@ -91,13 +72,19 @@ def _chain_parts_many(mats: np.ndarray, signs: Sequence[int]):
             inv[:, :3, 3] = -np.einsum("nij,nj->ni", Rt, m[:, :3, 3])
             inv[:, 3] = (0.0, 0.0, 0.0, 1.0)
             E.append(inv)
+    return _chain_products(E, signs, lambda a: a[:, :3, :3])
+
+
+def _chain_products(E: list, signs: Sequence[int], rotation):
+    """The parts of :func:`_chain_parts` from the chain's factors ``E`` (matrices, or stacks of them:
+    ``@`` multiplies either), ``rotation`` taking the rotation block of one."""
     L = len(E)
-    prefix = [None] * (L + 1)
+    prefix = [None] * (L + 1)          # prefix[k] = E_1..E_k; prefix[0] is the identity (None)
     acc = None
     for k, e in enumerate(E):
         acc = e if acc is None else acc @ e
         prefix[k + 1] = acc
-    suffix = [None] * (L + 1)
+    suffix = [None] * (L + 1)          # suffix[k] = E_{k+1}..E_L (0-based: E[k:]); suffix[L] identity (None)
     acc = None
     for k in range(L - 1, 0, -1):
         acc = E[k] if acc is None else E[k] @ acc
@@ -105,10 +92,10 @@ def _chain_parts_many(mats: np.ndarray, signs: Sequence[int]):
     left, right = [], []
     for k, s in enumerate(signs):
         if s > 0:
-            left.append(prefix[k + 1][:, :3, :3])
+            left.append(rotation(prefix[k + 1]))
             right.append(suffix[k + 1])
         else:
-            left.append(None if prefix[k] is None else prefix[k][:, :3, :3])
+            left.append(None if prefix[k] is None else rotation(prefix[k]))
             right.append(suffix[k] if k > 0 else (E[0] if suffix[1] is None else E[0] @ suffix[1]))
     return prefix[L], left, right
 
