@@ -336,16 +336,16 @@ def test_the_drop_reuses_the_noise_estimates_fit_of_the_kept_captures(monkeypatc
 
 
 def test_the_robust_fit_starts_from_the_plain_fit_the_result_reuses(monkeypatch):
-    """Without estimate_noise too, the outlier test fits plainly first and the robust fit starts there
-    (fewer iterations than from the closed form); with nothing named that plain fit is the result,
-    made once."""
+    """Without estimate_noise too, the outlier test fits plainly first and the robust fit starts from its
+    X and Z (fewer iterations than from the closed form); with nothing named that plain fit is the
+    result, made once."""
     import rwhe.estimation.outliers as O
 
     ds, _ = simulate("eye_in_hand", n_captures=15, seed=4)
     starts, plain_fits = [], []
     real_flags, real_fit = O.robust_flags, O.fit
-    monkeypatch.setattr(O, "robust_flags", lambda pb, shared=None, start=None: starts.append(start)
-                        or real_flags(pb, shared, start))
+    monkeypatch.setattr(O, "robust_flags", lambda pb, shared=None, start=None, **kw: starts.append(start)
+                        or real_flags(pb, shared, start, **kw))
     monkeypatch.setattr(O, "fit", lambda pb: plain_fits.append(pb) or real_fit(pb))
     res = solve(ds)
     assert res.outliers == () and len(plain_fits) == 1 and len(starts) == 1

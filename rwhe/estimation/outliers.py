@@ -60,7 +60,8 @@ REASONS = ("robot_pose", "board_detection", "board_pose", "pose_chain")
 ROBUST_MIN_ERROR = 1e-8
 
 
-def robust_flags(pb: Problem, shared: list | None = None, start: Result | None = None) -> list[tuple[int, Note]]:
+def robust_flags(pb: Problem, shared: list | None = None, start: Result | None = None, *,
+                 corrected: bool = True) -> list[tuple[int, Note]]:
     """Outlier captures found under a Cauchy loss on every robot prior and
     board observation, so that the outliers do not bias the fit that finds them.
 
@@ -78,7 +79,8 @@ def robust_flags(pb: Problem, shared: list | None = None, start: Result | None =
     if options.method == "stochastic":
         graph, _ = stochastic_graph(rpb, dataset.noise, model_robot_sigmas(dataset.setup, dataset.noise),
                                     robust_capture=True)
-        v0 = initial_values(rpb) if start is None or options.refine_intrinsics else start_values(rpb, start)
+        v0 = (initial_values(rpb) if start is None or options.refine_intrinsics else
+              start_values(rpb, start, corrected=corrected))
         values, _ = levenberg_marquardt(graph, v0, robust_opts)
         B_corr = np.stack([values.atPose3(kb(i)).matrix() for i in range(len(dataset.captures))])
         ref = None
@@ -101,18 +103,19 @@ def robust_flags(pb: Problem, shared: list | None = None, start: Result | None =
     return flag_outliers(rpb, values.atPose3(kx).matrix(), values.atPose3(kz).matrix(), B_corr)
 
 
-def start_values(pb: Problem, start: Result):
+def start_values(pb: Problem, start: Result, *, corrected: bool = True):
     """The values of ``pb``'s stochastic graph at a plain fit ``start``: its X, Z and corrected
-    robot poses (by capture name), the reading for a capture the fit did not use."""
+    robot poses (by capture name), the reading for a capture the fit did not use; with
+    ``corrected`` False every robot pose at its reading."""
     import gtsam
 
     kx, kz, kb, _ = keys()
-    corrected = {c.name: c.T_base_tool_corrected for c in start.captures}
+    fitted = {c.name: c.T_base_tool_corrected for c in start.captures} if corrected else {}
     values = gtsam.Values()
     values.insert(kx, gtsam.Pose3(start.X))
     values.insert(kz, gtsam.Pose3(start.Z))
     for i, c in enumerate(pb.dataset.captures):
-        values.insert(kb(i), gtsam.Pose3(corrected.get(c.name, c.tool_pose)))
+        values.insert(kb(i), gtsam.Pose3(fitted.get(c.name, c.tool_pose)))
     if pb.kinematic is not None:            # the fit's kinematic parameters, where it freed the same ones
         from rwhe.estimation.kinematic import params_key
         k = getattr(start, "kinematics", None)
@@ -198,7 +201,11 @@ def name_outliers(pb: Problem, solve, fits: dict | None = None
     for _ in range(OUTLIER_ROUNDS):
         common: list = []
         start = None if fits is None else fits.get(tuple(keep), fits.get(clean, fits.get(None)))
-        found = [(keep[j], why) for j, why in robust_flags(subproblem(pb, keep), common, start)]
+        # Without estimate_noise the robust fit takes the plain fit's X and Z but the readings: a
+        # capture whose corners are listed in reverse order makes the plain fit turn its robot pose by
+        # 180 deg, and from there the robust fit would blame the robot reading, not the corners.
+        found = [(keep[j], why) for j, why in robust_flags(subproblem(pb, keep), common, start,
+                                                           corrected=pb.options.estimate_noise)]
         shared.update((keep[j], why) for j, why in common)
         if not found:
             break
