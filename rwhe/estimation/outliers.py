@@ -183,8 +183,9 @@ def name_outliers(pb: Problem, solve, fits: dict | None = None
     With ``estimate_noise`` they are judged by the noise the data show.  ``fits`` (a dict, if
     given) receives the plain fits made on the way: with ``estimate_noise`` those of
     :func:`with_clean_noise_estimate`, else the plain fit of all captures (``fits[None]``); each
-    robust fit starts from the one of its captures, or of the most captures (the robust fit from
-    the closed form took 7 iterations on 30 clean captures, from the plain fit 5)."""
+    robust fit starts from the one of its captures, or of the most captures (without
+    ``estimate_noise`` from its X and Z only, the robot poses at their readings: 6 iterations on 30
+    clean captures against 7 from the closed form)."""
     if pb.options.estimate_noise:
         pb = with_clean_noise_estimate(pb, solve, fits)
     elif fits is not None and None not in fits:
