@@ -1,8 +1,8 @@
 """Pose math: rotation parameterisations and file pose formats.
 
 SE(3)/SO(3) kernels live in :mod:`rwhe.geometry` (re-exported here under their
-old names); quaternion and Euler conversions wrap scipy's ``Rotation``,
-imported inside the functions.  Conventions, fixed here once:
+old names); the quaternion conversions are computed here, the Euler conversions wrap scipy's
+``Rotation``, imported inside the functions.  Conventions, fixed here once:
 
 * ``T_a_b`` (4, 4) is the pose of frame ``b`` in frame ``a``: ``p_a = T_a_b @ p_b``.
   Rotations are active, right-handed, and act on column vectors.
@@ -40,6 +40,7 @@ from rwhe.errors import InputError
 # isort: off
 from rwhe.geometry import average_transforms, make_transform, numerical_jacobian, pose_difference
 from rwhe.geometry import project_to_rotation, rotation_angle, se3_exp, se3_log, skew, so3_exp, so3_log
+from rwhe.geometry import quat_xyzw_to_rotation, rotation_to_quat_xyzw
 # isort: on
 from rwhe.units import FILE_ANGLE_UNITS, FILE_LENGTH_UNITS
 
@@ -144,10 +145,9 @@ def quat_to_matrix(q: Any, order: str = "wxyz") -> np.ndarray:
     """Rotations (..., 3, 3) of Hamilton quaternions (..., 4) in ``order``.
 
     Non-unit quaternions are normalised; a zero (or non-finite) one raises
-    :class:`InputError`.  (scipy's ``Rotation.from_quat``.)
+    :class:`InputError`.  (The same matrices as scipy's ``Rotation.from_quat``, computed here
+    so that reading a file does not import scipy: about 0.9 s on a 2-core machine.)
     """
-    from scipy.spatial.transform import Rotation
-
     _check_quat_order(order)
     q = np.asarray(q, dtype=float)
     if q.shape[-1:] != (4,):
@@ -161,22 +161,22 @@ def quat_to_matrix(q: Any, order: str = "wxyz") -> np.ndarray:
         raise InputError(f"quaternion has zero norm: {_fmt_values(q[n < 1e-12][0][[3, 0, 1, 2]])}")
     if q.size == 0:
         return np.zeros(q.shape[:-1] + (3, 3))
-    return Rotation.from_quat(q.reshape(-1, 4)).as_matrix().reshape(q.shape[:-1] + (3, 3))
+    return quat_xyzw_to_rotation(q / n[..., None])
 
 
 def matrix_to_quat(R: Any, order: str = "wxyz") -> np.ndarray:
     """Unit quaternions (..., 4) in ``order`` of rotations (..., 3, 3).
 
-    scipy's ``Rotation.as_quat``.  Sign: ``w >= 0``; for ``w == 0`` (half
-    turns) the first non-zero of x, y, z is positive.
+    :func:`rwhe.geometry.rotation_to_quat_xyzw`.  Sign: ``w >= 0``; for ``w == 0`` (half turns)
+    the first non-zero of x, y, z is positive.  (scipy's
+    ``Rotation.as_quat(canonical=True)`` agrees to rounding; not imported: about 0.9 s.)
     """
-    from scipy.spatial.transform import Rotation
-
     _check_quat_order(order)
     R = np.asarray(R, dtype=float)
     if R.size == 0:
         return np.zeros(R.shape[:-2] + (4,))
-    q = Rotation.from_matrix(R.reshape(-1, 3, 3)).as_quat(canonical=True).reshape(R.shape[:-2] + (4,))
+    q = rotation_to_quat_xyzw(R.reshape(-1, 3, 3))
+    q = q.reshape(R.shape[:-2] + (4,))
     return q if order == "xyzw" else q[..., [3, 0, 1, 2]]
 
 

@@ -22,7 +22,7 @@ from dataclasses import replace
 import numpy as np
 
 from rwhe.errors import DegenerateError
-from rwhe.estimation.fit import check_fit, fit
+from rwhe.estimation.fit import capture_corner_residuals, check_fit, fit
 from rwhe.estimation.model import (
     Problem,
     corner_chi2_limit,
@@ -36,7 +36,6 @@ from rwhe.estimation.model import (
 from rwhe.estimation.model import robot_sigmas as model_robot_sigmas
 from rwhe.estimation.optimize import levenberg_marquardt
 from rwhe.factors.chain import evaluate
-from rwhe.factors.reprojection import corner_residuals_px
 from rwhe.geometry import rotation_angle, se3_log
 from rwhe.problem import Noise
 from rwhe.result import NoiseEstimate, Note, Outlier, Result, options_to_dict
@@ -61,7 +60,8 @@ REASONS = ("robot_pose", "board_detection", "board_pose", "pose_chain")
 ROBUST_MIN_ERROR = 1e-8
 
 
-def robust_flags(pb: Problem, shared: list | None = None, start: Result | None = None) -> list[tuple[int, Note]]:
+def robust_flags(pb: Problem, shared: list | None = None, start: Result | None = None, *,
+                 corrected: bool = True) -> list[tuple[int, Note]]:
     """Outlier captures found under a Cauchy loss on every robot prior and
     board observation, so that the outliers do not bias the fit that finds them.
 
@@ -79,7 +79,8 @@ def robust_flags(pb: Problem, shared: list | None = None, start: Result | None =
     if options.method == "stochastic":
         graph, _ = stochastic_graph(rpb, dataset.noise, model_robot_sigmas(dataset.setup, dataset.noise),
                                     robust_capture=True)
-        v0 = initial_values(rpb) if start is None or options.refine_intrinsics else start_values(rpb, start)
+        v0 = (initial_values(rpb) if start is None or options.refine_intrinsics else
+              start_values(rpb, start, corrected=corrected))
         values, _ = levenberg_marquardt(graph, v0, robust_opts)
         B_corr = np.stack([values.atPose3(kb(i)).matrix() for i in range(len(dataset.captures))])
         ref = None
@@ -102,18 +103,19 @@ def robust_flags(pb: Problem, shared: list | None = None, start: Result | None =
     return flag_outliers(rpb, values.atPose3(kx).matrix(), values.atPose3(kz).matrix(), B_corr)
 
 
-def start_values(pb: Problem, start: Result):
+def start_values(pb: Problem, start: Result, *, corrected: bool = True):
     """The values of ``pb``'s stochastic graph at a plain fit ``start``: its X, Z and corrected
-    robot poses (by capture name), the reading for a capture the fit did not use."""
+    robot poses (by capture name), the reading for a capture the fit did not use; with
+    ``corrected`` False every robot pose at its reading."""
     import gtsam
 
     kx, kz, kb, _ = keys()
-    corrected = {c.name: c.T_base_tool_corrected for c in start.captures}
+    fitted = {c.name: c.T_base_tool_corrected for c in start.captures} if corrected else {}
     values = gtsam.Values()
     values.insert(kx, gtsam.Pose3(start.X))
     values.insert(kz, gtsam.Pose3(start.Z))
     for i, c in enumerate(pb.dataset.captures):
-        values.insert(kb(i), gtsam.Pose3(corrected.get(c.name, c.tool_pose)))
+        values.insert(kb(i), gtsam.Pose3(fitted.get(c.name, c.tool_pose)))
     if pb.kinematic is not None:            # the fit's kinematic parameters, where it freed the same ones
         from rwhe.estimation.kinematic import params_key
         k = getattr(start, "kinematics", None)
@@ -178,11 +180,20 @@ def name_outliers(pb: Problem, solve, fits: dict | None = None
     A robust fit (:func:`robust_flags`) names the captures that disagree with the
     rest; it is repeated on the remaining captures (up to ``OUTLIER_ROUNDS`` fits, only
     while it names new ones), so that an outlier masked by worse ones is found too.
-    With ``estimate_noise`` they are judged by the noise the data show; ``fits`` (a dict, if
-    given) then receives the plain fits made for that (:func:`with_clean_noise_estimate`), and
-    each robust fit starts from the one of its captures, or of the most captures."""
+    With ``estimate_noise`` they are judged by the noise the data show.  ``fits`` (a dict, if
+    given) receives the plain fits made on the way: with ``estimate_noise`` those of
+    :func:`with_clean_noise_estimate`, else the plain fit of all captures (``fits[None]``); each
+    robust fit starts from the one of its captures, or of the most captures (without
+    ``estimate_noise`` from its X and Z only, the robot poses at their readings: 6 iterations on 30
+    clean captures against 7 from the closed form)."""
     if pb.options.estimate_noise:
         pb = with_clean_noise_estimate(pb, solve, fits)
+    elif fits is not None and None not in fits:
+        # the plain fit first: the result where nothing is named, and where the robust fit starts
+        try:
+            fits[None] = fit(replace(pb, options=replace(pb.options, outliers=None)))
+        except DegenerateError:             # no plain fit of all captures: the robust fit starts alone
+            pass
     n = len(pb.dataset.captures)
     keep = list(range(n))
     clean = next((k for k in (fits or {}) if k is not None), None)     # the fit without the suspects
@@ -191,7 +202,11 @@ def name_outliers(pb: Problem, solve, fits: dict | None = None
     for _ in range(OUTLIER_ROUNDS):
         common: list = []
         start = None if fits is None else fits.get(tuple(keep), fits.get(clean, fits.get(None)))
-        found = [(keep[j], why) for j, why in robust_flags(subproblem(pb, keep), common, start)]
+        # Without estimate_noise the robust fit takes the plain fit's X and Z but the readings: a
+        # capture whose corners are listed in reverse order makes the plain fit turn its robot pose by
+        # 180 deg, and from there the robust fit would blame the robot reading, not the corners.
+        found = [(keep[j], why) for j, why in robust_flags(subproblem(pb, keep), common, start,
+                                                           corrected=pb.options.estimate_noise)]
         shared.update((keep[j], why) for j, why in common)
         if not found:
             break
@@ -350,6 +365,8 @@ def flag_outliers(pb: Problem, X, Z, B_corr, noise: Noise | None = None,
             ref, d = robot_reference
         cam = dataset.camera
         k = cam.intrinsics_vector() if cam is not None else None
+        if residuals_px is None and dataset.has_corners:
+            residuals_px = capture_corner_residuals(dataset, X, Z, B_corr, k)
         board_R = sqrt_information(np.diag(noise.board_sigmas() ** 2))
         for i, c in enumerate(dataset.captures):
             reasons, codes = [], []
@@ -359,10 +376,7 @@ def flag_outliers(pb: Problem, X, Z, B_corr, noise: Noise | None = None,
                 reasons.append(f"robot pose inconsistent with the rest ({d[i]:.1f} sigma: {dr:.2f} deg, "
                                f"{dt * 1e3:.1f} mm from the reading)")
             if c.corners is not None:
-                r = residuals_px[i] if residuals_px is not None else corner_residuals_px(
-                    [X, B_corr[i], Z], [-1, setup.robot_sign, 1], dataset.board.lookup(c.corners.ids),
-                    c.corners.uv, k)
-                r = r / noise.pixel_px
+                r = residuals_px[i] / noise.pixel_px
                 if float(np.sum(r ** 2)) > corner_chi2_limit(r.size, thr):
                     codes.append("board_detection")
                     reasons.append(f"board detection inconsistent (corner RMS "
