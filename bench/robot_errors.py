@@ -10,7 +10,9 @@ seed 0): ``robot_errors="independent"`` (the previous default solve), with and w
 nearly exact (0.001 deg / 0.01 mm) and, with ``--opencv``, the best of OpenCV's five closed forms in
 hindsight (rwhe's linear method, covariance off: its RMS is the same, its NEES is not computed).
 ``--split-check``: the spatial split check (rwhe.checks.consistency) of the previous default and of auto;
-it passes where every spatial split it could run agrees within its chi-square limit.
+it passes where every spatial split it could run agrees within its chi-square limit (each half predicting the
+other's board poses).  ``--split-only``: that check alone, without the held-out runs (``--split-summary FILES``
+prints its table: each split's chi2 / limit and NEES/dof).
 Figures: px for corner sets, mm at the board for pose-only sets (RMS over the board's points of the
 predicted-vs-observed 3D distance; the board origin for pose-only sets), and the mean NEES/dof.
 
@@ -135,7 +137,38 @@ def split_passes(ds, options) -> dict:
     run_ = rep.spatial
     return {"passes": bool(run_) and all(t.consistent for t in run_),
             "chi2": [round(t.chi2, 1) for t in run_], "limit": run_[0].limit if run_ else None,
+            "nees_dof": [round(t.chi2 / t.dof, 2) if t.dof else None for t in run_],
+            "limits": [round(t.limit, 1) for t in run_], "splits": [t.name for t in run_],
+            "interleaved": next(([round(t.chi2, 1), round(t.limit, 1)] for t in rep.tests
+                                 if t.name == "interleaved"), None),
             "skipped": list(rep.skipped)}
+
+
+def split_only(label: str, ds) -> dict:
+    """The split check alone of :data:`SPLIT_MODELS` (``--split-only``)."""
+    t0 = time.perf_counter()
+    opts = {name: opt for name, _, opt in variants(ds, False)}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        splits = {name: split_passes(ds, opts[name]) for name in SPLIT_MODELS}
+    return {"label": label, "n": len(ds), "seconds": time.perf_counter() - t0, "split": splits}
+
+
+def split_table(results: list[dict]) -> str:
+    """One row per dataset and model: each spatial split's chi2 / limit (NEES/dof), and whether all pass."""
+    out = ["| dataset | model | base x | base y | base z | interleaved (control) | passes |",
+           "|---|---|---|---|---|---|---|"]
+    for r in results:
+        for name, sp in r["split"].items():
+            cells = {}
+            for nm, c, lim, nd in zip(sp.get("splits", []), sp["chi2"], sp.get("limits", []), sp.get("nees_dof", [])):
+                cells[nm] = f"{c:.0f} / {lim:.0f}" + (f" ({nd:.2f})" if nd is not None else "")
+            inter = sp.get("interleaved")
+            out.append(f"| {r['label']} ({r['n']}) | {name} | "
+                       + " | ".join(cells.get(f"base {a}", "skipped") for a in "xyz")
+                       + f" | {'–' if inter is None else f'{inter[0]:.0f} / {inter[1]:.0f}'} | "
+                       + f"{'yes' if sp['passes'] else 'no'} |")
+    return "\n".join(out)
 
 
 def figure(s: dict) -> float:
@@ -291,6 +324,8 @@ def main():
     ap.add_argument("--opencv", action="store_true")
     ap.add_argument("--field-free", action="store_true", help="only the rows the field does not touch")
     ap.add_argument("--split-check", action="store_true", help="the spatial split check of " + ", ".join(SPLIT_MODELS))
+    ap.add_argument("--split-only", action="store_true", help="only the split check of " + ", ".join(SPLIT_MODELS))
+    ap.add_argument("--split-summary", nargs="*", default=None, help="print the split table of these JSON-lines files")
     ap.add_argument("--out", default=None, help="append JSON lines here")
     ap.add_argument("--reuse", default=None, help="JSON lines of an earlier run: keep its rows of the models "
                     "that do not use the field (independent, robot exact, OpenCV), solve auto and correlated again")
@@ -298,10 +333,20 @@ def main():
     if args.summary:
         print(summary([json.loads(line) for f in args.summary for line in Path(f).read_text().splitlines()]))
         return
+    if args.split_summary:
+        print(split_table([json.loads(line) for f in args.split_summary for line in Path(f).read_text().splitlines()]))
+        return
     results = []
     if args.synthetic == "ur5e":
         for s in range(args.seeds):
             ds, _, err = ur5e_dataset(s)
+            if args.split_only:
+                r = split_only(f"UR5e DH errors seed {s}", ds)
+                print(split_table([r]), f"({r['seconds']:.0f} s)", flush=True)
+                if args.out:
+                    with open(args.out, "a") as f:
+                        f.write(json.dumps(r) + "\n")
+                continue
             r = run(f"UR5e DH errors seed {s} (tool error {err[0]:.2f} mm / {err[1]:.3f} deg)", ds, args.opencv)
             results.append(r)
             print(table(r) + "\n", flush=True)
@@ -328,11 +373,19 @@ def main():
         if args.reuse:
             old = [json.loads(x) for x in Path(args.reuse).read_text().splitlines()]
             old = next((o for o in old if o["label"] == label), None)
+        if args.split_only:
+            r = split_only(label, ds)
+            results.append(r)
+            print(split_table([r]), f"({r['seconds']:.0f} s)", flush=True)
+            if args.out:
+                with open(args.out, "a") as f:
+                    f.write(json.dumps(r) + "\n")
+            continue
         r = run(label, ds, args.opencv, reuse=old, split=args.split_check,
                 field_free=args.field_free)
         results.append(r)
         print(table(r) + "\n", flush=True)
-    if args.out:
+    if args.out and not args.split_only:
         with open(args.out, "a") as f:
             for r in results:
                 f.write(json.dumps(r) + "\n")
