@@ -136,7 +136,9 @@ class SplitReport:
         return {"tests": [t.to_dict() for t in self.tests], "skipped": list(self.skipped)}
 
 
-def _halves(dataset) -> list[tuple[str, np.ndarray]]:
+def halves(dataset) -> list[tuple[str, np.ndarray]]:
+    """The four splits of :func:`split_check`: (name, mask of the first half), at the median tool position
+    along base x, y, z (the lower half first), then the interleaved control (even captures)."""
     p = dataset.tool_poses[:, :3, 3]
     n = len(p)
     out = []
@@ -161,8 +163,8 @@ def split_check(dataset, options=None) -> SplitReport:
     tests, skipped = [], []
     if len(dataset.captures) < 2 * MIN_HALF:
         return SplitReport((), (f"{len(dataset.captures)} captures: a split needs {MIN_HALF} per half",))
-    halves = list(_halves(dataset))
-    for name, mask in track(halves, len(halves), "split check (halves)"):
+    splits = list(halves(dataset))
+    for name, mask in track(splits, len(splits), "split check (halves)"):
         results = []
         for m in (mask, ~mask):
             sub = dataset.replace(captures=tuple(c for c, keep in zip(dataset.captures, m) if keep))
