@@ -1,6 +1,7 @@
 """Held-out prediction from joint readings alone, with and without kinematic calibration (issue 15).
 
     OPENBLAS_NUM_THREADS=1 nice -n 10 python bench/kinematic_holdout.py [--sets fr3 positioner] [--out X.jsonl]
+        [--kinematic-tolerance 1mm,0.1deg,1deg] [--only-kinematics] [--modes geometric]
 
 The two public sets with joint angles (``../shared/datasets``): franka_fr3_philnad (FR3 eye-in-hand, 114
 captures, board poses from the camera) and positioner_industrial_calibration (two-axis positioner, static
@@ -8,7 +9,9 @@ sensor, 205 captures, target poses).  Per set, random and spatially blocked 5-fo
 (:func:`rwhe.estimation.validation.cross_validate`, seed 0): each held-out capture's ``T_camera_board`` is
 predicted from its joint readings alone by a solve on the other folds, and compared with the camera's
 board pose: RMS over the board's origin of the 3D distance (mm), the rotation angle (deg) and the mean
-NEES/dof of the error against the predicted covariance plus the observation's.
+NEES/dof of the error against the predicted covariance plus the observation's: over every capture, and
+over the inliers (the captures the model's own solve on all captures does not name outliers, as
+``rwhe calibrate``'s cross-validation scores them: no model predicts a gross error).
 
 Models: the nominal chain (the tool poses are its forward kinematics: today's default solve), the same
 with ``estimate_noise``, the best in hindsight of OpenCV's five closed forms (rwhe's linear method), and
@@ -35,14 +38,17 @@ SETS = {"fr3": ("franka_fr3_philnad", "load_franka_fr3"),
         "positioner": ("positioner_industrial_calibration", "load_positioner")}
 
 
-def models():
-    out = [("nominal (today's default)", SolveOptions()),
-           ("nominal, estimate_noise", SolveOptions(estimate_noise=True))]
-    out += [(f"opencv {m}", SolveOptions(method="linear", init=m, outliers=None, covariance=False))
-            for m in CLOSED_FORMS]
-    for mode in ("offsets", "geometric"):
-        out += [(f"kinematics {mode}", SolveOptions(calibrate_kinematics=mode)),
-                (f"kinematics {mode}, estimate_noise", SolveOptions(calibrate_kinematics=mode, estimate_noise=True))]
+def models(tolerance=None, only_kinematics=False, modes=("offsets", "geometric")):
+    out = []
+    if not only_kinematics:
+        out += [("nominal (today's default)", SolveOptions()),
+                ("nominal, estimate_noise", SolveOptions(estimate_noise=True))]
+        out += [(f"opencv {m}", SolveOptions(method="linear", init=m, outliers=None, covariance=False))
+                for m in CLOSED_FORMS]
+    for mode in modes:
+        kw = dict(calibrate_kinematics=mode, kinematic_tolerance=tolerance)
+        out += [(f"kinematics {mode}", SolveOptions(**kw)),
+                (f"kinematics {mode}, estimate_noise", SolveOptions(**kw, estimate_noise=True))]
     return out
 
 
@@ -53,13 +59,13 @@ def load(name: str, shared: Path):
     return getattr(public_more, fn)(shared / folder)
 
 
-def run(name: str, shared: Path) -> dict:
+def run(name: str, shared: Path, tolerance=None, only_kinematics=False, modes=("offsets", "geometric")) -> dict:
     ds = load(name, shared)
     t0 = time.perf_counter()
     rows, notes = {}, {}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        for label, opt in models():
+        for label, opt in models(tolerance, only_kinematics, modes):
             t = time.perf_counter()
             try:
                 full = solve(ds, options=opt)
@@ -70,10 +76,13 @@ def run(name: str, shared: Path) -> dict:
             k = getattr(full, "kinematics", None)
             if k is not None:
                 notes[label] = {"free": int(np.sum(k.free)), "held": len(k.held), "weak": len(k.weak)}
-            rows[label] = {"solve_s": solve_s}
+            outliers = {o.name for o in getattr(full, "outliers", ()) or ()}
+            rows[label] = {"solve_s": solve_s, "outliers": sorted(outliers)}
             for kind in ("random", "blocked"):
                 cv = cross_validate(ds, opt, 5, kind)
+                inl = [r.nees_dof for r in cv.rows if r.name not in outliers and np.isfinite(r.nees_dof)]
                 rows[label][kind] = {"mm": cv.rms_mm, "deg": cv.rms_deg, "nees": cv.mean_nees_dof,
+                                     "nees_inliers": float(np.mean(inl)) if inl else float("nan"),
                                      "failed": len(cv.failed)}
     for kind in ("random", "blocked"):
         ok = [m for m in CLOSED_FORMS if kind in rows.get(f"opencv {m}", {})]
@@ -85,25 +94,28 @@ def run(name: str, shared: Path) -> dict:
 
 def table(r: dict) -> str:
     lines = [f"**{r['set']}** ({r['n']} captures, {r['seconds']:.0f} s)", "",
-             "| model | random mm | random deg | random NEES/dof | blocked mm | blocked deg | blocked NEES/dof "
-             "| solve s | free / held / weak |", "|---|---|---|---|---|---|---|---|---|"]
+             "| model | random mm | random deg | random NEES/dof (inliers) | blocked mm | blocked deg "
+             "| blocked NEES/dof (inliers) | solve s | outliers | free / held / weak |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for label, row in r["rows"].items():
         if label.startswith("opencv ") and label != "opencv best in hindsight":
             continue
         if "error" in row:
-            lines.append(f"| {label} | failed: {row['error'][:80]} |||||||")
+            lines.append(f"| {label} | failed: {row['error'][:80]} ||||||||")
             continue
         cells = []
         for kind in ("random", "blocked"):
             s = row[kind]
-            cells += [f"{s['mm']:.3f}", f"{s['deg']:.3f}", "-" if label.startswith("opencv") else f"{s['nees']:.2f}"]
+            nees = "-" if label.startswith("opencv") else f"{s['nees']:.2f} ({s['nees_inliers']:.2f})"
+            cells += [f"{s['mm']:.3f}", f"{s['deg']:.3f}", nees]
         name = label
         if label == "opencv best in hindsight":
             name += f" ({row['random']['method']} / {row['blocked']['method']})"
         k = r["kinematics"].get(label)
         kin = f"{k['free']} / {k['held']} / {k['weak']}" if k else ""
         solve_s = f"{row['solve_s']:.2f}" if "solve_s" in row else ""
-        lines.append(f"| {name} | " + " | ".join(cells) + f" | {solve_s} | {kin} |")
+        n_out = str(len(row["outliers"])) if "outliers" in row else ""
+        lines.append(f"| {name} | " + " | ".join(cells) + f" | {solve_s} | {n_out} | {kin} |")
     return "\n".join(lines)
 
 
@@ -112,9 +124,13 @@ def main():
     ap.add_argument("--sets", nargs="+", default=list(SETS), choices=list(SETS))
     ap.add_argument("--shared", type=Path, default=ROOT.parent / "shared" / "datasets")
     ap.add_argument("--out", type=Path, help="append one JSON line per set")
+    ap.add_argument("--kinematic-tolerance", help="SolveOptions.kinematic_tolerance of the kinematic models")
+    ap.add_argument("--only-kinematics", action="store_true", help="the kinematic models only")
+    ap.add_argument("--modes", nargs="+", default=["offsets", "geometric"], choices=["offsets", "geometric"],
+                    help="the calibrate_kinematics modes of the kinematic models")
     args = ap.parse_args()
     for name in args.sets:
-        r = run(name, args.shared)
+        r = run(name, args.shared, args.kinematic_tolerance, args.only_kinematics, tuple(args.modes))
         print(table(r), flush=True)
         print()
         if args.out:

@@ -389,3 +389,53 @@ def test_fr3_folder_through_calibrate_and_predict(tmp_path, capsys):
     err = [1e3 * np.linalg.norm(np.asarray(c["T_camera_board"])[:3, 3] - d.board_pose[:3, 3])
            for c, d in zip(doc["captures"], ds.captures)]
     assert np.sqrt(np.mean(np.square(err))) < 3.0
+
+
+def test_kinematic_tolerance_option_is_the_prior(ur5e, monkeypatch):
+    """``kinematic_tolerance`` (text with units or SI numbers) sets the prior sigmas, the offsets'
+    from the third value or the rotation's; the same solve as the module's TOLERANCE set to it."""
+    from rwhe.estimation import kinematic
+
+    ds, _ = ur5e
+    o = SolveOptions(calibrate_kinematics="geometric", kinematic_tolerance="2mm,0.3deg,1deg")
+    assert o.kinematic_tolerance == pytest.approx((math.radians(0.3), 2e-3, math.radians(1.0)))
+    assert SolveOptions(calibrate_kinematics="offsets", kinematic_tolerance="0.3deg,2mm").kinematic_tolerance == \
+        pytest.approx((math.radians(0.3), 2e-3, math.radians(0.3)))
+    kin = kinematic_model(ds, o)
+    t = kin.tolerance.reshape(-1, 7)
+    assert np.allclose(t[:, :3], math.radians(0.3)) and np.allclose(t[:, 3:6], 2e-3)
+    assert np.allclose(t[:, 6], math.radians(1.0))
+    r = solve(ds, options=o, outliers=None)
+    monkeypatch.setattr(kinematic, "TOLERANCE", {"rotation": math.radians(0.3), "translation": 2e-3,
+                                                 "offset_revolute": math.radians(1.0), "offset_prismatic": 2e-3})
+    ref = solve(ds, calibrate_kinematics="geometric", outliers=None)
+    assert np.array_equal(r.kinematics.free, ref.kinematics.free)
+    np.testing.assert_allclose(r.kinematics.params, ref.kinematics.params, atol=1e-12)
+    np.testing.assert_allclose(r.kinematics.sigmas, ref.kinematics.sigmas, rtol=1e-9)
+    assert not np.allclose(r.kinematics.sigmas, solve(ds, calibrate_kinematics="geometric",
+                                                      kinematic_tolerance=(1e-3, 1e-3, 1e-3),
+                                                      outliers=None).kinematics.sigmas)
+
+
+def test_kinematic_tolerance_refusals():
+    with pytest.raises(InputError, match="kinematic_tolerance is the prior of calibrate_kinematics") as e:
+        SolveOptions(kinematic_tolerance="1mm,0.1deg")
+    assert e.value.field == "kinematic_tolerance"
+    with pytest.raises(InputError, match=r"expected LENGTH,ANGLE\[,OFFSET_ANGLE\] such as 1mm,0.1deg"):
+        SolveOptions(calibrate_kinematics="geometric", kinematic_tolerance="1mm")
+    with pytest.raises(InputError, match="each > 0"):
+        SolveOptions(calibrate_kinematics="geometric", kinematic_tolerance=(1e-3, -1e-3))
+
+
+def test_kinematic_tolerance_on_the_command_line(capsys):
+    from rwhe.cli.args import Parser, add_solve_options, solve_options
+
+    p = Parser(prog="rwhe calibrate")
+    add_solve_options(p)
+    o = solve_options(p.parse_args(["--calibrate-kinematics", "--kinematic-tolerance", "1mm,0.5deg,2deg"]))
+    assert o.kinematic_tolerance == pytest.approx((math.radians(0.5), 1e-3, math.radians(2.0)))
+    with pytest.raises(SystemExit) as e:
+        p.parse_args(["--calibrate-kinematics", "--kinematic-tolerance", "1,0.5"])
+    assert e.value.code == 2
+    assert "argument --kinematic-tolerance: expected LENGTH,ANGLE[,OFFSET_ANGLE] with their units" in \
+        capsys.readouterr().err

@@ -201,6 +201,19 @@ def pose_units(text: str) -> tuple[str, str]:
 
 # --------------------------------------------------------------------------- solve options
 
+def _kinematic_tolerance_arg():
+    """argparse type of ``--kinematic-tolerance`` (:func:`rwhe.estimation.kinematic.parse_tolerance`)."""
+    def convert(text):
+        from rwhe.estimation.kinematic import parse_tolerance
+        from rwhe.units import UnitError
+        try:
+            return parse_tolerance(text)
+        except UnitError as e:
+            raise argparse.ArgumentTypeError(str(e)) from None
+    convert.__name__ = "tolerance"
+    return convert
+
+
 #: How the fields of SolveOptions read on the command line; a field not here gets an option
 #: from its default's type (--name-with-dashes, help naming the field).
 SOLVE_ARGS = {
@@ -231,6 +244,11 @@ SOLVE_ARGS = {
                                       "same graph: the joint offsets only, or every joint's geometry (local POE, "
                                       "the default without a value); "
                                       "needs joints on every capture; see docs/kinematic-calibration.md"),
+    "kinematic_tolerance": dict(metavar="LENGTH,ANGLE[,OFFSET]", type=_kinematic_tolerance_arg(),
+                                help="with --calibrate-kinematics: the prior tolerance of each joint origin's "
+                                     "translation and rotation and of the joint offsets (the angle's unless "
+                                     "given), e.g. 1mm,0.1deg or 1mm,0.1deg,1deg; default: see "
+                                     "docs/kinematic-calibration.md"),
 }
 #: Fields without a command-line form, and why.
 NOT_ON_COMMAND_LINE = {

@@ -45,8 +45,10 @@ def replay(session_class, dataset: Dataset, options=None, *, rrd: str | None = N
                              "method, refine_intrinsics, estimate_noise and start are not available",
                              file=dataset.source, field="incremental")
         if so.calibrate_kinematics is not None:
-            raise InputError("--incremental does not calibrate the kinematics: solve in one batch "
-                             "(without --incremental)", file=dataset.source, field="calibrate_kinematics")
+            raise InputError("--incremental does not calibrate the kinematics: which error parameters are free "
+                             "is decided from every capture's joint readings together (the identifiability "
+                             "diagnosis), before the first update of an incremental solve has them; solve in "
+                             "one batch (without --incremental)", file=dataset.source, field="calibrate_kinematics")
         if so.outliers == "drop":
             batch = solve(dataset, options=so)
             dropped = tuple(o for o in batch.outliers if o.dropped)

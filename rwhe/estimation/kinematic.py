@@ -64,12 +64,38 @@ def params_key() -> int:
     return gtsam.symbol(PARAMS_CHAR, 0)
 
 
-def tolerances(chain) -> np.ndarray:
-    """Prior sigma of every error parameter (7 dof,), see :data:`TOLERANCE`."""
+def tolerance_table(option=None) -> dict:
+    """:data:`TOLERANCE` with ``SolveOptions.kinematic_tolerance`` (``(rotation rad, translation m,
+    revolute offset rad)`` or None) in place of the defaults; a prismatic offset takes the translation's."""
+    if option is None:
+        return dict(TOLERANCE)
+    rot, trans, off = option
+    return {"rotation": rot, "translation": trans, "offset_revolute": off, "offset_prismatic": trans}
+
+
+def parse_tolerance(text) -> tuple[float, float, float]:
+    """``"1mm,0.1deg"`` or ``"1mm,0.1deg,1deg"`` (``--kinematic-tolerance``; lengths and angles with their
+    units, the pair in either order) -> ``(rotation rad, translation m, revolute offset rad)``: the origins'
+    translation and rotation tolerances and the joint offsets' (the rotation's when not given)."""
+    from rwhe.units import UnitError, parse_quantity, parse_sigma_pair
+
+    form = "LENGTH,ANGLE[,OFFSET_ANGLE] such as 1mm,0.1deg or 1mm,0.1deg,1deg"
+    parts = [t.strip() for t in str(text).split(",")]
+    if len(parts) not in (2, 3):
+        raise UnitError(f"expected {form}, got {text!r}")
+    rot, trans = parse_sigma_pair(",".join(parts[:2]), form=form)
+    off = parse_quantity(parts[2], "angle", positive=True) if len(parts) == 3 else rot
+    return rot, trans, off
+
+
+def tolerances(chain, option=None) -> np.ndarray:
+    """Prior sigma of every error parameter (7 dof,): :data:`TOLERANCE`, or ``option``
+    (``SolveOptions.kinematic_tolerance``, :func:`tolerance_table`)."""
+    tol = tolerance_table(option)
     out = []
     for j in chain.joints:
-        off = TOLERANCE["offset_revolute" if j.type == "revolute" else "offset_prismatic"]
-        out += [TOLERANCE["rotation"]] * 3 + [TOLERANCE["translation"]] * 3 + [off]
+        off = tol["offset_revolute" if j.type == "revolute" else "offset_prismatic"]
+        out += [tol["rotation"]] * 3 + [tol["translation"]] * 3 + [off]
     return np.array(out)
 
 
@@ -122,10 +148,11 @@ def stacked_jacobian(chain, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return (w[:, None] * G).reshape(6 * n, 12), (w[:, None] * J_p).reshape(6 * n, -1)
 
 
-def identify(chain, Q: np.ndarray, setup, mode: str, joint_sigmas=None) -> Identification:
+def identify(chain, Q: np.ndarray, setup, mode: str, joint_sigmas=None, tolerance=None) -> Identification:
     """Which error parameters the joint configurations ``Q`` (n, dof) can determine beside
     X and Z; see the module docstring.  The parameters of a joint that never moved (its readings
-    within their noise, ``joint_sigmas`` (dof,)) are all held."""
+    within their noise, ``joint_sigmas`` (dof,)) are all held.  ``tolerance``: the prior tolerances
+    (``SolveOptions.kinematic_tolerance``; None: :data:`TOLERANCE`), the units the columns are weighed in."""
     from rwhe.setups import Setup
 
     setup = Setup.parse(setup)
@@ -134,8 +161,9 @@ def identify(chain, Q: np.ndarray, setup, mode: str, joint_sigmas=None) -> Ident
     names = chain.param_names()
     still = still_joints(Q, joint_sigmas)
     G, J = stacked_jacobian(chain, Q)
-    J = J * tolerances(chain)
-    gauge_scale = np.r_[np.full(3, TOLERANCE["rotation"]), np.full(3, TOLERANCE["translation"])]
+    J = J * tolerances(chain, tolerance)
+    tol = tolerance_table(tolerance)
+    gauge_scale = np.r_[np.full(3, tol["rotation"]), np.full(3, tol["translation"])]
     G = G * np.tile(gauge_scale, 2)
     basis = np.zeros((G.shape[0], 0))
     cols, labels = [], []
@@ -360,12 +388,13 @@ def kinematic_model(dataset, options) -> KinematicModel:
                          "robot_errors='independent'", field="robot_errors")
     chain = dataset.kinematics
     Q = np.stack([c.joints for c in dataset.captures])
-    ident = identify(chain, Q, dataset.setup, options.calibrate_kinematics, joint_sigmas(chain, dataset.noise))
-    return KinematicModel(chain, options.calibrate_kinematics, ident.free, tolerances(chain), ident.held, Q)
+    tol = options.kinematic_tolerance
+    ident = identify(chain, Q, dataset.setup, options.calibrate_kinematics, joint_sigmas(chain, dataset.noise), tol)
+    return KinematicModel(chain, options.calibrate_kinematics, ident.free, tolerances(chain, tol), ident.held, Q)
 
 
 __all__ = ["TOLERANCE", "FLOOR_ROTATION_RAD", "FLOOR_TRANSLATION_M", "RANK_TOL", "MODES", "BatchForward",
            "Identification", "KinematicModel", "check_joints", "identify", "joint_sigmas", "kinematic_model",
            "kinematics_result", "robot_reference", "params_key", "preference_order",
            "residual_covariances",
-           "stacked_jacobian", "still_joints", "tolerances", "STILL_SIGMAS"]
+           "stacked_jacobian", "still_joints", "tolerances", "tolerance_table", "parse_tolerance", "STILL_SIGMAS"]

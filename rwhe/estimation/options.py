@@ -70,7 +70,10 @@ class SolveOptions:
     "offsets" or "geometric" calibrate the robot's kinematics from the captures' joint
     readings in the same graph (:mod:`rwhe.estimation.kinematic`): the joint offsets only,
     or all seven local-POE error parameters of every joint; the parameters the data cannot
-    separate from X, Z or each other are held at nominal and named.
+    separate from X, Z or each other are held at nominal and named.  ``kinematic_tolerance``: the
+    free parameters' prior sigmas about nominal, ``(origin rotation rad, origin translation m, joint
+    offset rad)`` or the text ``"1mm,0.1deg"`` / ``"1mm,0.1deg,1deg"`` (the offsets' third; without it
+    the rotation's); None: :data:`rwhe.estimation.kinematic.TOLERANCE`.
     """
 
     method: str = "stochastic"
@@ -89,6 +92,7 @@ class SolveOptions:
     outlier_threshold: float = 6.0
     robot_errors: str = "independent"
     calibrate_kinematics: str | None = None
+    kinematic_tolerance: tuple | str | None = None
 
     def __post_init__(self):
         if self.method not in METHODS:
@@ -109,6 +113,11 @@ class SolveOptions:
         if self.calibrate_kinematics not in KINEMATICS:
             raise InputError(f"unknown kinematic calibration {self.calibrate_kinematics!r}; expected offsets or "
                              "geometric", field="calibrate_kinematics")
+        if self.kinematic_tolerance is not None:
+            if self.calibrate_kinematics is None:
+                raise InputError("kinematic_tolerance is the prior of calibrate_kinematics: give that too",
+                                 field="kinematic_tolerance")
+            object.__setattr__(self, "kinematic_tolerance", _kinematic_tolerance(self.kinematic_tolerance))
         if self.outliers not in (None, "flag", "drop"):
             raise InputError(f"unknown outlier mode {self.outliers!r}; expected flag or drop", field="outliers")
         fix = self.fix.items() if isinstance(self.fix, dict) else self.fix
@@ -120,3 +129,19 @@ class SolveOptions:
         start = self.start.items() if isinstance(self.start, dict) else self.start
         object.__setattr__(self, "start", tuple((str(k), np.asarray(v, float)) for k, v in start))
 
+
+def _kinematic_tolerance(value) -> tuple[float, float, float]:
+    """``SolveOptions.kinematic_tolerance`` as (rotation rad, translation m, offset rad), all > 0."""
+    from rwhe.estimation.kinematic import parse_tolerance
+    from rwhe.units import UnitError
+
+    try:
+        t = parse_tolerance(value) if isinstance(value, str) else tuple(float(v) for v in value)
+    except (UnitError, TypeError, ValueError) as e:
+        raise InputError(str(e), field="kinematic_tolerance") from None
+    if len(t) == 2:
+        t = (t[0], t[1], t[0])
+    if len(t) != 3 or not all(v > 0 and np.isfinite(v) for v in t):
+        raise InputError(f"kinematic_tolerance must be (rotation rad, translation m[, offset rad]), each > 0, got "
+                         f"{value!r}", field="kinematic_tolerance")
+    return t
