@@ -25,10 +25,12 @@ that adds no rank (relative residual below :data:`RANK_TOL`) is held and named w
 what takes it up.
 
 Prior: every free parameter ~ N(0, tolerance^2) about nominal (:data:`TOLERANCE`:
-1 mm per origin translation, 0.1 deg per origin rotation, 0.1 deg per revolute
-offset, 1 mm per prismatic one: a well-made arm's deviation from its drawings, as the
-per-robot calibrations of Universal Robots differ from the nominal table by a few
-tenths of a degree and millimetre).  A free parameter whose data-only sigma (the
+1 mm per origin translation and 0.1 deg per origin rotation, a well-made arm's deviation
+from its drawings, as the per-robot calibrations of Universal Robots differ from the
+nominal table by a few tenths of a degree and millimetre; 1 deg per revolute offset and
+1 mm per prismatic one: an encoder's zero is set when the arm is mastered, not machined,
+and the real FR3 set's joint 5 is 1.28 deg off, which a 0.1 deg prior pulled back by 3.4
+of its sigmas; ``SolveOptions.kinematic_tolerance`` overrides them).  A free parameter whose data-only sigma (the
 information of the data alone, the prior removed) exceeds its tolerance is named weak.
 """
 
@@ -42,7 +44,7 @@ import numpy as np
 from rwhe.errors import InputError
 
 #: prior tolerances: origin rotation (rad), origin translation (m), revolute offset (rad), prismatic offset (m)
-TOLERANCE = {"rotation": math.radians(0.1), "translation": 1e-3, "offset_revolute": math.radians(0.1),
+TOLERANCE = {"rotation": math.radians(0.1), "translation": 1e-3, "offset_revolute": math.radians(1.0),
              "offset_prismatic": 1e-3}
 #: noise floor of the kinematic residual, per tool-tangent component (rad, m)
 FLOOR_ROTATION_RAD = 1e-6

@@ -77,22 +77,31 @@ def variance_factors(graph, values, groups, global_keys, dims) -> dict[str, floa
     matrix ``A Sigma A^T``, with Sigma the joint marginal of the factor's
     variables, from the per-capture Schur structure (linear in the captures).
     """
+    parts = variance_components(graph, values, groups, global_keys, dims)
+    return {g: rr / red for g, (rr, red) in parts.items() if g and red > 1.0}
+
+
+def variance_components(graph, values, groups, global_keys, dims, *, ungrouped: bool = False) -> dict:
+    """Per noise group ``(r^T r, redundancy)`` of :func:`variance_factors`; with ``ungrouped`` the
+    factors without a group (priors: the kinematic parameters', the held components') too, as group
+    ``""`` (a diagnosis: their sigmas are given, not estimated)."""
     from rwhe.estimation.degeneracy import linear_system
 
     ls = linear_system(graph, values, global_keys, dims)
     Sgg = ls.covariance()
-    rr: dict[str, float] = {}
-    red: dict[str, float] = {}
+    out: dict[str, list] = {}
     for i in range(graph.size()):
-        if not groups[i]:
+        if not groups[i] and not ungrouped:
             continue
         h = ls.hat_diagonal(i, Sgg)
         b = ls.rows[i][1]
-        for g in set(groups[i]):
-            rows = np.array([gg == g for gg in groups[i]])
-            rr[g] = rr.get(g, 0.0) + float(np.sum(b[rows] ** 2))
-            red[g] = red.get(g, 0.0) + float(np.sum(1.0 - h[rows]))
-    return {g: rr[g] / red[g] for g in rr if red[g] > 1.0}
+        names = groups[i] or ("",) * len(b)
+        for g in set(names):
+            rows = np.array([gg == g for gg in names])
+            acc = out.setdefault(g, [0.0, 0.0])
+            acc[0] += float(np.sum(b[rows] ** 2))
+            acc[1] += float(np.sum(1.0 - h[rows]))
+    return {g: (rr, red) for g, (rr, red) in out.items()}
 
 
 def scaled_noise(noise: Noise, robot_sigmas: np.ndarray, factors: dict[str, float], scara: bool):
