@@ -406,6 +406,10 @@ def test_kinematic_tolerance_option_is_the_prior(ur5e, monkeypatch):
     assert np.allclose(t[:, :3], math.radians(0.3)) and np.allclose(t[:, 3:6], 2e-3)
     assert np.allclose(t[:, 6], math.radians(1.0))
     r = solve(ds, options=o, outliers=None)
+    np.testing.assert_array_equal(r.kinematics.tolerance, kin.tolerance)           # recorded, and read back
+    from rwhe.result.kinematics import KinematicsResult
+    back = KinematicsResult.from_dict(json.loads(json.dumps(r.kinematics.to_dict())))
+    np.testing.assert_array_equal(back.tolerance, kin.tolerance)
     monkeypatch.setattr(kinematic, "TOLERANCE", {"rotation": math.radians(0.3), "translation": 2e-3,
                                                  "offset_revolute": math.radians(1.0), "offset_prismatic": 2e-3})
     ref = solve(ds, calibrate_kinematics="geometric", outliers=None)

@@ -372,7 +372,7 @@ def kinematics_result(kin: KinematicModel, values, full_cov: np.ndarray | None, 
         names = kin.chain.param_names()
         weak = tuple(names[j] for j, s, t in zip(np.flatnonzero(kin.free), data_sigma, tol) if not s <= t)
     return KinematicsResult(kin.chain, kin.mode, p, kin.free.copy(), cov, tuple(kin.held), weak, cxzp,
-                            float(noise.joint_rad), float(noise.joint_m))
+                            float(noise.joint_rad), float(noise.joint_m), kin.tolerance.copy())
 
 
 def kinematic_model(dataset, options) -> KinematicModel:

@@ -36,7 +36,8 @@ class KinematicsResult:
     ``held``: (name, reason) of the parameters held at nominal; ``weak``: names of free
     parameters the data alone determine worse than their prior tolerance;
     ``covariance_xzp`` (12 + k, 12 + k): joint covariance of [X, Z, free parameters]
-    for prediction; ``joint_rad``, ``joint_m``: the joint-reading sigmas the solve used.
+    for prediction; ``joint_rad``, ``joint_m``: the joint-reading sigmas the solve used;
+    ``tolerance`` (7 dof,): every parameter's prior sigma about nominal (None: not recorded).
     """
 
     nominal: object
@@ -49,6 +50,7 @@ class KinematicsResult:
     covariance_xzp: np.ndarray | None = None
     joint_rad: float = math.radians(0.01)
     joint_m: float = 1e-5
+    tolerance: np.ndarray | None = None
 
     @property
     def chain(self):
@@ -72,9 +74,10 @@ class KinematicsResult:
         cal = self.chain.to_dict()
         d = {"mode": self.mode, "chain": cal["chain"], "flange_to_tool": cal["flange_to_tool"]}
         sig = self.sigmas
+        tol = [None] * len(self.params) if self.tolerance is None else [float(t) for t in self.tolerance]
         d["parameters"] = [{"name": n, "value": float(v), "sigma": float(s) if np.isfinite(s) else None,
-                            "held": not bool(f)}
-                           for n, v, s, f in zip(self.nominal.param_names(), self.params, sig, self.free)]
+                            "tolerance": t, "held": not bool(f)}
+                           for n, v, s, t, f in zip(self.nominal.param_names(), self.params, sig, tol, self.free)]
         d["held"] = [{"name": n, "reason": r} for n, r in self.held]
         d["weak"] = list(self.weak)
         d["nominal"] = self.nominal.to_dict()
@@ -110,11 +113,13 @@ class KinematicsResult:
             else:
                 cov = None
             noise = d.get("joint_noise", {})
+            tol = [p.get("tolerance") for p in d["parameters"]]
+            tol = None if any(t is None for t in tol) else np.array(tol, dtype=float)
             return KinematicsResult(nominal, str(d.get("mode", "geometric")), params, free, cov,
                                     tuple((h["name"], h["reason"]) for h in d.get("held", [])),
                                     tuple(d.get("weak", [])), cxzp,
                                     math.radians(float(noise.get("revolute_deg", 0.01))),
-                                    float(noise.get("prismatic_m", 1e-5)))
+                                    float(noise.get("prismatic_m", 1e-5)), tol)
         except (KeyError, TypeError, ValueError) as e:
             if isinstance(e, InputError):
                 raise
