@@ -2,7 +2,8 @@
 (:func:`rwhe.estimation.multi.solve_multi`), the report of every camera, the result file.
 
 Every solve option of the single-camera command applies (``--method``, ``--robust``,
-``--estimate-noise``, ``--fix``, ``--outliers``, ``--incremental`` with ``--stop-at``, ``--rrd``);
+``--estimate-noise``, ``--fix``, ``--outliers``, ``--incremental`` with ``--stop-at``, ``--rrd``,
+``--cross-validate``: :mod:`rwhe.estimation.multi_validation`);
 the ones several cameras do not have yet are refused by name (exit 2): :data:`NOT_YET` and
 ``--robot-errors`` other than independent."""
 
@@ -15,7 +16,7 @@ from rwhe.cli.args import EXIT_DEGENERATE
 from rwhe.errors import InputError
 
 #: ``rwhe calibrate`` options that do not apply to several cameras yet (argparse dest, flag).
-NOT_YET = (("split_check", "--split-check"), ("cross_validate", "--cross-validate"))
+NOT_YET = (("split_check", "--split-check"),)
 
 
 def flag_of(field: str | None) -> str | None:
@@ -53,7 +54,17 @@ def calibrate_multi(args, dataset, options) -> int:
             result = solve_multi(dataset, options=options)
     except InputError as e:
         raise InputError(e.reason, file=e.file or args.dataset, capture=e.capture, field=flag_of(e.field)) from None
+    if getattr(args, "cross_validate", False) and not result.degenerate:
+        from dataclasses import replace
+
+        from rwhe.estimation.multi_validation import multi_cross_validation_summary
+        progress.stage("cross-validating")
+        cv = multi_cross_validation_summary(dataset, options, exclude=[n for n, _ in result.outliers])
+        result = replace(result, extra={**result.extra, "cross_validation": cv})
     print(result.format())
+    if "cross_validation" in result.extra:
+        from rwhe.estimation.multi_validation import format_multi_cross_validation
+        print(format_multi_cross_validation(result.extra["cross_validation"], result))
     stop = result.extra.get("incremental", {}).get("stop_at")
     if stop is not None:
         n = result.extra["incremental"]["captures"]

@@ -1,0 +1,106 @@
+"""Held-out prediction with several cameras (issue 18, ``--cross-validate``): a one-camera rig
+gives the single-camera cross-validation row by row; with two cameras every view through the
+robot is scored per camera from its capture's robot reading alone; the command prints and writes
+it."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from test_multi_options import one_camera
+
+from rwhe.cli import main
+from rwhe.datasets.multi import write_multi_dataset
+from rwhe.datasets.synthetic_multi import fixed_cell, mixed_rig, stereo_rig
+from rwhe.estimation.multi import solve_multi
+from rwhe.estimation.multi_validation import multi_cross_validate, multi_held_out_errors
+from rwhe.estimation.options import SolveOptions
+from rwhe.estimation.validation import cross_validate
+from rwhe.problem import Corners
+
+PLAIN = SolveOptions(outliers=None)
+
+
+@pytest.mark.parametrize("kind", ["random", "blocked"])
+def test_a_one_camera_rig_gives_the_single_camera_cross_validation(kind):
+    one, single_ds, _ = one_camera(40, n=15)
+    a = cross_validate(single_ds, PLAIN, k=5, folds=kind)
+    b = multi_cross_validate(one, PLAIN, k=5, folds=kind)
+    assert len(a.rows) == len(b.rows) == 15 and not b.failed
+    for r, s in zip(a.rows, b.rows):
+        assert (r.index, r.name, r.fold, r.n_corners) == (s.index, s.name, s.fold, s.n_corners)
+        assert (s.camera, s.board) == ("left", "b0")
+        for f in ("reprojection_rms_px", "board_error_mm", "rotation_error_deg", "nees_dof"):
+            assert getattr(s, f) == pytest.approx(getattr(r, f), rel=1e-9, abs=1e-12), f
+    sa, sb = a.summary(), b.summary()
+    for f in ("rms_px", "rms_mm", "rms_deg", "mean_nees_dof"):
+        assert sb[f] == pytest.approx(sa[f], rel=1e-9) and sb["per_camera"]["left"][f] == pytest.approx(sa[f], rel=1e-9)
+
+
+def test_noise_free_views_are_predicted_exactly_and_every_view_through_the_robot_is_scored():
+    ds, _ = stereo_rig(41, n_captures=12, overlap=False, noise_free=True)
+    cv = multi_cross_validate(ds, PLAIN, k=4, folds="blocked")
+    assert len(cv.rows) == 12 and {r.camera for r in cv.rows} == {"left", "right"}      # one view per capture
+    assert max(r.reprojection_rms_px for r in cv.rows) < 1e-6
+    assert max(r.board_error_mm for r in cv.rows) < 1e-6
+    s = cv.summary()
+    assert s["held_out"] == s["held_out_captures"] == 12
+    assert s["per_camera"]["left"]["held_out"] == s["per_camera"]["right"]["held_out"] == 6
+
+
+def test_a_held_out_view_is_predicted_from_the_robot_reading_not_from_its_own_corners():
+    ds, _ = stereo_rig(42, n_captures=14)
+    i = 5
+    train = ds.replace(captures=tuple(c for j, c in enumerate(ds.captures) if j != i))
+    res = solve_multi(train, options=PLAIN)
+    clean = {r.camera: r for r in multi_held_out_errors(res, ds, [i])}
+    caps = list(ds.captures)
+    obs = [replace(o, corners=Corners(o.corners.ids, o.corners.uv + [6.0, -8.0])) if o.camera == "right" else o
+           for o in caps[i].observations]
+    caps[i] = replace(caps[i], observations=tuple(obs))
+    moved = {r.camera: r for r in multi_held_out_errors(res, ds.replace(captures=tuple(caps)), [i])}
+    assert moved["left"] == clean["left"]                        # the other view: the same numbers
+    assert clean["right"].reprojection_rms_px < 3.0
+    assert moved["right"].reprojection_rms_px == pytest.approx(10.0, abs=clean["right"].reprojection_rms_px)
+
+
+def test_the_sigmas_predict_the_held_out_errors_of_each_camera():
+    nees = {"stereo": [], "cell": []}
+    for seed in range(4):
+        for scene, make in (("stereo", stereo_rig), ("cell", fixed_cell)):
+            ds, _ = make(50 + seed, n_captures=20)
+            s = multi_cross_validate(ds, PLAIN, k=5, folds="random", seed=seed).summary()
+            nees[scene] += [v["mean_nees_dof"] for v in s["per_camera"].values()]
+    for scene, v in nees.items():
+        assert 0.6 < np.mean(v) < 1.5, (scene, v)                # honest sigmas: about 1 per camera
+    ds, _ = stereo_rig(50, n_captures=20)
+    tight = ds.replace(noise=replace(ds.noise, pixel_px=ds.noise.pixel_px / 3,
+                                     robot_rotation_rad=ds.noise.robot_rotation_rad / 3,
+                                     robot_translation_m=ds.noise.robot_translation_m / 3))
+    s = multi_cross_validate(tight, PLAIN, k=5, folds="random").summary()
+    assert min(v["mean_nees_dof"] for v in s["per_camera"].values()) > 3.0     # sigmas 3x too small: about 9
+
+
+def test_a_view_on_one_frame_is_not_scored():
+    ds, _ = mixed_rig(43, n_captures=10)       # the stand's camera and the board both on the base
+    cv = multi_cross_validate(ds, PLAIN, k=2)
+    assert {r.camera for r in cv.rows} == {"hand"} and len(cv.rows) == 10
+    assert cv.summary()["per_camera"]["stand"]["held_out"] == 0
+
+
+def test_calibrate_cross_validates_several_cameras(tmp_path, capsys):
+    ds, _ = stereo_rig(44, n_captures=12)
+    p = tmp_path / "rig.yaml"
+    write_multi_dataset(ds, p)
+    out = tmp_path / "r.json"
+    assert main(["calibrate", str(p), "--out", str(out), "--cross-validate", "--no-check"]) == 0
+    text = capsys.readouterr().out
+    assert "held-out prediction (5-fold; each view through the robot predicted" in text
+    assert "  random       left   12 views" in text and "  blocked     right   12 views" in text
+    cv = json.loads(out.read_text())["cross_validation"]
+    assert cv["k"] == 5 and cv["random"]["held_out"] == 24 and cv["blocked"]["held_out_captures"] == 12
+    assert set(cv["blocked"]["per_camera"]) == {"left", "right"} and cv["random"]["failed"] == []
+    assert 0.0 < cv["random"]["rms_mm"] < 5.0
