@@ -12,10 +12,11 @@ test on the rest while it finds more (``OUTLIER_ROUNDS``) and then drops the nam
 and solves again, or flags them; more than ``OUTLIER_MAX_FRACTION`` of the captures named is
 no outlier problem: the plain fit stands and a warning says the noise model does not fit.
 
-Not here (the single camera has them): the systematic-error exemption
-(:func:`rwhe.estimation.outliers.shared_with_neighbours`) and, with ``estimate_noise``, the
-second noise estimate without the suspects (the suspects are judged by the noise estimated on
-all captures).
+As for one camera, robot readings that fail only as their neighbours' do are a systematic
+error, kept and named in one warning (:func:`rwhe.estimation.outliers.shared_readings`, on the
+corrected robot poses of the robust fit); and with ``estimate_noise`` the captures are judged
+by the noise the data show without their suspects (:func:`clean_noise`: estimated on all
+captures, the suspects named under that, estimated again without them).
 """
 
 from __future__ import annotations
@@ -46,6 +47,8 @@ from rwhe.estimation.outliers import (
     flagged,
     noise_model_warning,
     pose_delta,
+    shared_readings,
+    shared_warning,
     too_many_outliers,
 )
 from rwhe.factors.chain import evaluate
@@ -54,20 +57,26 @@ from rwhe.geometry import inverse, se3_log
 from rwhe.result import NoiseEstimate, Note, Outlier, options_to_dict
 from rwhe.result.multi import MultiResult
 
-__all__ = ["multi_flags", "with_multi_outlier_decision", "OUTLIER_MAX_FRACTION"]
+__all__ = ["multi_flags", "clean_noise", "with_multi_outlier_decision", "OUTLIER_MAX_FRACTION"]
 
 
 def _view(o) -> str:
     return f"{o.camera} on {o.board}"
 
 
-def multi_flags(pb: MultiProblem, plain: MultiResult) -> list[tuple[int, Note]]:
+def multi_flags(pb: MultiProblem, plain: MultiResult, noise=None, shared: list | None = None
+                ) -> list[tuple[int, Note]]:
     """``[(capture index, reason)]`` of the captures the robust fit (started at ``plain``, the
-    plain fit of ``pb``) finds inconsistent with the rest (the module docstring)."""
+    plain fit of ``pb``) finds inconsistent with the rest (the module docstring), judged by
+    ``noise`` (default: ``plain``'s estimate where it estimated one, else the dataset's).  Robot
+    readings that fail as their neighbours' do are not returned but appended to ``shared``
+    (if given), as :func:`rwhe.estimation.outliers.robust_flags` does."""
     import gtsam
 
     ds, options = pb.dataset, pb.options
-    noise = NoiseEstimate.from_dict(plain.noise_estimated).applied_to(ds.noise) if plain.noise_estimated else ds.noise
+    if noise is None:
+        noise = (NoiseEstimate.from_dict(plain.noise_estimated).applied_to(ds.noise) if plain.noise_estimated
+                 else ds.noise)
     thr = options.outlier_threshold
     ropts = replace(options, estimate_noise=False, outliers=None, min_error=max(options.min_error, ROBUST_MIN_ERROR))
     start = dict(plain.poses)
@@ -127,7 +136,27 @@ def multi_flags(pb: MultiProblem, plain: MultiResult) -> list[tuple[int, Note]]:
                                    f"{dr:.2f} deg, {dt * 1e3:.1f} mm from the observed pose)")
         if reasons:
             out.append((i, Note("+".join(dict.fromkeys(codes)), c.name, "; ".join(reasons))))
-    return out
+    if options.method == "nonlinear":
+        return out
+    common = shared_readings(ds.tool_poses, B, sig, out, thr)
+    if shared is not None:
+        shared.extend((i, why) for i, why in out if i in common)
+    return [(i, why) for i, why in out if i not in common]
+
+
+def clean_noise(pb: MultiProblem, plain: MultiResult, solve):
+    """The noise the outlier test judges by with ``estimate_noise``: ``plain``'s estimate (all
+    captures), or, where the robust fit under it names suspects and at least half of the captures
+    (and 3) remain, the estimate of ``solve`` on the others (:func:`rwhe.estimation.outliers.
+    with_clean_noise_estimate` for one camera: gross outliers inflate the first estimate)."""
+    ds = pb.dataset
+    noise = NoiseEstimate.from_dict(plain.noise_estimated).applied_to(ds.noise)
+    suspects = dict(multi_flags(pb, plain, noise))
+    keep = [i for i in range(len(ds.captures)) if i not in suspects]
+    if suspects and len(keep) >= max(3, len(ds.captures) // 2):
+        clean = solve(ds.replace(captures=tuple(ds.captures[i] for i in keep)), replace(pb.options, outliers=None))
+        noise = NoiseEstimate.from_dict(clean.noise_estimated).applied_to(ds.noise)
+    return noise
 
 
 def with_multi_outlier_decision(pb: MultiProblem, fit, solve) -> MultiResult:
@@ -136,16 +165,21 @@ def with_multi_outlier_decision(pb: MultiProblem, fit, solve) -> MultiResult:
     ds, options = pb.dataset, pb.options
     n = len(ds.captures)
     plain = fit(pb)
+    noise = clean_noise(pb, plain, solve) if options.estimate_noise else ds.noise
     named: dict[int, Note] = {}
+    shared: dict[int, Note] = {}
     keep = list(range(n))
     sub, sub_fit = pb, plain
     for _ in range(OUTLIER_ROUNDS):
-        found = [(keep[j], why) for j, why in multi_flags(sub, sub_fit)]
+        common: list = []
+        found = [(keep[j], why) for j, why in multi_flags(sub, sub_fit, noise, common)]
+        shared.update((keep[j], why) for j, why in common)
         if not found:
             break
         named.update(found)
-        if too_many_outliers(named, n):
-            warn = noise_model_warning(named, n, options)
+        failing = {**shared, **named}       # the readings a systematic error explains fail the model too
+        if too_many_outliers(failing, n):
+            warn = noise_model_warning(failing, n, options)
             return replace(plain, warnings=(warn,) + plain.warnings, options=options_to_dict(options))
         keep = [i for i in keep if i not in named]
         if len(keep) < 3:
@@ -155,8 +189,9 @@ def with_multi_outlier_decision(pb: MultiProblem, fit, solve) -> MultiResult:
         sub = replace(pb, dataset=sub_ds, observed={k: [(keep.index(i), T) for i, T in v if i in keep]
                                                     for k, v in pb.observed.items()},
                       start=dict(sub_fit.poses))
+    kept = shared_warning(ds, sorted((i, w) for i, w in shared.items() if i not in named))
     if not named:
-        return plain
+        return replace(plain, warnings=kept + plain.warnings) if kept else plain
     named_list = sorted(named.items())
     names = [c.name for c in ds.captures]
     if options.outliers == "drop":
@@ -166,5 +201,6 @@ def with_multi_outlier_decision(pb: MultiProblem, fit, solve) -> MultiResult:
         dropped = tuple(Outlier(names[i], f"dropped: {why}", dropped=True, codes=tuple(why.code.split("+")))
                         for i, why in named_list)
         warn = tuple(Note(OUTLIER_DROPPED, o.name, f"capture {o.name} {o.reason}") for o in dropped)
-        return replace(result, outliers=dropped, warnings=warn + result.warnings, options=options_to_dict(options))
-    return replace(flagged(plain, names, named_list), options=options_to_dict(options))
+        return replace(result, outliers=dropped, warnings=warn + kept + result.warnings,
+                       options=options_to_dict(options))
+    return replace(flagged(plain, names, named_list, kept), options=options_to_dict(options))

@@ -143,14 +143,22 @@ def shared_with_neighbours(pb: Problem, flags, B_corr) -> set[int]:
     readings that pass correlate with their nearest neighbours' as
     :func:`rwhe.estimation.degeneracy.systematic_robot_errors` tests; with independent errors nothing is
     spared, and a reading far beyond its neighbours is still an outlier."""
+    if pb.dataset.setup.scara:
+        return set()
+    return shared_readings(pb.dataset.tool_poses, B_corr, model_robot_sigmas(pb.dataset.setup, pb.dataset.noise),
+                           flags, pb.options.outlier_threshold)
+
+
+def shared_readings(B, B_corr, sig, flags, threshold: float) -> set[int]:
+    """:func:`shared_with_neighbours` on the readings ``B`` (n, 4, 4), the corrected robot poses
+    ``B_corr``, the robot sigmas ``sig`` (6,) and the outlier threshold: the one test of one camera
+    and several (:mod:`rwhe.estimation.multi_outliers`)."""
     from rwhe.estimation.degeneracy import SYSTEMATIC_RHO, neighbour_correlation, robot_corrections
 
-    n = len(pb.dataset.captures)
+    n = len(B)
     robot_only = [i for i, why in flags if why.code == "robot_pose"]
-    if not robot_only or n < NEIGHBOURS_MIN_CAPTURES or pb.dataset.setup.scara:
+    if not robot_only or n < NEIGHBOURS_MIN_CAPTURES:
         return set()
-    B = pb.dataset.tool_poses
-    sig = model_robot_sigmas(pb.dataset.setup, pb.dataset.noise)
     passed = np.array([i for i in range(n) if i not in dict(flags)])
     if len(passed) < NEIGHBOURS_MIN_CAPTURES:
         return set()
@@ -159,7 +167,7 @@ def shared_with_neighbours(pb: Problem, flags, B_corr) -> set[int]:
         return set()
     z = robot_corrections(B, B_corr, sig)
     P = B[:, :3, 3]
-    thr = pb.options.outlier_threshold
+    thr = threshold
     shared = set()
     for i in robot_only:        # its nearest readings among those that pass: two bad ones cannot vouch for each other
         near = passed[np.argsort(np.linalg.norm(P[passed] - P[i], axis=1))[:NEIGHBOURS]]
