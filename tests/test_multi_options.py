@@ -247,7 +247,6 @@ def test_calibrate_takes_the_solve_options(tmp_path, capsys):
     for argv, msg in ((["--robot-errors", "correlated"], "--robot-errors: robot_errors='correlated' is not available"),
                       (["--method", "nonlinear", "--robust", "huber"], "--robust: robust needs the stochastic"),
                       (["--fix", "middle.tz=1mm"], "--fix: cannot fix 'middle.tz'"),
-                      (["--split-check"], "--split-check: --split-check is not available with several cameras"),
                       (["--calibrate-kinematics"], "--calibrate-kinematics: calibrate_kinematics is not available")):
         assert main(["calibrate", str(p), "--no-check"] + argv) == 2, argv
         err = capsys.readouterr().err

@@ -104,3 +104,77 @@ def test_calibrate_cross_validates_several_cameras(tmp_path, capsys):
     assert cv["k"] == 5 and cv["random"]["held_out"] == 24 and cv["blocked"]["held_out_captures"] == 12
     assert set(cv["blocked"]["per_camera"]) == {"left", "right"} and cv["random"]["failed"] == []
     assert 0.0 < cv["random"]["rms_mm"] < 5.0
+
+
+# --------------------------------------------------------------------------- the split check
+
+
+def test_a_one_camera_rig_gives_the_single_camera_split_check():
+    from rwhe.checks.consistency import split_check
+    one, single_ds, _ = one_camera(45, n=14)
+    a = split_check(single_ds, PLAIN)
+    b = split_check(one, PLAIN, solve=solve_multi)
+    assert [t.name for t in a.tests] == [t.name for t in b.tests] == ["base x", "base y", "base z", "interleaved"]
+    for s, t in zip(a.tests, b.tests):
+        assert t.sizes == s.sizes and t.limit == s.limit
+        assert t.components == tuple(c.replace("T_tool_camera", "T_tool_left").replace("T_base_board", "T_base_b0")
+                                     for c in s.components)
+        assert t.chi2 == pytest.approx(s.chi2, rel=1e-4)
+
+
+def test_the_split_check_of_a_rig_tests_every_pose_and_finds_a_field_the_interleaved_split_does_not():
+    from rwhe.checks.consistency import split_check
+    ds, _ = stereo_rig(46, n_captures=24)
+    ok = split_check(ds, PLAIN, solve=solve_multi)
+    assert len(ok.tests) == 4 and len(ok.tests[0].components) == 18 and ok.warning() == ""
+    # a robot whose readings are 0.5 mm off along x, one way on each side of the median x (a systematic error
+    # that depends on where the robot is): the halves split along x disagree (chi2 81 against 46), the
+    # interleaved ones, which share it, do not (25)
+    caps = []
+    x0 = np.median(ds.tool_poses[:, 0, 3])
+    for c in ds.captures:
+        T = c.tool_pose.copy()
+        T[0, 3] += 0.0005 if T[0, 3] > x0 else -0.0005
+        caps.append(replace(c, tool_pose=T))
+    bad = split_check(ds.replace(captures=tuple(caps)), PLAIN, solve=solve_multi)
+    by = {t.name: t for t in bad.tests}
+    assert not by["base x"].consistent and by["interleaved"].consistent
+    assert bad.warning().startswith("the halves of the workspace disagree beyond their sigmas when split at the "
+                                    "median base x")
+
+
+def test_the_split_check_leaves_a_held_gauge_out():
+    """A camera on the tool that sees only a board on the tool is held (free gauge): its 6
+    components of zero covariance are left out, as held components are; the rest is tested."""
+    from rwhe.checks.consistency import split_check
+    from rwhe.datasets.synthetic_multi import simulate_rig
+    from rwhe.geometry import make_transform, so3_exp
+    from rwhe.rig import MultiCapture, MultiDataset, RigBoard, RigCamera
+
+    ds, truth = stereo_rig(47, n_captures=14)
+    cam, board = ds.cameras[0].camera, ds.boards[0].board
+    T_tool_aux = make_transform(so3_exp([0.0, 0.3, 0.0]), [0.2, 0.0, 0.1])
+    T_tool_b1 = T_tool_aux @ make_transform(np.eye(3), [-board.center[0], -board.center[1], 0.4])
+    aux, _ = simulate_rig([(RigCamera("aux", "tool", cam), T_tool_aux)], [(RigBoard("b1", "tool", board), T_tool_b1)],
+                          truth.tool_poses, rng=np.random.default_rng(0))
+    both = MultiDataset(cameras=ds.cameras + aux.cameras, boards=ds.boards + aux.boards, captures=tuple(
+        MultiCapture(c.tool_pose, c.observations + a.observations, c.name) for c, a in zip(ds.captures, aux.captures)),
+        noise=ds.noise)
+    res = split_check(both, PLAIN, solve=solve_multi)
+    assert len(res.tests) == 4 and not res.skipped
+    for t in res.tests:
+        assert len(t.components) == 24 and not any(c.startswith("T_tool_aux.") for c in t.components)
+        assert "T_tool_b1.tz" in t.components and np.all(np.isfinite(t.z))
+
+
+def test_calibrate_split_checks_several_cameras(tmp_path, capsys):
+    ds, _ = stereo_rig(48, n_captures=14)
+    p = tmp_path / "rig.yaml"
+    write_multi_dataset(ds, p)
+    out = tmp_path / "r.json"
+    assert main(["calibrate", str(p), "--out", str(out), "--split-check", "--no-check"]) == 0
+    text = capsys.readouterr().out
+    assert "split check (two halves of the captures, each solved alone; chi2 of their difference):" in text
+    tests = json.loads(out.read_text())["split_check"]["tests"]
+    assert [t["split"] for t in tests] == ["base x", "base y", "base z", "interleaved"]
+    assert all(len(t["difference_sigma"]) == 18 for t in tests)

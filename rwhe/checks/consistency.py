@@ -27,7 +27,9 @@ with ``d`` the 6-vector of their difference (own tangent of the first half's
 estimate; held components left out).
 
 ``split_check(dataset, options)`` runs the four splits (``rwhe calibrate
---split-check``); each half is a full solve with the same options.
+--split-check``); each half is a full solve with the same options.  Several cameras
+(``solve=solve_multi``): the same splits of the captures, ``d`` over every camera's and
+board's pose of the joint solve.
 """
 
 from __future__ import annotations
@@ -151,12 +153,19 @@ def halves(dataset) -> list[tuple[str, np.ndarray]]:
     return out
 
 
-def split_check(dataset, options=None) -> SplitReport:
-    """Solve each half of the four splits with ``options`` and test their agreement (see the module)."""
-    from rwhe.estimation.batch import SolveOptions, solve
+def split_check(dataset, options=None, *, solve=None) -> SplitReport:
+    """Solve each half of the four splits with ``options`` and test their agreement (see the module).
+
+    ``solve(dataset, options=...)``: the solver of each half (default :func:`rwhe.estimation.batch.solve`;
+    several cameras: :func:`rwhe.estimation.multi.solve_multi`, whose result holds every camera's and
+    board's pose, so ``d`` has 6 per pose; the poses a free gauge holds (``result.held``) are left out
+    as held components are)."""
+    from rwhe.estimation.batch import SolveOptions
     from rwhe.poses import se3_log
     from rwhe.setups import invert
 
+    if solve is None:
+        from rwhe.estimation.batch import solve
     options = options or SolveOptions()
     if options.outliers != "drop":
         options = replace(options, outliers=None)
@@ -194,7 +203,9 @@ def split_check(dataset, options=None) -> SplitReport:
         d = np.concatenate([se3_log(invert(a.poses[k]) @ b.poses[k]) for k in order])
         C = a.covariance + b.covariance
         names = [f"{pose}.{c}" for pose in order for c in ("rx", "ry", "rz", "tx", "ty", "tz")]
-        free = [k for k, nm in enumerate(names) if nm not in set(a.fixed) | set(b.fixed)]
+        held = set(a.fixed) | set(b.fixed) | {f"{p}.{c}" for r in (a, b) for p in getattr(r, "held", ())
+                                               for c in ("rx", "ry", "rz", "tx", "ty", "tz")}
+        free = [k for k, nm in enumerate(names) if nm not in held]
         d, C = d[free], C[np.ix_(free, free)]
         chi2 = float(d @ np.linalg.solve(C, d))
         tests.append(SplitTest(name, size, tuple(names[k] for k in free),

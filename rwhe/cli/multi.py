@@ -3,9 +3,10 @@
 
 Every solve option of the single-camera command applies (``--method``, ``--robust``,
 ``--estimate-noise``, ``--fix``, ``--outliers``, ``--incremental`` with ``--stop-at``, ``--rrd``,
-``--cross-validate``: :mod:`rwhe.estimation.multi_validation`);
-the ones several cameras do not have yet are refused by name (exit 2): :data:`NOT_YET` and
-``--robot-errors`` other than independent."""
+``--cross-validate``: :mod:`rwhe.estimation.multi_validation`, ``--split-check``:
+:func:`rwhe.checks.consistency.split_check` with the joint solve);
+the ones several cameras do not have yet are refused by name (exit 2): ``--robot-errors`` other
+than independent and ``--calibrate-kinematics`` (:func:`rwhe.estimation.multi.check_multi_options`)."""
 
 from __future__ import annotations
 
@@ -14,9 +15,6 @@ import sys
 
 from rwhe.cli.args import EXIT_DEGENERATE
 from rwhe.errors import InputError
-
-#: ``rwhe calibrate`` options that do not apply to several cameras yet (argparse dest, flag).
-NOT_YET = (("split_check", "--split-check"),)
 
 
 def flag_of(field: str | None) -> str | None:
@@ -33,9 +31,6 @@ def calibrate_multi(args, dataset, options) -> int:
     from rwhe.cli.report import write_result
     from rwhe.estimation.multi import check_multi_options, solve_multi
 
-    for dest, flag in NOT_YET:
-        if getattr(args, dest, None):
-            raise InputError(f"{flag} is not available with several cameras yet", file=args.dataset, field=flag)
     try:
         check_multi_options(dataset, options)
     except InputError as e:
@@ -54,6 +49,16 @@ def calibrate_multi(args, dataset, options) -> int:
             result = solve_multi(dataset, options=options)
     except InputError as e:
         raise InputError(e.reason, file=e.file or args.dataset, capture=e.capture, field=flag_of(e.field)) from None
+    split = None
+    if getattr(args, "split_check", False) and not result.degenerate:
+        from dataclasses import replace
+
+        from rwhe.checks.consistency import split_check
+        progress.stage("split check")
+        split = split_check(dataset, options, solve=solve_multi)
+        w = split.warning()
+        result = replace(result, warnings=result.warnings + ((w,) if w else ()),
+                         extra={**result.extra, "split_check": split.to_dict()})
     if getattr(args, "cross_validate", False) and not result.degenerate:
         from dataclasses import replace
 
@@ -62,6 +67,8 @@ def calibrate_multi(args, dataset, options) -> int:
         cv = multi_cross_validation_summary(dataset, options, exclude=[n for n, _ in result.outliers])
         result = replace(result, extra={**result.extra, "cross_validation": cv})
     print(result.format())
+    if split is not None:
+        print(split.format())
     if "cross_validation" in result.extra:
         from rwhe.estimation.multi_validation import format_multi_cross_validation
         print(format_multi_cross_validation(result.extra["cross_validation"], result))
@@ -84,4 +91,4 @@ def calibrate_multi(args, dataset, options) -> int:
     return 0
 
 
-__all__ = ["NOT_YET", "flag_of", "calibrate_multi"]
+__all__ = ["flag_of", "calibrate_multi"]
