@@ -91,16 +91,20 @@ def test_a_view_on_one_frame_is_not_scored():
     assert cv.summary()["per_camera"]["stand"]["held_out"] == 0
 
 
-def test_calibrate_cross_validates_several_cameras(tmp_path, capsys):
-    ds, _ = stereo_rig(44, n_captures=12)
+def calibrate(tmp_path, capsys, seed: int, n: int, flag: str) -> tuple[str, dict]:
+    """``rwhe calibrate`` of a stereo rig with ``flag``: (what it printed, the result file)."""
     p = tmp_path / "rig.yaml"
-    write_multi_dataset(ds, p)
+    write_multi_dataset(stereo_rig(seed, n_captures=n)[0], p)
     out = tmp_path / "r.json"
-    assert main(["calibrate", str(p), "--out", str(out), "--cross-validate", "--no-check"]) == 0
-    text = capsys.readouterr().out
+    assert main(["calibrate", str(p), "--out", str(out), flag, "--no-check"]) == 0
+    return capsys.readouterr().out, json.loads(out.read_text())
+
+
+def test_calibrate_cross_validates_several_cameras(tmp_path, capsys):
+    text, d = calibrate(tmp_path, capsys, 44, 12, "--cross-validate")
     assert "held-out prediction (5-fold; each view through the robot predicted" in text
     assert "  random       left   12 views" in text and "  blocked     right   12 views" in text
-    cv = json.loads(out.read_text())["cross_validation"]
+    cv = d["cross_validation"]
     assert cv["k"] == 5 and cv["random"]["held_out"] == 24 and cv["blocked"]["held_out_captures"] == 12
     assert set(cv["blocked"]["per_camera"]) == {"left", "right"} and cv["random"]["failed"] == []
     assert 0.0 < cv["random"]["rms_mm"] < 5.0
@@ -168,13 +172,8 @@ def test_the_split_check_leaves_a_held_gauge_out():
 
 
 def test_calibrate_split_checks_several_cameras(tmp_path, capsys):
-    ds, _ = stereo_rig(48, n_captures=14)
-    p = tmp_path / "rig.yaml"
-    write_multi_dataset(ds, p)
-    out = tmp_path / "r.json"
-    assert main(["calibrate", str(p), "--out", str(out), "--split-check", "--no-check"]) == 0
-    text = capsys.readouterr().out
+    text, d = calibrate(tmp_path, capsys, 48, 14, "--split-check")
     assert "split check (two halves of the captures, each solved alone; chi2 of their difference):" in text
-    tests = json.loads(out.read_text())["split_check"]["tests"]
+    tests = d["split_check"]["tests"]
     assert [t["split"] for t in tests] == ["base x", "base y", "base z", "interleaved"]
     assert all(len(t["difference_sigma"]) == 18 for t in tests)

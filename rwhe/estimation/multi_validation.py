@@ -26,9 +26,15 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from rwhe.errors import RwheError
 from rwhe.estimation.folds import FOLD_KINDS, make_folds
-from rwhe.estimation.validation import CrossValidation, HeldOut, format_cross_validation, held_out_errors
+from rwhe.estimation.validation import (
+    CrossValidation,
+    HeldOut,
+    cross_validation_summary,
+    fold_rows,
+    format_cross_validation,
+    held_out_errors,
+)
 from rwhe.rig import MultiDataset
 
 __all__ = ["ViewHeldOut", "MultiCrossValidation", "multi_held_out_errors", "multi_cross_validate",
@@ -94,18 +100,8 @@ def multi_cross_validate(dataset: MultiDataset, options=None, k: int = 5, folds:
     options = options or SolveOptions()
     if overrides:
         options = replace(options, **overrides)
-    parts = make_folds(dataset.tool_poses, k, folds, seed)
-    rows, failed = [], []
-    skip = set(exclude)
-    for f, test in enumerate(parts):
-        held = set(test.tolist())
-        train = dataset.replace(captures=tuple(c for i, c in enumerate(dataset.captures) if i not in held))
-        try:
-            res = solve_multi(train, options=options)
-        except RwheError as e:
-            failed.append((f, str(e)))
-            continue
-        rows += [r for r in multi_held_out_errors(res, dataset, test, f) if r.name not in skip]
+    rows, failed = fold_rows(dataset, options, make_folds(dataset.tool_poses, k, folds, seed), solve_multi,
+                             multi_held_out_errors, exclude)
     order = {c.name: j for j, c in enumerate(dataset.cameras)}
     rows.sort(key=lambda r: (r.index, order[r.camera]))
     return MultiCrossValidation(folds, k, seed, tuple(rows), tuple(failed), tuple(c.name for c in dataset.cameras))
@@ -114,16 +110,9 @@ def multi_cross_validate(dataset: MultiDataset, options=None, k: int = 5, folds:
 def multi_cross_validation_summary(dataset: MultiDataset, options=None, k: int = 5, seed: int = 0,
                                    exclude=()) -> dict:
     """Random and blocked k-fold :func:`multi_cross_validate`, as the result file's
-    ``cross_validation`` entry (the single-camera one's keys, and per fold kind ``per_camera``
-    and ``held_out_captures``; ``held_out`` counts views).  Fewer than 2k captures: k drops to
-    ``n // 2``."""
-    n = len(dataset.captures)
-    k = max(2, min(k, n // 2))
-    out = {"k": k, "seed": seed, "excluded": sorted(exclude)}
-    for kind in FOLD_KINDS:
-        cv = multi_cross_validate(dataset, options, k=k, folds=kind, seed=seed, exclude=exclude)
-        out[kind] = {**cv.summary(), "failed": [{"fold": f, "message": m} for f, m in cv.failed]}
-    return out
+    ``cross_validation`` entry (:func:`rwhe.estimation.validation.cross_validation_summary`'s keys,
+    and per fold kind ``per_camera`` and ``held_out_captures``; ``held_out`` counts views)."""
+    return cross_validation_summary(dataset, options, k, seed, exclude, run=multi_cross_validate)
 
 
 def format_multi_cross_validation(cv: dict, result=None) -> str:

@@ -263,8 +263,20 @@ def cross_validate(dataset: Dataset, options=None, k: int = 5, folds: str = "ran
     options = options or SolveOptions()
     if overrides:
         options = replace(options, **overrides)
-    parts = make_folds(dataset.tool_poses, k, folds, seed)
+    rows, failed = fold_rows(dataset, options, make_folds(dataset.tool_poses, k, folds, seed), solve,
+                             held_out_errors, exclude)
+    rows.sort(key=lambda r: r.index)
+    return CrossValidation(folds, k, seed, tuple(rows), tuple(failed))
+
+
+def fold_rows(dataset, options, parts, solve, score, exclude=()) -> tuple[list, list]:
+    """``(rows, failed)`` of the folds ``parts`` (index arrays): ``solve(train, options=options)`` on
+    the other captures, ``score(result, dataset, test, fold)`` the rows of the held-out ones, those
+    named in ``exclude`` left out; a training solve that fails gives ``(fold, message)`` in ``failed``.
+    One loop for one camera (:func:`cross_validate`) and several
+    (:func:`rwhe.estimation.multi_validation.multi_cross_validate`)."""
     rows, failed = [], []
+    skip = set(exclude)
     for f, test in enumerate(parts):
         held = set(test.tolist())
         train = dataset.replace(captures=tuple(c for i, c in enumerate(dataset.captures) if i not in held))
@@ -273,23 +285,25 @@ def cross_validate(dataset: Dataset, options=None, k: int = 5, folds: str = "ran
         except RwheError as e:
             failed.append((f, str(e)))
             continue
-        skip = set(exclude)
-        rows += [r for r in held_out_errors(res, dataset, test, f) if r.name not in skip]
-    rows.sort(key=lambda r: r.index)
-    return CrossValidation(folds, k, seed, tuple(rows), tuple(failed))
+        rows += [r for r in score(res, dataset, test, f) if r.name not in skip]
+    return rows, failed
 
 
-def cross_validation_summary(dataset: Dataset, options=None, k: int = 5, seed: int = 0, exclude=()) -> dict:
+def cross_validation_summary(dataset: Dataset, options=None, k: int = 5, seed: int = 0, exclude=(),
+                             *, run=None) -> dict:
     """Random and blocked k-fold :func:`cross_validate` of ``dataset``, as the result file's
     ``cross_validation`` entry: ``{"k", "seed", "excluded", "random": summary, "blocked": summary}``
     (see :meth:`CrossValidation.summary`; failed folds with their messages).  Fewer than 2k
     captures: k drops to ``n // 2`` (at least 2 per fold).  ``exclude``: capture names not scored
-    (the outliers of the calibration of all captures)."""
+    (the outliers of the calibration of all captures).  ``run``: the cross-validation of one fold
+    kind (default :func:`cross_validate`; several cameras:
+    :func:`rwhe.estimation.multi_validation.multi_cross_validate`)."""
+    run = run or cross_validate
     n = len(dataset.captures)
     k = max(2, min(k, n // 2))
     out = {"k": k, "seed": seed, "excluded": sorted(exclude)}
     for kind in FOLD_KINDS:
-        cv = cross_validate(dataset, options, k=k, folds=kind, seed=seed, exclude=exclude)
+        cv = run(dataset, options, k=k, folds=kind, seed=seed, exclude=exclude)
         out[kind] = {**cv.summary(), "failed": [{"fold": f, "message": m} for f, m in cv.failed]}
     return out
 
@@ -322,5 +336,5 @@ def format_cross_validation(cv: dict, result=None) -> str:
 
 
 __all__ = ["Prediction", "predict", "robot_sigmas", "chain_jacobians", "make_folds", "HeldOut",
-           "CrossValidation", "held_out_errors", "cross_validate", "cross_validation_summary",
+           "CrossValidation", "held_out_errors", "cross_validate", "fold_rows", "cross_validation_summary",
            "format_cross_validation"]
