@@ -237,12 +237,12 @@ def test_calibrate_writes_every_camera(tmp_path, capsys):
     assert np.allclose(res.relative[1].pose, T, atol=1e-8) and res.relative[1].covariance.shape == (6, 6)
 
 
-def test_calibrate_refuses_what_several_cameras_do_not_have_yet(tmp_path, capsys):
+def test_calibrate_split_check_says_why_a_small_rig_is_not_split(tmp_path, capsys):
     ds, _ = stereo_rig(15, n_captures=4)
     p = tmp_path / "rig.yaml"
     write_multi_dataset(ds, p)
-    assert main(["calibrate", str(p), "--split-check"]) == 2
-    assert "--split-check: --split-check is not available with several cameras yet" in capsys.readouterr().err
+    assert main(["calibrate", str(p), "--split-check", "--no-check"]) == 0      # it was refused (exit 2)
+    assert "  skipped: 4 captures: a split needs 6 per half" in capsys.readouterr().out
 
 
 # --------------------------------------------------------------------------- Monte Carlo (slow)
