@@ -42,6 +42,20 @@ from support import crb_multi  # noqa: E402
 
 HEADING = "## Several cameras: held-out prediction and the split check (issue 18)"
 SCENES = ("stereo", "stereo_apart", "cell", "mixed")
+READING = """
+What it says: the held-out error of a view predicted from the robot reading is set by the robot's own
+noise (0.2 mm, 0.05 deg at 0.45 m from the board: about 0.77 mm at the board for the cameras on the tool),
+not by the calibration: one graph predicts as well as a calibration per camera, and 0.5-1.7 % better
+where it has more to share (stereo_apart, the cell); its gain is in the camera-to-camera poses ("Several
+cameras in one graph"). The sigmas are honest out of sample (NEES/dof 0.92-1.01 per camera, random and
+blocked alike: independent robot errors make the two fold kinds agree). The split check raised no false
+alarm on clean data and found the 0.5 mm field in every trial, with the interleaved control quiet. The
+rig's outlier test now names exactly the single camera's captures (24 of 24 cases); against the injected
+readings that test misses small gross errors once they are many (24 of 72 at 25 %, with no sound
+reading named): measured before the parity (commit 35559da, the rig judging each round by the noise of
+the captures left) the rig found 17 more of them, in 12 of these 24 cases, also without a wrong name, a
+question for the single-camera test (issue 16), not one of several cameras.
+"""
 
 
 def holdout_trial(scene: str, seed: int, kind: str) -> dict:
@@ -199,6 +213,8 @@ data; found / named wrongly are the rig's against the injected readings.
 
 {par}
 """
+    if a.trials == 10:               # the reading of the figures measured at this size (docs/benchmarks.md)
+        text += READING
     print(text)
     if not a.no_write:
         write_section(HEADING, text)

@@ -177,3 +177,31 @@ def test_calibrate_split_checks_several_cameras(tmp_path, capsys):
     tests = d["split_check"]["tests"]
     assert [t["split"] for t in tests] == ["base x", "base y", "base z", "interleaved"]
     assert all(len(t["difference_sigma"]) == 18 for t in tests)
+
+
+def test_export_writes_each_cameras_held_out_accuracy_into_its_sidecar(tmp_path, capsys):
+    from rwhe.estimation.multi_validation import multi_cross_validation_summary
+
+    ds, _ = stereo_rig(49, n_captures=10)
+    p, out = tmp_path / "rig.yaml", tmp_path / "r.json"
+    write_multi_dataset(ds, p)
+    assert main(["calibrate", str(p), "--out", str(out), "--no-check", "--outliers", "off"]) == 0
+    assert main(["export", str(out), "--out", str(tmp_path / "ros"), "--dataset", str(p)]) == 0
+    cv = multi_cross_validation_summary(ds, SolveOptions())
+    for cam in ("left", "right"):
+        side = json.loads((tmp_path / "ros" / f"rwhe_hand_eye_{cam}.json").read_text())["held_out_accuracy"]
+        assert side["camera"] == cam and side["k"] == 5
+        for kind in ("random", "blocked"):
+            want = cv[kind]["per_camera"][cam]
+            assert side[kind]["held_out"] == want["held_out"] == 10
+            assert side[kind]["rms_mm"] == pytest.approx(want["rms_mm"], rel=1e-9)
+    assert main(["calibrate", str(p), "--out", str(out), "--no-check", "--cross-validate"]) == 0
+    assert main(["export", str(out), "--out", str(tmp_path / "ros2")]) == 0     # from the result's own entry
+    side = json.loads((tmp_path / "ros2" / "rwhe_hand_eye_right.json").read_text())["held_out_accuracy"]
+    assert side["blocked"]["rms_mm"] == pytest.approx(cv["blocked"]["per_camera"]["right"]["rms_mm"], rel=1e-9)
+    capsys.readouterr()
+    one = tmp_path / "one.yaml"
+    from rwhe.datasets.writer import write_dataset
+    write_dataset(ds.pair_dataset("left", "b0"), one)
+    assert main(["export", str(out), "--out", str(tmp_path / "x"), "--dataset", str(one)]) == 2
+    assert "--dataset: the result has several cameras: give the several-camera dataset" in capsys.readouterr().err

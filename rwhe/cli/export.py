@@ -54,9 +54,20 @@ def export_cameras(args, result) -> int:
     each from its single-camera view (:meth:`rwhe.result.multi.MultiResult.pair_result`)."""
     from rwhe.io.ros_export import ROS_FORMATS, RosFrames, export_all
 
-    if args.dataset:
-        raise InputError("held-out accuracy (--cross-validate) is not available with several cameras yet",
-                         file=args.result, field="--dataset")
+    if args.dataset:                 # the held-out accuracy of every camera, into its sidecar
+        from dataclasses import replace
+
+        from rwhe import progress
+        from rwhe.datasets import load
+        from rwhe.estimation.multi_validation import multi_cross_validation_summary
+        from rwhe.rig import MultiDataset
+        progress.stage("cross-validating")
+        ds = load(args.dataset)
+        if not isinstance(ds, MultiDataset):
+            raise InputError("the result has several cameras: give the several-camera dataset it was calibrated "
+                             "from", file=args.dataset, field="--dataset")
+        cv = multi_cross_validation_summary(ds, exclude=[n for n, _ in result.outliers])
+        result = replace(result, extra={**result.extra, "cross_validation": cv})
     if args.camera_frame_id and not args.camera_name:
         raise InputError("names one camera's frame: give --camera-name too", field="--camera-frame-id")
     names = [args.camera_name] if args.camera_name else list(result.cameras)

@@ -20,7 +20,7 @@ from rwhe.result.base import (
     noise_to_dict,
 )
 
-__all__ = ["Relative", "MultiResult", "multi_result_from_dict", "FORMULATION"]
+__all__ = ["Relative", "MultiResult", "camera_cross_validation", "multi_result_from_dict", "FORMULATION"]
 
 FORMULATION = "multi_camera"
 
@@ -149,7 +149,9 @@ class MultiResult(ResultBase):
         base; X and Z this result's poses, their 12x12 joint block of the covariance, the camera's
         intrinsics as ``camera_refined`` (so that predictions and located objects use them), the
         noise and options of this solve, the captures (corrected tool poses; their RMS over every
-        camera).  Its pose-chain errors are not computed (NaN); ``extra`` names the camera and board.
+        camera).  Its pose-chain errors are not computed (NaN); ``extra`` names the camera and board,
+        and holds this camera's held-out figures where the result has a cross-validation
+        (:func:`camera_cross_validation`).
         What ``rwhe predict``, ``locate-object``, ``export`` and ``convert`` use per camera."""
         from rwhe.result.base import Errors
         from rwhe.result.calibration import Result
@@ -164,13 +166,16 @@ class MultiResult(ResultBase):
             idx = np.r_[6 * names.index(xn):6 * names.index(xn) + 6, 6 * names.index(zn):6 * names.index(zn) + 6]
             cov = self.covariance[np.ix_(idx, idx)]
         nan = float("nan")
+        extra = {"multi_camera": {"camera": camera, "board": board}}
+        if self.extra.get("cross_validation"):
+            extra["cross_validation"] = camera_cross_validation(self.extra["cross_validation"], camera)
         return Result(setup=Setup.EYE_IN_HAND if on == "tool" else Setup.EYE_TO_HAND, method=self.method,
                       X=np.asarray(self.poses[xn]), Z=np.asarray(self.poses[zn]), covariance=cov,
                       errors=Errors(nan, nan, nan, nan, self.per_camera_rms_px.get(camera)), captures=self.captures,
                       iterations=self.iterations, init_method=str(self.start_methods.get(xn, "")),
                       camera_refined=cam, noise=self.noise, noise_estimated=self.noise_estimated,
                       options=self.options, source=self.source,
-                      extra={"multi_camera": {"camera": camera, "board": board}})
+                      extra=extra)
 
     def to_dict(self) -> dict:
         d = {"format": "rwhe-result/1", "formulation": FORMULATION, "method": self.method,
@@ -238,9 +243,22 @@ class MultiResult(ResultBase):
         return "\n".join(lines)
 
 
+def camera_cross_validation(cv: dict, camera: str) -> dict:
+    """One camera's part of a several-camera ``cross_validation`` entry
+    (:func:`rwhe.estimation.multi_validation.multi_cross_validation_summary`), in the single-camera
+    entry's form (what ``rwhe export`` writes into each camera's sidecar)."""
+    out = {"k": cv["k"], "seed": cv["seed"], "excluded": list(cv.get("excluded", ())), "camera": camera}
+    for kind in ("random", "blocked"):
+        s = cv[kind]
+        out[kind] = {"folds": kind, "k": cv["k"], **s["per_camera"][camera], "failed_folds": s["failed_folds"],
+                     "failed": s.get("failed", [])}
+    return out
+
+
 def multi_result_from_dict(d: dict, *, source: str | None = None) -> MultiResult:
     """The :class:`MultiResult` a file's dict holds (its poses, covariance, relative poses,
-    cameras and errors; the diagnosis stays in the file)."""
+    cameras and errors, the cross-validation and split check in ``extra`` where it has them; the
+    diagnosis stays in the file)."""
     from rwhe.poses import check_transform
     from rwhe.problem import Camera
 
@@ -271,4 +289,5 @@ def multi_result_from_dict(d: dict, *, source: str | None = None) -> MultiResult
                        intrinsics_refined=bool(d.get("intrinsics_refined", False)),
                        intrinsics_sigma={k: np.asarray(v, float) for k, v in d["intrinsics_sigma"].items()}
                        if isinstance(d.get("intrinsics_sigma"), dict) else None,
-                       source=d.get("source", source), method=d.get("method", "stochastic"), **inputs)
+                       source=d.get("source", source), method=d.get("method", "stochastic"),
+                       extra={k: d[k] for k in ("cross_validation", "split_check") if k in d}, **inputs)
