@@ -89,3 +89,21 @@ def test_a_one_camera_rig_judges_by_the_noise_without_its_suspects():
     same(single, multi)
     for k in ("robot_rotation_deg", "robot_translation_m", "pixel_px"):
         assert multi.noise_estimated[k] == pytest.approx(single.noise_estimated[k], rel=1e-4), k
+
+
+def test_a_view_with_its_corners_in_reverse_order_is_blamed_on_its_corners_as_for_one_camera():
+    """The robust fit starts from the plain fit's poses but the robot readings (without estimate_noise):
+    a capture whose corners are listed in reverse turns the plain fit's robot pose by 180 deg, and
+    started there the robust fit blamed the reading, not the corners."""
+    from rwhe.problem import Corners
+
+    ds, _ = simulate("eye_in_hand", n_captures=14, seed=5)
+    caps = list(ds.captures)
+    c = caps[6].corners
+    caps[6] = replace(caps[6], corners=Corners(c.ids, c.uv[::-1].copy()))
+    ds = ds.replace(captures=tuple(caps))
+    single = solve(ds)
+    multi = solve_multi(rig_of(ds), options=SolveOptions())
+    assert [(o[0], o.codes) for o in multi.outliers] == [(o[0], o.codes) for o in single.outliers]
+    assert [(o[0], o.codes) for o in single.outliers] == [(caps[6].name, ("board_detection",))]
+    same(single, multi)

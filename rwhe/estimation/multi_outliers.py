@@ -92,7 +92,10 @@ def multi_flags(pb: MultiProblem, plain: MultiResult, noise=None, shared: list |
     else:
         graph = multi_graph(ds, start, pb.held, noise=noise, fixed=pb.fixed, robust_capture=True,
                             outlier_threshold=thr)
-        B0 = np.stack([c.T_base_tool_corrected for c in plain.captures])
+        # as for one camera (rwhe.estimation.outliers.name_outliers): the plain fit's poses, and its
+        # corrected robot poses only with estimate_noise; else the readings (a view whose corners are
+        # listed in reverse turns the plain fit's robot pose by 180 deg, which would blame the reading)
+        B0 = np.stack([c.T_base_tool_corrected for c in plain.captures]) if options.estimate_noise else None
         values, _ = levenberg_marquardt(graph, multi_values(ds, start, robot=B0), ropts)
         B = np.stack([values.atPose3(kb(i)).matrix() for i in range(len(ds.captures))])
     poses = {n.pose_name: values.atPose3(node_key(n)).matrix() for n in nodes}
