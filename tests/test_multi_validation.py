@@ -15,6 +15,7 @@ from test_multi_options import one_camera
 from rwhe.cli import main
 from rwhe.datasets.multi import write_multi_dataset
 from rwhe.datasets.synthetic_multi import fixed_cell, mixed_rig, stereo_rig
+from rwhe.estimation.batch import solve
 from rwhe.estimation.multi import solve_multi
 from rwhe.estimation.multi_validation import multi_cross_validate, multi_held_out_errors
 from rwhe.estimation.options import SolveOptions
@@ -113,17 +114,22 @@ def test_calibrate_cross_validates_several_cameras(tmp_path, capsys):
 # --------------------------------------------------------------------------- the split check
 
 
-def test_a_one_camera_rig_gives_the_single_camera_split_check():
-    from rwhe.checks.consistency import split_check
+def test_a_one_camera_rig_split_check_compares_the_single_camera_halves():
+    """A rig's halves are compared by their poses (every camera and board): on a one-camera rig the
+    chi-square of the two single-camera solves' (X, Z) difference under their summed covariance."""
+    from rwhe.checks.consistency import halves, split_check
+    from rwhe.geometry import inverse, se3_log
     one, single_ds, _ = one_camera(45, n=14)
-    a = split_check(single_ds, PLAIN)
     b = split_check(one, PLAIN, solve=solve_multi)
-    assert [t.name for t in a.tests] == [t.name for t in b.tests] == ["base x", "base y", "base z", "interleaved"]
-    for s, t in zip(a.tests, b.tests):
-        assert t.sizes == s.sizes and t.limit == s.limit
-        assert t.components == tuple(c.replace("T_tool_camera", "T_tool_left").replace("T_base_board", "T_base_b0")
-                                     for c in s.components)
-        assert t.chi2 == pytest.approx(s.chi2, rel=1e-4)
+    assert [t.name for t in b.tests] == ["base x", "base y", "base z", "interleaved"]
+    for (name, mask), t in zip(halves(single_ds), b.tests):
+        h = [solve(single_ds.replace(captures=tuple(c for c, k in zip(single_ds.captures, m) if k)), options=PLAIN)
+             for m in (mask, ~mask)]
+        d = np.concatenate([se3_log(inverse(h[0].X) @ h[1].X), se3_log(inverse(h[0].Z) @ h[1].Z)])
+        chi2 = float(d @ np.linalg.solve(h[0].covariance + h[1].covariance, d))
+        assert t.name == name and t.sizes == (int(mask.sum()), int((~mask).sum()))
+        assert t.components[0] == "T_tool_left.rx" and len(t.components) == 12
+        assert t.chi2 == pytest.approx(chi2, rel=1e-4)
 
 
 def test_the_split_check_of_a_rig_tests_every_pose_and_finds_a_field_the_interleaved_split_does_not():

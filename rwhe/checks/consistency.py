@@ -28,8 +28,10 @@ estimate; held components left out).
 
 ``split_check(dataset, options)`` runs the four splits (``rwhe calibrate
 --split-check``); each half is a full solve with the same options.  Several cameras
-(``solve=solve_multi``): the same splits of the captures, ``d`` over every camera's and
-board's pose of the joint solve.
+(``solve=solve_multi``): the same splits of the captures, and the halves' poses compared as
+for the motion pairs, ``d`` over every camera's and board's pose of the joint solve (a rig has
+no robot-error field, the case that makes the poses an unfit test; a free gauge's held pose is
+left out as held components are).
 """
 
 from __future__ import annotations
@@ -192,14 +194,14 @@ def split_check(dataset, options=None, *, solve=None) -> SplitReport:
             continue
         a, b = results
         size = (int(mask.sum()), int((~mask).sum()))
-        if len(a.covariance_order) == 2:          # board poses: each half predicts the other's
+        if len(a.covariance_order) == 2 and hasattr(a, "Z"):     # board poses: each half predicts the other's
             test = _prediction_test(name, size, a, b, dataset, mask)
             if test is None:
                 skipped.append(f"{name}: a half predicts none of the other's captures")
             else:
                 tests.append(test)
             continue
-        order = a.covariance_order            # (X,) for the motion-pair formulation
+        order = a.covariance_order            # (X,) for the motion-pair formulation; every pose of a rig
         d = np.concatenate([se3_log(invert(a.poses[k]) @ b.poses[k]) for k in order])
         C = a.covariance + b.covariance
         names = [f"{pose}.{c}" for pose in order for c in ("rx", "ry", "rz", "tx", "ty", "tz")]
