@@ -22,6 +22,7 @@ from dataclasses import replace
 import numpy as np
 
 from rwhe.errors import DegenerateError
+from rwhe.estimation.deletion import robust_fit_needed
 from rwhe.estimation.fit import capture_corner_residuals, check_fit, fit
 from rwhe.estimation.model import (
     Problem,
@@ -125,6 +126,10 @@ def start_values(pb: Problem, start: Result, *, corrected: bool = True):
 
 
 OUTLIER_ROUNDS = 3
+#: Whether :func:`name_outliers` screens the plain fit by deletion scores before its robust fit
+#: (:func:`rwhe.estimation.deletion.robust_fit_needed`); bench/outlier_screen.py turns it off to
+#: compare every robust fit with the screen's decision.
+SCREEN = True
 NEIGHBOURS = 4              # spatial neighbours a robot reading's correction is compared with
 NEIGHBOURS_MIN_CAPTURES = 12
 SHARED_FACTOR = 2.0         # a reading within this many outlier thresholds of its neighbours' correction shares it
@@ -202,6 +207,10 @@ def name_outliers(pb: Problem, solve, fits: dict | None = None
             fits[None] = fit(replace(pb, options=replace(pb.options, outliers=None)))
         except DegenerateError:             # no plain fit of all captures: the robust fit starts alone
             pass
+        # Where no capture's deletion score comes near its limit, the robust fit would name nothing
+        # and the result is the plain fit: skip it (rwhe.estimation.deletion).
+        if SCREEN and not robust_fit_needed(pb, fits.get(None)):
+            return [], None, []
     n = len(pb.dataset.captures)
     keep = list(range(n))
     clean = next((k for k in (fits or {}) if k is not None), None)     # the fit without the suspects

@@ -1,0 +1,141 @@
+"""Deletion (leave-one-out) scores of a plain stochastic fit: may the outlier test skip its robust fit?
+
+The robust fit of the outlier test (:func:`rwhe.estimation.outliers.robust_flags`) costs more than
+the plain fit.  Where it names nothing (and spares nothing as systematic), the default solve's
+result is the plain fit, so the robust fit could be skipped if the plain fit showed beforehand that
+no capture can fail.  Its own residuals cannot show that: a gross capture pulls the plain fit toward
+itself and masks its own residual (with 6 captures down to 0.39 of the threshold: docs/benchmarks.md).
+
+What undoes the masking is the residual each capture would have if the fit were made without it.
+From the plain fit's linearisation (whitened Jacobian blocks per capture: ``G`` on X and Z, ``L``
+on the capture's own robot pose), with the robot poses eliminated (each capture's Schur
+complement ``S_i``, ``M = sum S_i``), the fit without capture ``i`` moves X, Z by
+``d_i = -(M - S_i)^-1 (g - g_i)`` (``g_i`` the capture's reduced gradient; ``g`` ~ 0 at the
+optimum), one Gauss-Newton step, which is exactly ``e_i' = (I - H_ii)^-1 e_i`` for the
+capture's residual in its reduced space (``H_ii`` its block of the hat matrix).  At ``d_i`` the
+capture's statistics are those of :func:`rwhe.estimation.outliers.flag_outliers`, each as a
+fraction of its own limit (1: the limit):
+
+- robot reading: the whitened distance between the reading and the robot pose fitted to the
+  corners (or board pose) and the reading, the reading at the weight ``w = 1 / (1 + (t / c)^2)``
+  its Cauchy loss (``c = CAUCHY_C``) gives it in the robust fit when its distance is the threshold
+  ``t``, over ``t``.  The distance ``d(v)`` falls as the reading's weight ``v`` grows, and the
+  weight ``h(d)`` falls as the distance grows.  Reweighting from the plain fit (``v = 1``) gives
+  weights that decrease to the largest fixed point ``v = h(d(v))``; if ``d(w) < t`` then
+  ``h(d(w)) > h(t) = w``, so the weights never pass below ``w`` and the distance stays below
+  ``t``: the reading is not flagged (as long as the robust fit follows the plain fit it starts
+  near, which is what the margin and the validation are for);
+- corners: the chi-square of the corners with the robot pose fitted to reading and corners (the
+  plain weights: the robust fit, weighing the reading less, fits the corners at least as well),
+  as a normal score against the limit of :func:`rwhe.estimation.model.corner_chi2_limit`
+  (``sqrt(z) / threshold``); a board pose: its whitened norm over the threshold.
+
+:func:`deletion_scores` gives the largest per capture; :func:`robust_fit_needed` says whether any
+reaches ``SCREEN_MARGIN``.  Only the plain stochastic default is screened (no held components,
+SCARA, kinematics, intrinsics refined, corner loss, estimated noise or robot error field); any
+other problem is sent to the robust fit as before.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from rwhe.estimation.model import keys, robot_sigmas, stochastic_graph
+
+#: Skip the robust fit only when every capture's deletion score is below this fraction of its
+#: limit.  The deletion score is a first-order prediction at the fit without the capture; the
+#: robust fit differs from that fit in ways the score does not model: it reweights every other
+#: capture too (Cauchy, c = 3: a clean reading at its typical 2.4 sigma keeps 0.6 of its weight),
+#: it is nonlinear, and it cannot fully remove two gross captures that pull the same way.  On
+#: bench/outlier_screen.py's 262 screened robust fits (docs/benchmarks.md, "Skipping the robust
+#: fit by deletion scores") the robust fit's largest score exceeded the deletion score by at most
+#: 13 % where it was near the limit (0.6-2), by 2.7 % on fits that named nothing, and every fit
+#: that named a capture had a deletion score of 1.017 or more.  0.8 allows an excess of 25 %,
+#: about twice the largest seen.
+SCREEN_MARGIN = 0.8
+
+#: The Cauchy constant of the robust fit's loss on each robot reading (sigmas;
+#: :func:`rwhe.estimation.model.capture_factors` with ``robust_capture``).
+CAUCHY_C = 3.0
+
+
+def screenable(pb) -> bool:
+    """Whether ``pb`` is a problem :func:`deletion_scores` models (see the module docstring)."""
+    o, ds = pb.options, pb.dataset
+    return (o.method == "stochastic" and not o.estimate_noise and not o.refine_intrinsics and not o.robust
+            and o.robot_errors == "independent" and not pb.fixed and pb.kinematic is None
+            and not ds.setup.scara and len(ds.captures) >= 4)
+
+
+def deletion_scores(pb, start) -> np.ndarray | None:
+    """Per capture of ``pb`` its largest deletion score (a fraction of its limit, see the module
+    docstring) at the plain fit ``start`` of the same captures; None where the fit without a
+    capture is not determined (too few captures, a singular information)."""
+    import gtsam
+
+    ds, thr = pb.dataset, pb.options.outlier_threshold
+    kx, kz, kb, _ = keys()
+    graph, _ = stochastic_graph(pb, ds.noise, robot_sigmas(ds.setup, ds.noise))
+    n = len(ds.captures)
+    values = gtsam.Values()
+    values.insert(kx, gtsam.Pose3(start.X))
+    values.insert(kz, gtsam.Pose3(start.Z))
+    for i, c in enumerate(start.captures):
+        values.insert(kb(i), gtsam.Pose3(c.T_base_tool_corrected))
+    lin = graph.linearize(values)
+    col = {kx: slice(0, 6), kz: slice(6, 12)}
+    blocks = []                       # per capture: e_r, L_r, e_o, G_o, L_o (robot prior; observation rows)
+    for i in range(n):
+        A, b = lin.at(2 * i).jacobian()             # the prior on b<i>: rows act on b<i> only
+        e_r, L_r = -b, A
+        A, b = lin.at(2 * i + 1).jacobian()
+        G = np.zeros((len(b), 12))
+        L = None
+        for j, k in enumerate(lin.at(2 * i + 1).keys()):
+            if k == kb(i):
+                L = A[:, 6 * j:6 * j + 6]
+            else:
+                G[:, col[k]] = A[:, 6 * j:6 * j + 6]
+        blocks.append((e_r, L_r, -b, G, L))
+    S = np.empty((n, 12, 12))
+    g = np.empty((n, 12))
+    for i, (e_r, L_r, e_o, G, L) in enumerate(blocks):
+        N = L_r.T @ L_r + L.T @ L                   # the capture's information on its robot pose
+        GL = G.T @ L
+        W = np.linalg.solve(N, GL.T)                # (6, 12)
+        S[i] = G.T @ G - GL @ W
+        g[i] = G.T @ e_o - GL @ np.linalg.solve(N, L_r.T @ e_r + L.T @ e_o)
+    M, g_all = S.sum(axis=0), g.sum(axis=0)
+    out = np.empty(n)
+    for i, (e_r, L_r, e_o, G, L) in enumerate(blocks):
+        try:
+            d = -np.linalg.solve(M - S[i], g_all - g[i])
+        except np.linalg.LinAlgError:
+            return None
+        if not np.all(np.isfinite(d)):
+            return None
+        r_o = e_o + G @ d                           # the observation at the fit without it, own pose as fitted
+        w = 1.0 / (1.0 + (thr / CAUCHY_C) ** 2)     # the reading's weight in the robust fit were it at the limit
+        b_w = -np.linalg.solve(w * L_r.T @ L_r + L.T @ L, w * L_r.T @ e_r + L.T @ r_o)
+        robot = float(np.linalg.norm(e_r + L_r @ b_w)) / thr
+        b_both = -np.linalg.solve(L_r.T @ L_r + L.T @ L, L_r.T @ e_r + L.T @ r_o)
+        r = r_o + L @ b_both
+        if ds.captures[i].corners is not None:
+            dof = max(r.size - 6, 1)
+            z = (float(r @ r) - dof) / math.sqrt(2 * dof)
+            obs = math.sqrt(max(z, 0.0)) / thr
+        else:
+            obs = float(np.linalg.norm(r)) / thr
+        out[i] = max(robot, obs)
+    return out
+
+
+def robust_fit_needed(pb, start) -> bool:
+    """False only where ``pb`` is screenable, ``start`` (its plain fit, same captures) exists and
+    every capture's deletion score is below ``SCREEN_MARGIN``: then the robust fit would name nothing."""
+    if start is None or not screenable(pb) or [c.name for c in start.captures] != [c.name for c in pb.dataset.captures]:
+        return True
+    s = deletion_scores(pb, start)
+    return s is None or not bool(np.all(s < SCREEN_MARGIN))
