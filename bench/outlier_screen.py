@@ -16,7 +16,11 @@ only if every robust fit that named something had a plain score above f.  Three 
 - ``real``: the public datasets (bench/real_datasets.py's cases), default and ``estimate_noise``.
 
 Prints per set: the lowest plain score among the fits that named a capture (per capture count for
-``boundary``), and the quantiles of the plain score where nothing was named.
+``boundary``), and the quantiles of the plain score where nothing was named.  Then the deletion
+screen (``rwhe.estimation.deletion``, issue 16) on the fits it applies to (a robust fit of all
+captures of a default solve, which starts from the plain fit of the same captures): its misses
+(it would have skipped a robust fit that named a capture; must be 0), the fraction of clean fits
+it skips, and the deletion scores.  The screen is off while this runs (every robust fit is made).
 """
 
 from __future__ import annotations
@@ -37,6 +41,7 @@ sys.path.insert(0, str(HERE.parent / "tests"))
 import rwhe.estimation.outliers as O  # noqa: E402
 from rwhe import solve  # noqa: E402
 from rwhe.datasets.synthetic import simulate  # noqa: E402
+from rwhe.estimation.deletion import SCREEN_MARGIN, deletion_scores, robust_fit_needed, screenable  # noqa: E402
 from rwhe.estimation.fit import capture_corner_residuals, fit  # noqa: E402
 from rwhe.estimation.model import robot_sigmas  # noqa: E402
 from rwhe.factors.chain import evaluate  # noqa: E402
@@ -45,13 +50,28 @@ from rwhe.geometry import se3_exp, se3_log  # noqa: E402
 from rwhe.setups import invert  # noqa: E402
 
 RECORD: list[dict] = []
+ALL: list[dict] = []            # every row of RECORD, for --dump
+ROBUST: list[float] = []        # the robust fit's largest score (fraction of the threshold), by flag_outliers
+LABEL = [""]
+
+
+def robust_scores(flag_outliers):
+    """``flag_outliers`` that records the largest score at the robust estimate (the first call of a robust fit)."""
+    def recorded(pb, X, Z, B_corr, *a, **kw):
+        if not ROBUST and kw.get("robot_reference") is None and pb.options.method == "stochastic":
+            ROBUST.append(float(scores_at(pb, X, Z, B_corr).max()) / pb.options.outlier_threshold)
+        return flag_outliers(pb, X, Z, B_corr, *a, **kw)
+    return recorded
 
 
 def plain_scores(pb, result) -> np.ndarray:
     """Per capture the largest of its flag_outliers statistics at the fit ``result``, in sigmas."""
+    return scores_at(pb, result.X, result.Z, np.stack([c.T_base_tool_corrected for c in result.captures]))
+
+
+def scores_at(pb, X, Z, B) -> np.ndarray:
+    """Per capture the largest of its flag_outliers statistics at X, Z and robot poses B, in sigmas."""
     ds, noise = pb.dataset, pb.dataset.noise
-    X, Z = result.X, result.Z
-    B = np.stack([c.T_base_tool_corrected for c in result.captures])
     score = np.linalg.norm(se3_log(invert(ds.tool_poses) @ B) / robot_sigmas(ds.setup, noise), axis=1)
     k = ds.camera.intrinsics_vector() if ds.camera is not None else None
     res = capture_corner_residuals(ds, X, Z, B, k) if ds.has_corners else [None] * len(ds.captures)
@@ -68,16 +88,26 @@ def plain_scores(pb, result) -> np.ndarray:
 
 
 def recording(robust_flags):
-    """``robust_flags`` that also records the plain fit's largest score and what it named."""
-    def recorded(pb, shared=None, start=None):
+    """``robust_flags`` that also records the plain fit's largest score, what it named (or spared as
+    systematic: a skipped fit would lose that warning too), and the deletion screen's verdict
+    (``rwhe.estimation.deletion``; ``screened``: the screen applies to this problem and fit)."""
+    def recorded(pb, shared=None, start=None, corrected=True):
         names = [c.name for c in pb.dataset.captures]
-        if start is None or [c.name for c in start.captures] != names:
+        given = start is not None and [c.name for c in start.captures] == names
+        if not given:
             start = fit(replace(pb, options=replace(pb.options, outliers=None, estimate_noise=False)))
         top = float(plain_scores(pb, start).max()) / pb.options.outlier_threshold
+        screened = given and screenable(pb)
+        dele = deletion_scores(pb, start) if screened else None
         sh = [] if shared is None else shared
         n0 = len(sh)
-        found = robust_flags(pb, sh, start)
-        RECORD.append(dict(n=len(names), top=top, named=len(found) + len(sh) - n0))
+        ROBUST.clear()
+        found = robust_flags(pb, sh, start, corrected=corrected)
+        RECORD.append(dict(n=len(names), top=top, named=len(found) + len(sh) - n0, screened=screened,
+                           deletion=None if dele is None else float(dele.max()),
+                           robust=ROBUST[0] if ROBUST else None, label=LABEL[0],
+                           skip=given and not robust_fit_needed(pb, start)))
+        ALL.append(RECORD[-1])
         return found
     return recorded
 
@@ -89,17 +119,35 @@ def summary(label, rows):
     q = np.round(np.quantile(clean, [0.5, 0.95, 1.0]), 3) if len(clean) else "-"
     print(f"{label}: {len(rows)} robust fits, {len(named)} named; lowest plain score among those: {low}; "
           f"nothing named: median / 95 % / max {q}", flush=True)
+    scr = [r for r in rows if r["screened"]]
+    if not scr:
+        return
+    sn = [r for r in scr if r["named"]]
+    sc = [r for r in scr if not r["named"]]
+    miss = [r for r in sn if r["skip"]]
+    dn = [r["deletion"] for r in sn if r["deletion"] is not None]
+    dc = np.array([r["deletion"] for r in sc if r["deletion"] is not None])
+    print(f"  deletion screen (margin {SCREEN_MARGIN}): {len(scr)} screened fits; named {len(sn)}, MISSES {len(miss)}"
+          f" (skipped though the robust fit named a capture); clean {len(sc)}, skipped "
+          f"{sum(r['skip'] for r in sc)} ({100 * sum(r['skip'] for r in sc) / max(len(sc), 1):.0f} %); deletion score: "
+          f"lowest where named {min(dn) if dn else float('nan'):.3f}; clean median / 95 % / max "
+          f"{np.round(np.quantile(dc, [0.5, 0.95, 1.0]), 3) if len(dc) else '-'}", flush=True)
 
 
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--seeds", type=int, default=6)
     ap.add_argument("--boundary", type=int, default=150)
+    ap.add_argument("--dump", type=Path, help="write every recorded robust fit here (JSON lines)")
     ap.add_argument("--shared", type=Path, default=HERE.parent / ".." / "shared" / "datasets")
     args = ap.parse_args()
     warnings.simplefilter("ignore")
     O.robust_flags = recording(O.robust_flags)
+    O.SCREEN = False                    # every robust fit runs; the screen's verdict is recorded beside it
+    O.flag_outliers = robust_scores(O.flag_outliers)
     from support.outliers import REGIMES, SETUPS, contaminated
+
+    LABEL[0] = "sim"
 
     for regime in REGIMES:
         for setup in SETUPS:
@@ -115,6 +163,7 @@ def main():
     summary("sim", RECORD)
     RECORD.clear()
     rng = np.random.default_rng(1)
+    LABEL[0] = "boundary"
     rows = []
     for trial in range(args.boundary):
         setup = SETUPS[trial % 2]
@@ -135,13 +184,19 @@ def main():
     from rwhe.datasets import public
     for label, folder, kw in CASES:
         ds = public.load_public(args.shared / folder, **kw)
+        LABEL[0] = label
         for opts in ({}, {"estimate_noise": True}):
             k = len(RECORD)
             solve(ds, **opts)
-            low = [r["top"] for r in RECORD[k:] if r["named"]]
+            low = [r for r in RECORD[k:] if r["named"]]
             if low:
-                print(f"  {label} {opts or ''}: named with plain score {min(low):.3f} ({len(ds)} captures)")
+                d = [r["deletion"] for r in low if r["deletion"] is not None]
+                print(f"  {label} {opts or ''}: named with plain score {min(r['top'] for r in low):.3f}, deletion "
+                      f"score {min(d) if d else '-'}, skipped {sum(r['skip'] for r in low)} ({len(ds)} captures)")
     summary("real", RECORD)
+    if args.dump:
+        import json
+        args.dump.write_text("".join(json.dumps(r) + "\n" for r in ALL))
 
 
 if __name__ == "__main__":

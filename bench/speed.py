@@ -1,6 +1,6 @@
 """Speed of the batch solve, as a ratio to OpenCV's PnP + calibrateHandEye in the same run.
 
-    python bench/speed.py [--captures 30] [--repeats 30]
+    python bench/speed.py [--captures 30] [--repeats 30] [--seed 3] [--screen-ab]
 
 Prints the median and p90 wall time of rwhe's stochastic solve (PnP
 initialisation, closed form, Levenberg-Marquardt, marginal covariance, the
@@ -70,13 +70,56 @@ def timed_pair(fa, fb, repeats):
     return (out[0], out[1]), (out[2], out[3])
 
 
+def rwhe_solve_unscreened(ds):
+    """:func:`rwhe_solve` with the outlier test's deletion screen off (rwhe.estimation.deletion):
+    the robust fit always runs, as before issue 16's screen."""
+    import rwhe.estimation.outliers as O
+
+    O.SCREEN = False
+    try:
+        return rwhe_solve(ds)
+    finally:
+        O.SCREEN = True
+
+
+def screen_ab(ds, repeats):
+    """rwhe with and without the deletion screen and OpenCV's pipeline, repeats interleaved in
+    rotating order; prints medians and the ratios to OpenCV of the same run."""
+    fns = {"rwhe, screen on": lambda: rwhe_solve(ds), "rwhe, screen off": lambda: rwhe_solve_unscreened(ds),
+           "OpenCV PnP + PARK": lambda: opencv_pipeline(ds)}
+    for f in fns.values():
+        f()                                  # warm up
+    wall = {k: [] for k in fns}
+    cpu = {k: [] for k in fns}
+    names = list(fns)
+    for r in range(repeats):
+        for k in names[r % 3:] + names[:r % 3]:
+            t, c = time.perf_counter(), time.process_time()
+            fns[k]()
+            wall[k].append(time.perf_counter() - t)
+            cpu[k].append(time.process_time() - c)
+    cv, cvc = statistics.median(wall[names[2]]), statistics.median(cpu[names[2]])
+    for k in names:
+        w, c = statistics.median(wall[k]), statistics.median(cpu[k])
+        print(f"{k:22s} median {w * 1e3:6.1f} ms wall, {c * 1e3:6.1f} ms CPU; ratio to OpenCV {w / cv:.2f} wall, "
+              f"{c / cvc:.2f} CPU")
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--captures", type=int, default=30)
     ap.add_argument("--repeats", type=int, default=30)
+    ap.add_argument("--seed", type=int, default=3)
+    ap.add_argument("--screen-ab", action="store_true",
+                    help="time rwhe with and without the outlier test's deletion screen beside OpenCV")
     args = ap.parse_args()
-    ds, _ = simulate("eye_in_hand", n_captures=args.captures, seed=3)
+    ds, _ = simulate("eye_in_hand", n_captures=args.captures, seed=args.seed)
     n_corners = sum(len(c.corners) for c in ds.captures)
+    if args.screen_ab:
+        print(f"data: eye_in_hand, {len(ds)} captures, {n_corners} corners, seed {args.seed}; {args.repeats} "
+              "repeats each, interleaved")
+        screen_ab(ds, args.repeats)
+        return
     (ours, ours_cpu), (cv, cv_cpu) = timed_pair(lambda: rwhe_solve(ds), lambda: opencv_pipeline(ds), args.repeats)
     q = lambda xs, p: float(np.percentile(xs, p)) * 1e3
     print(f"data: eye_in_hand, {len(ds)} captures, {n_corners} corners; {args.repeats} repeats each, interleaved")
