@@ -342,6 +342,7 @@ def test_the_robust_fit_starts_from_the_plain_fit_the_result_reuses(monkeypatch)
     import rwhe.estimation.outliers as O
 
     ds, _ = simulate("eye_in_hand", n_captures=15, seed=4)
+    monkeypatch.setattr(O, "SCREEN", False)     # the robust fit runs (clean data: the deletion screen would skip it)
     starts, plain_fits = [], []
     real_flags, real_fit = O.robust_flags, O.fit
     monkeypatch.setattr(O, "robust_flags", lambda pb, shared=None, start=None, **kw: starts.append(start)
