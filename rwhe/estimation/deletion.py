@@ -38,8 +38,6 @@ other problem is sent to the robust fit as before.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from rwhe.estimation.model import keys, robot_sigmas, stochastic_graph
@@ -86,50 +84,48 @@ def deletion_scores(pb, start) -> np.ndarray | None:
         values.insert(kb(i), gtsam.Pose3(c.T_base_tool_corrected))
     lin = graph.linearize(values)
     col = {kx: slice(0, 6), kz: slice(6, 12)}
-    blocks = []                       # per capture: e_r, L_r, e_o, G_o, L_o (robot prior; observation rows)
+    # Per capture its products (every block 6x6, 12x6 or 12x12 once the rows are summed):
+    # robot prior rows (e_r, R) act on b<i> only; observation rows (e, G on X and Z, L on b<i>).
+    RR, Re, rr = np.empty((n, 6, 6)), np.empty((n, 6)), np.empty(n)
+    GG, GL, LL = np.empty((n, 12, 12)), np.empty((n, 12, 6)), np.empty((n, 6, 6))
+    Ge, Le, ee, rows = np.empty((n, 12)), np.empty((n, 6)), np.empty(n), np.empty(n)
     for i in range(n):
-        A, b = lin.at(2 * i).jacobian()             # the prior on b<i>: rows act on b<i> only
-        e_r, L_r = -b, A
-        A, b = lin.at(2 * i + 1).jacobian()
+        A, b = lin.at(2 * i).jacobian()
+        RR[i], Re[i], rr[i] = A.T @ A, -(A.T @ b), b @ b
+        f = lin.at(2 * i + 1)
+        A, b = f.jacobian()
         G = np.zeros((len(b), 12))
-        L = None
-        for j, k in enumerate(lin.at(2 * i + 1).keys()):
+        for j, k in enumerate(f.keys()):
             if k == kb(i):
                 L = A[:, 6 * j:6 * j + 6]
             else:
                 G[:, col[k]] = A[:, 6 * j:6 * j + 6]
-        blocks.append((e_r, L_r, -b, G, L))
-    S = np.empty((n, 12, 12))
-    g = np.empty((n, 12))
-    for i, (e_r, L_r, e_o, G, L) in enumerate(blocks):
-        N = L_r.T @ L_r + L.T @ L                   # the capture's information on its robot pose
-        GL = G.T @ L
-        W = np.linalg.solve(N, GL.T)                # (6, 12)
-        S[i] = G.T @ G - GL @ W
-        g[i] = G.T @ e_o - GL @ np.linalg.solve(N, L_r.T @ e_r + L.T @ e_o)
+        GG[i], GL[i], LL[i] = G.T @ G, G.T @ L, L.T @ L
+        Ge[i], Le[i], ee[i], rows[i] = -(G.T @ b), -(L.T @ b), b @ b, len(b)
+    N = RR + LL                                     # each capture's information on its robot pose
+    Ninv = np.linalg.inv(N)
+    S = GG - GL @ Ninv @ np.swapaxes(GL, 1, 2)      # Schur blocks on X, Z
+    g = Ge - np.einsum("nab,nb->na", GL @ Ninv, Re + Le)
     M, g_all = S.sum(axis=0), g.sum(axis=0)
-    out = np.empty(n)
-    for i, (e_r, L_r, e_o, G, L) in enumerate(blocks):
-        try:
-            d = -np.linalg.solve(M - S[i], g_all - g[i])
-        except np.linalg.LinAlgError:
-            return None
-        if not np.all(np.isfinite(d)):
-            return None
-        r_o = e_o + G @ d                           # the observation at the fit without it, own pose as fitted
-        w = 1.0 / (1.0 + (thr / CAUCHY_C) ** 2)     # the reading's weight in the robust fit were it at the limit
-        b_w = -np.linalg.solve(w * L_r.T @ L_r + L.T @ L, w * L_r.T @ e_r + L.T @ r_o)
-        robot = float(np.linalg.norm(e_r + L_r @ b_w)) / thr
-        b_both = -np.linalg.solve(L_r.T @ L_r + L.T @ L, L_r.T @ e_r + L.T @ r_o)
-        r = r_o + L @ b_both
-        if ds.captures[i].corners is not None:
-            dof = max(r.size - 6, 1)
-            z = (float(r @ r) - dof) / math.sqrt(2 * dof)
-            obs = math.sqrt(max(z, 0.0)) / thr
-        else:
-            obs = float(np.linalg.norm(r)) / thr
-        out[i] = max(robot, obs)
-    return out
+    try:
+        d = -np.linalg.solve(M[None] - S, (g_all[None] - g)[..., None])[..., 0]   # the fit without each
+    except np.linalg.LinAlgError:
+        return None
+    if not np.all(np.isfinite(d)):
+        return None
+    Lr = Le + np.einsum("nab,na->nb", GL, d)        # L^T r, r = e + G d: the observation at the fit without it
+    r2 = ee + 2 * np.einsum("na,na->n", d, Ge) + np.einsum("na,nab,nb->n", d, GG, d)
+    w = 1.0 / (1.0 + (thr / CAUCHY_C) ** 2)         # the reading's weight in the robust fit were it at the limit
+    bw = -np.linalg.solve(w * RR + LL, (w * Re + Lr)[..., None])[..., 0]
+    robot2 = rr + 2 * np.einsum("na,na->n", bw, Re) + np.einsum("na,nab,nb->n", bw, RR, bw)
+    robot = np.sqrt(np.maximum(robot2, 0.0)) / thr
+    bb = -np.einsum("nab,nb->na", Ninv, Re + Lr)    # its robot pose fitted at the plain weights
+    chi2 = r2 + 2 * np.einsum("na,na->n", bb, Lr) + np.einsum("na,nab,nb->n", bb, LL, bb)
+    corners = np.array([c.corners is not None for c in ds.captures])
+    dof = np.maximum(rows - 6, 1)
+    z = (chi2 - dof) / np.sqrt(2 * dof)
+    obs = np.where(corners, np.sqrt(np.maximum(z, 0.0)), np.sqrt(np.maximum(chi2, 0.0))) / thr
+    return np.maximum(robot, obs)
 
 
 def robust_fit_needed(pb, start) -> bool:
