@@ -141,11 +141,11 @@ def stacked_jacobian(chain, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``(G (6n, 12), J (6n, 7 dof))``: per capture the tool-tangent Jacobians of ``T_base_tool(q_k)``
     on a constant tool-side perturbation (I, 6 columns), a constant base-side one
     (``Ad(inv(T_k))``, 6) and the error parameters, rotation rows times :data:`LEVER_M`."""
-    from rwhe.robot.chain import adjoint_batch, inverse_batch
+    from rwhe.geometry import adjoint, inverse
 
     T, J_p, _ = chain.forward(Q, jacobians=True)
     n = len(Q)
-    G = np.concatenate([np.broadcast_to(np.eye(6), (n, 6, 6)), adjoint_batch(inverse_batch(T))], axis=2)
+    G = np.concatenate([np.broadcast_to(np.eye(6), (n, 6, 6)), adjoint(inverse(T))], axis=2)
     w = np.r_[np.full(3, LEVER_M), np.ones(3)]
     return (w[:, None] * G).reshape(6 * n, 12), (w[:, None] * J_p).reshape(6 * n, -1)
 

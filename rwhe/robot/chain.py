@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from rwhe.errors import InputError
+from rwhe.geometry import adjoint, inverse, so3_exp
 
 JOINT_TYPES = ("revolute", "prismatic")
 PARAMS_PER_JOINT = 7
@@ -86,12 +87,8 @@ class ChainJoint:
 
 
 def rotation_about(axis: np.ndarray, angle) -> np.ndarray:
-    """Rotation matrices (..., 3, 3) about the unit ``axis`` by ``angle`` (...,), Rodrigues."""
-    angle = np.asarray(angle, dtype=float)
-    k = np.asarray(axis, dtype=float)
-    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    s, c = np.sin(angle)[..., None, None], np.cos(angle)[..., None, None]
-    return np.eye(3) + s * K + (1.0 - c) * (K @ K)
+    """Rotation matrices (..., 3, 3) about the unit ``axis`` by ``angle`` (...,)."""
+    return so3_exp(np.multiply.outer(np.asarray(angle, dtype=float), np.asarray(axis, dtype=float)))
 
 
 def joint_motion(joint: ChainJoint, value) -> np.ndarray:
@@ -103,29 +100,6 @@ def joint_motion(joint: ChainJoint, value) -> np.ndarray:
     else:
         M[..., :3, 3] = value[..., None] * joint.axis
     return M
-
-
-def adjoint_batch(T: np.ndarray) -> np.ndarray:
-    """GTSAM's Pose3 adjoint (..., 6, 6) of poses (..., 4, 4): ``[[R, 0], [t^ R, R]]``."""
-    R, t = T[..., :3, :3], T[..., :3, 3]
-    tx = np.zeros(T.shape[:-2] + (3, 3))
-    tx[..., 0, 1], tx[..., 0, 2], tx[..., 1, 2] = -t[..., 2], t[..., 1], -t[..., 0]
-    tx[..., 1, 0], tx[..., 2, 0], tx[..., 2, 1] = t[..., 2], -t[..., 1], t[..., 0]
-    A = np.zeros(T.shape[:-2] + (6, 6))
-    A[..., :3, :3] = R
-    A[..., 3:, 3:] = R
-    A[..., 3:, :3] = tx @ R
-    return A
-
-
-def inverse_batch(T: np.ndarray) -> np.ndarray:
-    """Inverse of rigid transforms (..., 4, 4)."""
-    out = np.zeros_like(T)
-    Rt = np.swapaxes(T[..., :3, :3], -1, -2)
-    out[..., :3, :3] = Rt
-    out[..., :3, 3] = -(Rt @ T[..., :3, 3, None])[..., 0]
-    out[..., 3, 3] = 1.0
-    return out
 
 
 def _expmap(xi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -204,10 +178,10 @@ class Chain:
         J_p = np.zeros(batch + (6, self.n_params))
         J_q = np.zeros(batch + (6, n))
         for i, j in enumerate(self.joints):
-            col = adjoint_batch(inverse_batch(after_motion[i])) @ j.twist
+            col = adjoint(inverse(after_motion[i])) @ j.twist
             J_q[..., :, i] = col
             J_p[..., :, 7 * i + 6] = col
-            J_p[..., :, 7 * i:7 * i + 6] = adjoint_batch(inverse_batch(after_origin[i])) @ exp_jac[i]
+            J_p[..., :, 7 * i:7 * i + 6] = adjoint(inverse(after_origin[i])) @ exp_jac[i]
         return T, J_p, J_q
 
     def perturbed(self, params) -> Chain:
@@ -293,5 +267,5 @@ def from_dh(kin) -> Chain:
     return Chain(tuple(joints), carry @ kin.T_flange_tool, kin.name)
 
 
-__all__ = ["JOINT_TYPES", "PARAMS_PER_JOINT", "PARAM_LABELS", "Chain", "ChainJoint", "adjoint_batch", "from_dh",
-           "inverse_batch", "joint_motion", "rotation_about"]
+__all__ = ["JOINT_TYPES", "PARAMS_PER_JOINT", "PARAM_LABELS", "Chain", "ChainJoint", "from_dh", "joint_motion",
+           "rotation_about"]
