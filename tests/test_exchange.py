@@ -415,3 +415,12 @@ def test_no_test_module_reads_the_shared_datasets_past_shared_data():
     direct = [p.name for p in sorted(here.glob("test_*.py"))
               if joined in p.read_text() or literal.search(p.read_text())]
     assert direct == [], "these find the public datasets themselves, not through support.shared_data"
+
+
+def test_convert_to_urdf_writes_the_camera_mount_of_a_result_without_kinematics(tmp_path):
+    # "urdf" is also a kinematics form: a result with no calibrated chain still gets its camera's fixed joint
+    res = _result(Setup.EYE_IN_HAND)
+    res.write(tmp_path / "r.json")
+    assert _convert(tmp_path / "r.json", tmp_path / "cam.urdf", "--to", "urdf") == 0
+    text = (tmp_path / "cam.urdf").read_text()
+    assert '<joint name="rwhe_hand_eye_joint" type="fixed">' in text

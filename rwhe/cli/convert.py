@@ -45,12 +45,30 @@ def register(subparsers) -> None:
     p.add_argument("--tool-link", help="URDF tool link (default: its only leaf link)")
 
 
+def _plain_result(path) -> bool:
+    """Whether ``path`` is an rwhe result file without a calibrated chain (unreadable: not known to be one)."""
+    from rwhe.errors import InputError
+    from rwhe.io.documents import read_document
+
+    if Path(path).is_dir():
+        return False
+    try:
+        doc = read_document(path)
+    except InputError:
+        return False
+    return isinstance(doc, dict) and str(doc.get("format", "")).startswith("rwhe-result") and not doc.get("kinematics")
+
+
 def run(args: argparse.Namespace) -> int:
+    from rwhe.io.exchange import FORMATS as EXCHANGE
     from rwhe.io.formats.kinematics import SUFFIX_FORMATS, convert_kinematics
     from rwhe.robot.forms import OUTPUT_FORMATS
 
-    if args.kinematics is not None or args.to in OUTPUT_FORMATS or (
-            args.to is None and Path(args.output).suffix.lower() in SUFFIX_FORMATS):
+    to = args.to or SUFFIX_FORMATS.get(Path(args.output).suffix.lower())
+    # --to urdf is both a kinematics form and the exchange's camera mount (a fixed joint, docs/ros.md):
+    # given for a result without a calibrated chain it is the exchange's, as before kinematics existed
+    if args.kinematics is not None or (
+            to in OUTPUT_FORMATS and not (args.to in EXCHANGE and _plain_result(args.input))):
         notes = convert_kinematics(args.input, args.output, like=args.kinematics, to=args.to, model=args.model,
                                    base=args.base_link, tool=args.tool_link)
         for n in notes:
