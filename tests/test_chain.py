@@ -39,8 +39,46 @@ def _q(dof, n=20, seed=0):
 @pytest.mark.parametrize("kin", [robot("UR5e"), robot("UR10"), _fr3(), _mixed("standard"), _mixed("modified")],
                          ids=["UR5e", "UR10", "FR3", "mixed-standard", "mixed-modified"])
 def test_chain_of_a_dh_table_has_its_forward_kinematics(kin):
+    # Kinematics.forward goes through the chain too, so both are checked against the DH rows'
+    # own product, written out here: standard Rz(theta) Tz(d) Tx(a) Rx(alpha), modified
+    # Rx(alpha) Tx(a) Rz(theta) Tz(d); a prismatic joint's value adds to d, a revolute one's to theta.
     q = _q(kin.dof)
-    np.testing.assert_allclose(from_dh(kin).forward(q), kin.forward(q), atol=1e-13)
+    expect = np.empty((len(q), 4, 4))
+    for n, qn in enumerate(q):
+        T = np.eye(4)
+        for j, qi in zip(kin.joints, qn):
+            theta, d = (j.theta + qi, j.d) if j.type == "revolute" else (j.theta, j.d + qi)
+            rows = ([_Rz(theta), _Tz(d), _Tx(j.a), _Rx(j.alpha)] if kin.convention == "standard"
+                    else [_Rx(j.alpha), _Tx(j.a), _Rz(theta), _Tz(d)])
+            for M in rows:
+                T = T @ M
+        expect[n] = T @ kin.T_flange_tool
+    np.testing.assert_allclose(from_dh(kin).forward(q), expect, atol=1e-13)
+    np.testing.assert_allclose(kin.forward(q), expect, atol=1e-13)
+    np.testing.assert_allclose(kin.forward(np.degrees(q) * [1.0 if j.type == "revolute" else math.pi / 180
+                                                           for j in kin.joints], unit="deg"), expect, atol=1e-13)
+
+
+def _Rz(t):
+    c, s = math.cos(t), math.sin(t)
+    return np.array([[c, -s, 0, 0], [s, c, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]])
+
+
+def _Rx(t):
+    c, s = math.cos(t), math.sin(t)
+    return np.array([[1, 0, 0, 0], [0, c, -s, 0], [0, s, c, 0], [0, 0, 0, 1.0]])
+
+
+def _Tz(d):
+    T = np.eye(4)
+    T[2, 3] = d
+    return T
+
+
+def _Tx(a):
+    T = np.eye(4)
+    T[0, 3] = a
+    return T
 
 
 @needs("franka_fr3_philnad")

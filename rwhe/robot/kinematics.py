@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -142,31 +143,16 @@ class Kinematics:
         q = np.asarray(q, dtype=float)
         if q.ndim == 0 or q.shape[-1] != self.dof:
             raise InputError(f"expected {self.dof} joint values, got shape {q.shape}", field="joints")
-        T = np.broadcast_to(np.eye(4), q.shape[:-1] + (4, 4)).copy()
-        for i, j in enumerate(self.joints):
-            if j.type == "revolute":
-                theta, d = q[..., i] * JOINT_UNITS[unit] + j.theta, np.full(q.shape[:-1], j.d)
-            else:
-                theta, d = np.full(q.shape[:-1], j.theta), q[..., i] + j.d
-            T = T @ _link(self.convention, j.a, j.alpha, d, theta)
-        return T @ self.T_flange_tool
+        scale = np.array([JOINT_UNITS[unit] if j.type == "revolute" else 1.0 for j in self.joints])
+        return self.chain.forward(q * scale)
 
+    @cached_property
+    def chain(self):
+        """The :class:`rwhe.robot.chain.Chain` of this table (:func:`rwhe.robot.chain.from_dh`): the one
+        forward kinematics every form of a robot model goes through."""
+        from rwhe.robot.chain import from_dh
 
-def _link(convention: str, a: float, alpha: float, d: np.ndarray, theta: np.ndarray) -> np.ndarray:
-    """One link transform (..., 4, 4); ``d`` and ``theta`` may be arrays."""
-    ct, st = np.cos(theta), np.sin(theta)
-    ca, sa = math.cos(alpha), math.sin(alpha)
-    T = np.zeros(np.shape(theta) + (4, 4))
-    T[..., 3, 3] = 1.0
-    if convention == "standard":      # Rz(theta) Tz(d) Tx(a) Rx(alpha)
-        T[..., 0, :] = np.stack([ct, -st * ca, st * sa, a * ct], axis=-1)
-        T[..., 1, :] = np.stack([st, ct * ca, -ct * sa, a * st], axis=-1)
-        T[..., 2, 0], T[..., 2, 1], T[..., 2, 2], T[..., 2, 3] = 0.0, sa, ca, d
-    else:                             # Rx(alpha) Tx(a) Rz(theta) Tz(d)
-        T[..., 0, 0], T[..., 0, 1], T[..., 0, 2], T[..., 0, 3] = ct, -st, 0.0, a
-        T[..., 1, :] = np.stack([st * ca, ct * ca, np.full_like(ct, -sa), -sa * d], axis=-1)
-        T[..., 2, :] = np.stack([st * sa, ct * sa, np.full_like(ct, ca), ca * d], axis=-1)
-    return T
+        return from_dh(self)
 
 
 def robot(model: str, T_flange_tool=None) -> Kinematics:
