@@ -1,6 +1,6 @@
 """Held-out prediction from joint readings alone, with and without kinematic calibration (issue 15).
 
-    OPENBLAS_NUM_THREADS=1 nice -n 10 python bench/kinematic_holdout.py [--sets fr3 positioner] [--out X.jsonl]
+    OPENBLAS_NUM_THREADS=1 nice -n 10 python bench/kinematic_holdout.py [--sets fr3 positioner ur5e] [--out X.jsonl]
         [--kinematic-tolerance 1mm,0.1deg,1deg] [--only-kinematics] [--modes geometric]
 
 The two public sets with joint angles (``../shared/datasets``): franka_fr3_philnad (FR3 eye-in-hand, 114
@@ -12,6 +12,11 @@ board pose: RMS over the board's origin of the 3D distance (mm), the rotation an
 NEES/dof of the error against the predicted covariance plus the observation's: over every capture, and
 over the inliers (the captures the model's own solve on all captures does not name outliers, as
 ``rwhe calibrate``'s cross-validation scores them: no model predicts a gross error).
+
+``ur5e`` / ``ur5e-seed1``: issue 14's synthetic robot (``bench/robot_errors.py``'s ``ur5e_dataset``: a UR5e
+whose DH a, d are off by +-0.5 mm and alpha, theta by +-0.05 deg, 29 / 26 eye-in-hand views) with its
+joint readings (0.005 deg of noise) and the nominal chain; corners, so px too.  ``--split-check``: the
+spatial split check (``rwhe.checks.consistency.split_check``) of the nominal and the geometric model.
 
 Models: the nominal chain (the tool poses are its forward kinematics: today's default solve), the same
 with ``estimate_noise``, the best in hindsight of OpenCV's five closed forms (rwhe's linear method), and
@@ -29,13 +34,17 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
 from rwhe import SolveOptions, solve
 from rwhe.estimation.validation import cross_validate
 
 ROOT = Path(__file__).resolve().parents[1]
 CLOSED_FORMS = ("tsai", "park", "horaud", "andreff", "daniilidis")
 SETS = {"fr3": ("franka_fr3_philnad", "load_franka_fr3"),
-        "positioner": ("positioner_industrial_calibration", "load_positioner")}
+        "positioner": ("positioner_industrial_calibration", "load_positioner"),
+        # issue 14's synthetic robot (bench/robot_errors.py's ur5e_dataset, seeds 0 and 1) with its joints
+        "ur5e": (None, 0), "ur5e-seed1": (None, 1)}
 
 
 def models(tolerance=None, only_kinematics=False, modes=("offsets", "geometric")):
@@ -56,10 +65,15 @@ def load(name: str, shared: Path):
     from rwhe.datasets import public_more
 
     folder, fn = SETS[name]
+    if folder is None:
+        from robot_errors import ur5e_dataset
+
+        return ur5e_dataset(fn, joints=True)[0]
     return getattr(public_more, fn)(shared / folder)
 
 
-def run(name: str, shared: Path, tolerance=None, only_kinematics=False, modes=("offsets", "geometric")) -> dict:
+def run(name: str, shared: Path, tolerance=None, only_kinematics=False, modes=("offsets", "geometric"),
+        split: bool = False) -> dict:
     ds = load(name, shared)
     t0 = time.perf_counter()
     rows, notes = {}, {}
@@ -81,7 +95,7 @@ def run(name: str, shared: Path, tolerance=None, only_kinematics=False, modes=("
             for kind in ("random", "blocked"):
                 cv = cross_validate(ds, opt, 5, kind)
                 inl = [r.nees_dof for r in cv.rows if r.name not in outliers and np.isfinite(r.nees_dof)]
-                rows[label][kind] = {"mm": cv.rms_mm, "deg": cv.rms_deg, "nees": cv.mean_nees_dof,
+                rows[label][kind] = {"mm": cv.rms_mm, "deg": cv.rms_deg, "px": cv.rms_px, "nees": cv.mean_nees_dof,
                                      "nees_inliers": float(np.mean(inl)) if inl else float("nan"),
                                      "failed": len(cv.failed)}
     for kind in ("random", "blocked"):
@@ -89,7 +103,15 @@ def run(name: str, shared: Path, tolerance=None, only_kinematics=False, modes=("
         if ok:
             best = min(ok, key=lambda m: rows[f"opencv {m}"][kind]["mm"])
             rows.setdefault("opencv best in hindsight", {})[kind] = dict(rows[f"opencv {best}"][kind], method=best)
-    return {"set": name, "n": len(ds), "seconds": time.perf_counter() - t0, "rows": rows, "kinematics": notes}
+    out = {"set": name, "n": len(ds), "seconds": time.perf_counter() - t0, "rows": rows, "kinematics": notes}
+    if split:
+        from robot_errors import split_passes
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            out["split"] = {label: split_passes(ds, opt) for label, opt in models(tolerance, False, ("geometric",))
+                            if label in ("nominal (today's default)", "kinematics geometric")}
+    return out
 
 
 def table(r: dict) -> str:
@@ -107,7 +129,8 @@ def table(r: dict) -> str:
         for kind in ("random", "blocked"):
             s = row[kind]
             nees = "-" if label.startswith("opencv") else f"{s['nees']:.2f} ({s['nees_inliers']:.2f})"
-            cells += [f"{s['mm']:.3f}", f"{s['deg']:.3f}", nees]
+            mm = f"{s['mm']:.3f}" if s.get("px") is None else f"{s['mm']:.3f} ({s['px']:.2f} px)"
+            cells += [mm, f"{s['deg']:.3f}", nees]
         name = label
         if label == "opencv best in hindsight":
             name += f" ({row['random']['method']} / {row['blocked']['method']})"
@@ -121,17 +144,22 @@ def table(r: dict) -> str:
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sets", nargs="+", default=list(SETS), choices=list(SETS))
+    ap.add_argument("--sets", nargs="+", default=["fr3", "positioner"], choices=list(SETS))
     ap.add_argument("--shared", type=Path, default=ROOT.parent / "shared" / "datasets")
     ap.add_argument("--out", type=Path, help="append one JSON line per set")
     ap.add_argument("--kinematic-tolerance", help="SolveOptions.kinematic_tolerance of the kinematic models")
     ap.add_argument("--only-kinematics", action="store_true", help="the kinematic models only")
     ap.add_argument("--modes", nargs="+", default=["offsets", "geometric"], choices=["offsets", "geometric"],
                     help="the calibrate_kinematics modes of the kinematic models")
+    ap.add_argument("--split-check", action="store_true", help="the split check of the nominal and geometric models")
     args = ap.parse_args()
     for name in args.sets:
-        r = run(name, args.shared, args.kinematic_tolerance, args.only_kinematics, tuple(args.modes))
+        r = run(name, args.shared, args.kinematic_tolerance, args.only_kinematics, tuple(args.modes), args.split_check)
         print(table(r), flush=True)
+        for label, sp in r.get("split", {}).items():
+            print(f"split check, {label}: {'passes' if sp['passes'] else 'fails'}; chi2 {sp['chi2']} against "
+                  f"{sp['limits']} (NEES/dof {sp['nees_dof']}; {', '.join(sp['splits'])}); interleaved "
+                  f"{sp['interleaved']}; skipped {sp['skipped']}")
         print()
         if args.out:
             with open(args.out, "a") as f:

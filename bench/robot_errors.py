@@ -73,8 +73,11 @@ def _ik(kin, T_target, q0, rng):
     return None
 
 
-def ur5e_dataset(seed: int = 0, n: int = 40, dh_m: float = 0.5e-3, dh_deg: float = 0.05):
-    """(dataset, truth, (rms tool error mm, deg)): see the module docstring."""
+def ur5e_dataset(seed: int = 0, n: int = 40, dh_m: float = 0.5e-3, dh_deg: float = 0.05, joints: bool = False):
+    """(dataset, truth, (rms tool error mm, deg)): see the module docstring.  ``joints``: the captures
+    carry their joint readings (the true joint values plus 0.005 deg of noise per joint) and the dataset
+    the nominal chain; the tool poses are the nominal forward kinematics of those readings (for
+    bench/kinematic_holdout.py: the same robot, calibrated from its joints)."""
     from rwhe.datasets.synthetic import simulate
     from rwhe.poses import se3_exp, se3_log
     from rwhe.robot.kinematics import Joint, Kinematics, robot
@@ -96,12 +99,18 @@ def ur5e_dataset(seed: int = 0, n: int = 40, dh_m: float = 0.5e-3, dh_deg: float
         if q is None:
             continue
         q_seed = q                                  # the next view is near: start from this one
-        noise = se3_log(invert(T_true) @ cap.tool_pose)          # the generator's independent noise
-        caps.append(replace(cap, tool_pose=nominal.forward(q) @ se3_exp(noise)))
+        if joints:
+            q_read = q + rng.normal(0.0, math.radians(0.005), 6)
+            caps.append(replace(cap, tool_pose=nominal.forward(q_read), joints=q_read))
+        else:
+            noise = se3_log(invert(T_true) @ cap.tool_pose)          # the generator's independent noise
+            caps.append(replace(cap, tool_pose=nominal.forward(q) @ se3_exp(noise)))
         Ts.append(T_true)
     d = np.stack([se3_log(invert(c.tool_pose) @ T) for c, T in zip(caps, Ts)])
     rms = np.sqrt(np.mean(np.sum(d ** 2 * np.r_[0, 0, 0, 1, 1, 1], 1))), np.sqrt(np.mean(np.sum(d[:, :3] ** 2, 1)))
     err = (1e3 * float(rms[0]), math.degrees(float(rms[1])))
+    if joints:
+        return ds.replace(captures=tuple(caps), noise=Noise(), kinematics=nominal.chain), truth, err
     return ds.replace(captures=tuple(caps), noise=Noise()), truth, err
 
 
