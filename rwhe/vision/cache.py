@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 # Bump when rwhe's detection code changes what it returns for the same image and settings.
-DETECTOR_VERSION = 3
+DETECTOR_VERSION = 4
 FORMAT = "rwhe-detection/1"
 FOLDER = ".rwhe-cache"
 

@@ -17,29 +17,37 @@ from rwhe.vision.symmetry import canonical_grid
 # Chessboards: OpenCV's sector-based detector with CALIB_CB_ACCURACY gives the best corners on real
 # images (docs/benchmarks.md: a cornerSubPix polish makes real fits worse), but it costs ~160 ms on a
 # 640x480 image, most of it searching the whole (up-sampled) image.  "region" accuracy finds the board
-# first without the flag on the image at half resolution, then runs the accurate detector on the
-# board's region only (the board's bounding box grown by
-# REGION_MARGIN_SQUARES squares, at least REGION_MARGIN_MIN_PX pixels).  Its corners differ from the
-# whole-image run by about 0.02 px, as much as the whole-image run moves when the image is shifted by
-# one pixel (bench/detection.py accuracy).  "full" is the whole-image search alone.
+# first with a cheap locator (the classic detector on the image at half resolution, see
+# locate_chessboard), then runs the accurate detector on the board's region only (the board's
+# bounding box grown by REGION_MARGIN_SQUARES squares, at least REGION_MARGIN_MIN_PX pixels).  Its
+# corners differ from the whole-image run by about 0.02 px, as much as the whole-image run moves when
+# the image is shifted by one pixel (bench/detection.py accuracy).  "full" is the whole-image search alone.
 ACCURACY_MODES = ("region", "full")
 REGION_MARGIN_SQUARES = 2.5
 REGION_MARGIN_MIN_PX = 24
 
 
-def _locate_chessboard(img, size):
-    """Rough corners of the board (any order), or None: the sector detector without the accuracy flag
-    on the image at half resolution (full resolution where that fails).  Not the classic detector: on
-    noisy images it can take seconds (12 s on a 1280x960 render with noise sigma 65) and still fail."""
+def locate_chessboard(img, size):
+    """Rough corners of the board (any order), or None.  On the image at half resolution: first the
+    classic detector (2-50 ms; 8 ms on a Tabb image against 35 ms for the sector detector), then the
+    sector detector without the accuracy flag; at full resolution the sector detector alone.  The
+    classic detector only ever sees the half-resolution image: at full resolution on noisy images it
+    can take seconds and still fail (3.7 s a 1280x960 render with noise sigma 65), while the
+    half-resolution image has a quarter of the noise (pyrDown's Gaussian) and took at most 34 ms there
+    (docs/benchmarks.md, "Detection, fourth part")."""
     if min(img.shape) >= 240:
-        ok, pts = cv2.findChessboardCornersSB(cv2.pyrDown(img), size, flags=0)
+        half = cv2.pyrDown(img)
+        ok, pts = cv2.findChessboardCorners(half, size, flags=cv2.CALIB_CB_ADAPTIVE_THRESH
+                                            | cv2.CALIB_CB_NORMALIZE_IMAGE)
+        if not ok:
+            ok, pts = cv2.findChessboardCornersSB(half, size, flags=0)
         if ok:
             return np.asarray(pts, dtype=float).reshape(-1, 2) * 2.0 + 0.5   # pyrDown pixel centres
     ok, pts = cv2.findChessboardCornersSB(img, size, flags=0)
     return np.asarray(pts, dtype=float).reshape(-1, 2) if ok else None
 
 
-def _chessboard_in_region(img, size, rough):
+def chessboard_in_region(img, size, rough):
     """CALIB_CB_ACCURACY corners on the region around ``rough`` corners, in full-image pixels, or None."""
     d2 = np.sum((rough[:, None, :] - rough[None, :, :]) ** 2, axis=2)
     np.fill_diagonal(d2, np.inf)
@@ -62,9 +70,9 @@ def detect_chessboard(img, board, accuracy="region"):
     size = (board.cols, board.rows)
     pts = None
     if accuracy == "region":
-        rough = _locate_chessboard(img, size)
+        rough = locate_chessboard(img, size)
         if rough is not None:
-            pts = _chessboard_in_region(img, size, rough)
+            pts = chessboard_in_region(img, size, rough)
     if pts is None:
         ok, pts = cv2.findChessboardCornersSB(img, size, flags=cv2.CALIB_CB_ACCURACY)
         if not ok:
