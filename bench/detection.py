@@ -3,6 +3,8 @@
     python bench/detection.py throughput [--images 20] [--repeats 15]
     python bench/detection.py noise [--views 25]
     python bench/detection.py accuracy [--views 25] [--no-write]
+    python bench/detection.py stages [--images 88]
+    python bench/detection.py pool [--repeats 3]
 
 ``throughput``: images per second for 1280x960 ChArUco renders (12 x 9
 squares, 30 / 22 mm, DICT_5X5_100, hemisphere views at 0.5 m) through
@@ -32,6 +34,19 @@ stochastic solve's reprojection RMS and estimated pixel sigma
 refinements on real images) and how far the two modes' corners differ.
 Detection time per image for both, interleaved image by image.  Writes the
 section "Chessboard detection: region accuracy" of docs/benchmarks.md.
+
+``stages``: per demo image (88 Tabb images, 640x480), CPU milliseconds of
+each stage of a ``region`` detection with one OpenCV thread: decoding, the
+locators (the classic detector at half resolution, the default's first try;
+the sector detector at half resolution, its fallback and the locator before
+issue 16's fourth part), the accurate pass on the region, and for scale the
+accurate detector on the whole image; how many boards each finds.
+
+``pool``: the 88 demo images detected serially, in a pool of two threads and
+in a pool of two processes (fork), each with one and with two OpenCV threads,
+repeats interleaved: wall and CPU seconds (every thread and child), the
+1-minute load average, and whether the corners are the same.  On a loaded
+machine wall time says little; run it in a quiet window.
 """
 
 from __future__ import annotations
@@ -235,6 +250,96 @@ def _with(capture, corners):
     return replace(capture, corners=corners)
 
 
+def _demo_images():
+    from rwhe.datasets.demo import demo_dataset_path
+    from rwhe.datasets.format import read_dataset
+
+    ds = read_dataset(demo_dataset_path(), detect=False)
+    return ds, [V.image_path(c, ds) for c in ds.captures]
+
+
+def stages(args):
+    from rwhe.vision import detectors
+
+    ds, paths = _demo_images()
+    paths = paths[:args.images]
+    size = (ds.board.cols, ds.board.rows)
+    cv2.setNumThreads(1)
+    flags_classic = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+    steps = {
+        "decode (read_image)": lambda p, im: V.read_image(p) is not None,
+        "locator: classic detector, half resolution": lambda p, im: cv2.findChessboardCorners(
+            cv2.pyrDown(im), size, flags=flags_classic)[0],
+        "locator: sector detector, half resolution": lambda p, im: cv2.findChessboardCornersSB(
+            cv2.pyrDown(im), size, flags=0)[0],
+        "locator as run (rwhe.vision.detectors)": lambda p, im: detectors.locate_chessboard(im, size) is not None,
+        "whole-image accurate detector (accuracy=\"full\")": lambda p, im: cv2.findChessboardCornersSB(
+            im, size, flags=cv2.CALIB_CB_ACCURACY)[0],
+    }
+    imgs = [V.read_image(p) for p in paths]
+    rough = [detectors.locate_chessboard(im, size) for im in imgs]
+    print(f"{len(paths)} demo images {imgs[0].shape[1]}x{imgs[0].shape[0]}, one OpenCV thread, CPU of the "
+          "calling thread (time.thread_time)")
+    # the region pass from the locator's corners found beforehand: its time alone
+    steps["accurate pass on the region"] = lambda k, im: detectors.chessboard_in_region(im, size, rough[k]) is not None
+    print("| stage | found | CPU ms per image: mean | median | max |")
+    print("|---|---|---|---|---|")
+    for name, fn in steps.items():
+        ms, found = [], 0
+        for k, (p, im) in enumerate(zip(paths, imgs)):
+            t0 = time.thread_time()
+            found += bool(fn(k if name.startswith("accurate") else p, im))
+            ms.append(1e3 * (time.thread_time() - t0))
+        print(f"| {name} | {found}/{len(paths)} | {np.mean(ms):.1f} | {np.median(ms):.1f} | {np.max(ms):.1f} |",
+              flush=True)
+
+
+def pool(args):
+    import multiprocessing as mp
+    import os
+    import resource
+    from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+
+    ds, paths = _demo_images()
+
+    def cpu():
+        a, b = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+        return a.ru_utime + a.ru_stime + b.ru_utime + b.ru_stime
+
+    kinds = [("serial", 1), ("serial", 2), ("2 threads", 1), ("2 threads", 2), ("2 processes", 1),
+             ("2 processes", 2)]
+    ref, res = None, {k: [] for k in kinds}
+    for r in range(args.repeats):
+        for kind, n_cv in (kinds if r % 2 == 0 else kinds[::-1]):
+            cv2.setNumThreads(n_cv)
+            load, c0, w0 = os.getloadavg()[0], cpu(), time.perf_counter()
+            if kind == "serial":
+                out = [_detect_uv(p, ds.board) for p in paths]
+            elif kind == "2 threads":
+                with ThreadPoolExecutor(2) as ex:
+                    out = list(ex.map(_detect_uv, paths, [ds.board] * len(paths)))
+            else:
+                with ProcessPoolExecutor(2, mp_context=mp.get_context("fork")) as ex:
+                    out = list(ex.map(_detect_uv, paths, [ds.board] * len(paths), chunksize=4))
+            wall, secs = time.perf_counter() - w0, cpu() - c0
+            same = ref is None or all(np.array_equal(a, b) for a, b in zip(ref, out))
+            ref = ref or out
+            res[(kind, n_cv)].append((wall, secs, load))
+            print(f"repeat {r}: {kind}, {n_cv} OpenCV thread(s): wall {wall:.2f} s, CPU {secs:.2f} s, load {load:.1f}, "
+                  f"corners {'the same' if same else 'DIFFERENT'}", flush=True)
+    print(f"\n| 88 demo images, detect() each | OpenCV threads | wall s (median of {args.repeats}) | CPU s | "
+          "CPU / wall | 1-min load |")
+    print("|---|---|---|---|---|---|")
+    for (kind, n_cv), v in res.items():
+        w, c, ld = np.median(np.array(v), axis=0)
+        print(f"| {kind} | {n_cv} | {w:.2f} | {c:.2f} | {c / w:.2f} | {ld:.1f} |")
+
+
+def _detect_uv(path, board):
+    rep = V.detect(path, board)
+    return rep.corners.uv if rep.found else None
+
+
 def main():
     ap = argparse.ArgumentParser()
     sub = ap.add_subparsers(dest="what", required=True)
@@ -247,8 +352,12 @@ def main():
     a.add_argument("--views", type=int, default=25)
     a.add_argument("--shared", default=str(Path(__file__).resolve().parents[2] / "shared" / "datasets"))
     a.add_argument("--no-write", action="store_true")
+    st = sub.add_parser("stages")
+    st.add_argument("--images", type=int, default=88)
+    po = sub.add_parser("pool")
+    po.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
-    {"throughput": throughput, "noise": noise, "accuracy": accuracy}[args.what](args)
+    {"throughput": throughput, "noise": noise, "accuracy": accuracy, "stages": stages, "pool": pool}[args.what](args)
 
 
 if __name__ == "__main__":
