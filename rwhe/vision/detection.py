@@ -95,8 +95,8 @@ def detect(image: "str | os.PathLike | np.ndarray", board: Board, *, camera: Cam
     canonical order of :func:`canonical_grid`; :func:`resolve_symmetry`
     decides the true order over several views.  ``accuracy`` (chessboards):
     ``"region"`` (default) runs OpenCV's accurate detector on the board's
-    region found by a fast detector, ``"full"`` on the whole image (about 6x
-    slower on 640x480 images, corners the same within ~0.02 px).
+    region found by a fast detector, ``"full"`` on the whole image (about 5x
+    slower on the demo's 640x480 images, corners the same within ~0.02 px).
     """
     if accuracy not in ACCURACY_MODES:
         raise ValueError(f"accuracy must be one of {', '.join(ACCURACY_MODES)}, got {accuracy!r}")
