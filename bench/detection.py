@@ -4,6 +4,7 @@
     python bench/detection.py noise [--views 25]
     python bench/detection.py accuracy [--views 25] [--no-write]
     python bench/detection.py stages [--images 88]
+    python bench/detection.py locators
     python bench/detection.py pool [--repeats 3]
 
 ``throughput``: images per second for 1280x960 ChArUco renders (12 x 9
@@ -41,6 +42,14 @@ locators (the classic detector at half resolution, the default's first try;
 the sector detector at half resolution, its fallback and the locator before
 issue 16's fourth part), the accurate pass on the region, and for scale the
 accurate detector on the whole image; how many boards each finds.
+
+``locators``: the candidates for the ``region`` mode's locator on every
+chessboard set the ``accuracy`` benchmark uses (the demo's Tabb images, the
+real sets, the 1280x960 renders at noise sigma 0, 20 and 65): the sector
+detector at half resolution (pyrDown) and at 0.4 (INTER_AREA), the classic
+detector at half resolution with and without ``CALIB_CB_FAST_CHECK`` and at
+full resolution with it; boards found, mean and worst CPU ms per image (one
+OpenCV thread).
 
 ``pool``: whether cv2 releases the GIL while detecting (a counter thread's
 rate), then the 88 demo images detected serially, in a pool of two threads and
@@ -295,6 +304,46 @@ def stages(args):
               flush=True)
 
 
+def locators(args):
+    from rwhe.datasets import public
+
+    cv2.setNumThreads(1)
+    ad, fast = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE, cv2.CALIB_CB_FAST_CHECK
+    cands = {
+        "sector, half": lambda im, sz: cv2.findChessboardCornersSB(cv2.pyrDown(im), sz, flags=0)[0],
+        "sector, 0.4": lambda im, sz: cv2.findChessboardCornersSB(
+            cv2.resize(im, None, fx=0.4, fy=0.4, interpolation=cv2.INTER_AREA), sz, flags=0)[0],
+        "classic, half (the default)": lambda im, sz: cv2.findChessboardCorners(cv2.pyrDown(im), sz, flags=ad)[0],
+        "classic, half, FAST_CHECK": lambda im, sz: cv2.findChessboardCorners(cv2.pyrDown(im), sz, flags=ad | fast)[0],
+        "classic, full, FAST_CHECK": lambda im, sz: cv2.findChessboardCorners(
+            im, sz, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | fast)[0],
+    }
+    ds, paths = _demo_images()
+    sets = [("Tabb demo, 640x480", [V.read_image(p) for p in paths], ds.board)]
+    for label, name, kw in REAL_CHESSBOARDS[1:]:
+        if (Path(args.shared) / name).is_dir():
+            base = public.load_public(Path(args.shared) / name, detect=False, **kw)
+            sets.append((label, [V.read_image(V.image_path(c, base)) for c in base.captures], base.board))
+    _, _, clean = renders(CHESS, 12, 0.5, 0.0)
+    rng = np.random.default_rng(1)
+    for s in (0, 20, 65):
+        sets.append((f"renders 1280x960, sigma {s}", [np.clip(np.round(im + rng.normal(0, s, im.shape)), 0, 255)
+                                                      .astype(np.uint8) if s else im for im in clean], CHESS))
+    print("| images | " + " | ".join(cands) + " |")
+    print("|---|" + "---|" * len(cands))
+    print("| | " + " | ".join("found, CPU ms mean / max" for _ in cands) + " |")
+    for label, imgs, board in sets:
+        size, cells = (board.cols, board.rows), []
+        for fn in cands.values():
+            ms, found = [], 0
+            for im in imgs:
+                t0 = time.thread_time()
+                found += bool(fn(im, size))
+                ms.append(1e3 * (time.thread_time() - t0))
+            cells.append(f"{found}/{len(imgs)}, {np.mean(ms):.1f} / {np.max(ms):.1f}")
+        print(f"| {label} | " + " | ".join(cells) + " |", flush=True)
+
+
 def pool(args):
     import multiprocessing as mp
     import os
@@ -376,10 +425,13 @@ def main():
     a.add_argument("--no-write", action="store_true")
     st = sub.add_parser("stages")
     st.add_argument("--images", type=int, default=88)
+    lo = sub.add_parser("locators")
+    lo.add_argument("--shared", default=str(Path(__file__).resolve().parents[2] / "shared" / "datasets"))
     po = sub.add_parser("pool")
     po.add_argument("--repeats", type=lambda x: max(1, int(x)), default=3)
     args = ap.parse_args()
-    {"throughput": throughput, "noise": noise, "accuracy": accuracy, "stages": stages, "pool": pool}[args.what](args)
+    {"throughput": throughput, "noise": noise, "accuracy": accuracy, "stages": stages, "locators": locators,
+     "pool": pool}[args.what](args)
 
 
 if __name__ == "__main__":
