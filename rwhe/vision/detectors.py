@@ -32,8 +32,8 @@ def locate_chessboard(img, size):
     classic detector (2-50 ms; 8 ms on a Tabb image against 35 ms for the sector detector), then the
     sector detector without the accuracy flag; at full resolution the sector detector alone.  The
     classic detector only ever sees the half-resolution image: at full resolution on noisy images it
-    can take seconds and still fail (3.7 s a 1280x960 render with noise sigma 65), while the
-    half-resolution image has a quarter of the noise (pyrDown's Gaussian) and took at most 34 ms there
+    can take seconds and still fail (about 4 s a 1280x960 render with noise sigma 65), while the
+    half-resolution image has a quarter of the noise (pyrDown's Gaussian) and took at most 38 ms there
     (docs/benchmarks.md, "Detection, fourth part")."""
     if min(img.shape) >= 240:
         half = cv2.pyrDown(img)
