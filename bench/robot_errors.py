@@ -15,6 +15,8 @@ other's board poses).  ``--split-only``: that check alone, without the held-out 
 prints its table: each split's chi2 / limit and NEES/dof).
 Figures: px for corner sets, mm at the board for pose-only sets (RMS over the board's points of the
 predicted-vs-observed 3D distance; the board origin for pose-only sets), and the mean NEES/dof.
+``--basis exact|rff``: the field's basis (rwhe.estimation.field_basis; rwhe's default: exact), recorded in
+each JSON line.
 
 Synthetic sets: ``ur5e``: a UR5e (eye-in-hand, the views of the hemisphere plan at 0.3 m that its
 inverse kinematics reaches on one elbow / wrist branch, of 40) whose DH a, d are
@@ -338,7 +340,12 @@ def main():
     ap.add_argument("--out", default=None, help="append JSON lines here")
     ap.add_argument("--reuse", default=None, help="JSON lines of an earlier run: keep its rows of the models "
                     "that do not use the field (independent, robot exact, OpenCV), solve auto and correlated again")
+    ap.add_argument("--basis", choices=("exact", "rff"), default=None,
+                    help="the field's basis (rwhe.estimation.field_basis.BASIS; default rwhe's): the exact kernel "
+                    "at the training readings or the 40 random Fourier features")
     args = ap.parse_args()
+    from rwhe.estimation import field_basis
+    field_basis.BASIS = args.basis or field_basis.BASIS
     if args.summary:
         print(summary([json.loads(line) for f in args.summary for line in Path(f).read_text().splitlines()]))
         return
@@ -350,13 +357,14 @@ def main():
         for s in range(args.seeds):
             ds, _, err = ur5e_dataset(s)
             if args.split_only:
-                r = split_only(f"UR5e DH errors seed {s}", ds)
+                r = {**split_only(f"UR5e DH errors seed {s}", ds), "basis": field_basis.BASIS}
                 print(split_table([r]), f"({r['seconds']:.0f} s)", flush=True)
                 if args.out:
                     with open(args.out, "a") as f:
                         f.write(json.dumps(r) + "\n")
                 continue
-            r = run(f"UR5e DH errors seed {s} (tool error {err[0]:.2f} mm / {err[1]:.3f} deg)", ds, args.opencv)
+            r = {**run(f"UR5e DH errors seed {s} (tool error {err[0]:.2f} mm / {err[1]:.3f} deg)", ds, args.opencv),
+                 "basis": field_basis.BASIS}
             results.append(r)
             print(table(r) + "\n", flush=True)
     elif args.synthetic == "independent":
@@ -383,15 +391,15 @@ def main():
             old = [json.loads(x) for x in Path(args.reuse).read_text().splitlines()]
             old = next((o for o in old if o["label"] == label), None)
         if args.split_only:
-            r = split_only(label, ds)
+            r = {**split_only(label, ds), "basis": field_basis.BASIS}
             results.append(r)
             print(split_table([r]), f"({r['seconds']:.0f} s)", flush=True)
             if args.out:
                 with open(args.out, "a") as f:
                     f.write(json.dumps(r) + "\n")
             continue
-        r = run(label, ds, args.opencv, reuse=old, split=args.split_check,
-                field_free=args.field_free)
+        r = {**run(label, ds, args.opencv, reuse=old, split=args.split_check, field_free=args.field_free),
+             "basis": field_basis.BASIS}
         results.append(r)
         print(table(r) + "\n", flush=True)
     if args.out and not args.split_only:

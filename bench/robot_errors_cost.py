@@ -51,8 +51,13 @@ def measure(repeats: int) -> dict:
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=7)
-    r = measure(ap.parse_args().repeats)
-    print(f"{r['captures']} captures, {r['corners']} corners; medians of the interleaved repeats")
+    ap.add_argument("--basis", choices=("exact", "rff"), default=None, help="the field's basis (default rwhe's)")
+    args = ap.parse_args()
+    from rwhe.estimation import field_basis
+    field_basis.BASIS = args.basis or field_basis.BASIS
+    r = measure(args.repeats)
+    print(f"{r['captures']} captures, {r['corners']} corners, field basis {field_basis.BASIS}; medians of the "
+          "interleaved repeats")
     print("| model | model used | wall (s) | wall / independent | CPU (s) | CPU / independent |")
     print("|---|---|---|---|---|---|")
     for m in MODELS:

@@ -1,14 +1,15 @@
 """Per half of the split check: the robot-error model each half chose and how it predicts the other half.
 
-    OPENBLAS_NUM_THREADS=1 nice -n 10 python bench/split_halves.py kuka_1 [--model auto] [--features 40]
+    OPENBLAS_NUM_THREADS=1 nice -n 10 python bench/split_halves.py kuka_1 [--model auto] [--basis rff --features 40]
 
 For the base x and base y splits of a public set (label substring of bench/holdout.py's cases), each half
 solved with ``robot_errors=MODEL`` (outlier test off, as the split check solves its halves): the model it
 took, its hyperparameters (independent noise scale, field amplitude, length, on the given sigmas and the
 workspace radius), the robot sigmas it predicts with (on the given ones), and the joint NEES/dof of its
 predictions of the other half ("other") and of its own captures ("own";
-rwhe.checks.split_prediction.cross_prediction).  ``--features``: the field's random features (a patched
-default of rwhe.estimation.robot_field.make_basis; 40 in rwhe).
+rwhe.checks.split_prediction.cross_prediction).  ``--basis``: the field's basis (rwhe.estimation.field_basis;
+rwhe's default: exact); ``--features``: the "rff" basis's random features (a patched default of
+rwhe.estimation.field_basis.make_basis; 40 in rwhe).
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from rwhe import SolveOptions, solve  # noqa: E402
 from rwhe.checks.consistency import halves  # noqa: E402
 from rwhe.checks.split_prediction import cross_prediction  # noqa: E402
-from rwhe.estimation import robot_field  # noqa: E402
+from rwhe.estimation import field_basis  # noqa: E402
 from rwhe.estimation.validation import robot_sigmas  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -36,15 +37,18 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("set", help="label substring of bench/holdout.py's cases")
     ap.add_argument("--model", default="auto", choices=("auto", "correlated", "independent"))
-    ap.add_argument("--features", type=int, default=robot_field.FEATURES)
+    ap.add_argument("--basis", choices=("exact", "rff"), default=field_basis.BASIS)
+    ap.add_argument("--features", type=int, default=field_basis.FEATURES)
     ap.add_argument("--shared", default=str(ROOT.parent / "shared" / "datasets"))
     args = ap.parse_args()
-    robot_field.make_basis.__defaults__ = (args.features,) + robot_field.make_basis.__defaults__[1:]
+    field_basis.BASIS = args.basis
+    field_basis.make_basis.__defaults__ = (args.features,) + field_basis.make_basis.__defaults__[1:]
     from holdout import cases, load
     shared = Path(args.shared)
     label, name, kw = next(c for c in cases(shared) if args.set in c[0])
     ds = load(shared, name, kw)
-    print(f"{label}: {len(ds)} captures, robot_errors={args.model}, {args.features} features")
+    print(f"{label}: {len(ds)} captures, robot_errors={args.model}, basis {args.basis}"
+          + (f", {args.features} features" if args.basis == "rff" else ""))
     for split, mask in halves(ds)[:2]:
         for half, m in (("lower", mask), ("upper", ~mask)):
             sub = ds.replace(captures=tuple(c for c, keep in zip(ds.captures, m) if keep))

@@ -100,19 +100,23 @@ def test_a_gaussian_process_field_fails_without_the_field():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("features", [
-    pytest.param(40, marks=pytest.mark.xfail(strict=True, reason=(
-        "40 random Fourier features (rwhe.estimation.robot_field.FEATURES) understate the field's posterior "
+@pytest.mark.parametrize("kind, features", [
+    pytest.param("rff", 40, marks=pytest.mark.xfail(strict=True, reason=(
+        "40 random Fourier features (rwhe.estimation.field_basis.FEATURES) understate the field's posterior "
         "covariance: NEES/dof 1.26, 1.32, 0.98, 1.47 on these data (docs/benchmarks.md, 'The split check as "
         "prediction')"))),
-    200])
-def test_a_gaussian_process_field_passes_with_the_field(features, monkeypatch):
+    ("rff", 200),
+    ("exact", 0)])
+def test_a_gaussian_process_field_passes_with_the_field(kind, features, monkeypatch):
     """The same kind of data, 60 captures, solved with the field model: its halves predict each other as
-    their sigmas say, where the basis has enough features for its posterior covariance to be the
-    Gaussian process's; with today's 40 features it fails (the defect this check exposes)."""
-    from rwhe.estimation import robot_field
-    monkeypatch.setattr(robot_field.make_basis, "__defaults__",
-                        (features,) + robot_field.make_basis.__defaults__[1:])
+    their sigmas say, where the basis carries the Gaussian process's posterior covariance: the exact
+    kernel's basis with the process's variance its weights do not carry added to each prediction (the
+    default), or 200 random features; with 40 random features it fails (the reduced-rank basis's
+    variance starvation, which this check exposes)."""
+    from rwhe.estimation import field_basis
+    monkeypatch.setattr(field_basis, "BASIS", kind)
+    monkeypatch.setattr(field_basis.make_basis, "__defaults__",
+                        (features or field_basis.FEATURES,) + field_basis.make_basis.__defaults__[1:])
     ds, _ = simulate("eye_in_hand", n_captures=60, seed=2)
     rep = split_check(gp_field(ds, np.random.default_rng(2)), SolveOptions(robot_errors="correlated"))
     assert all(t.consistent for t in rep.tests), rep.format()

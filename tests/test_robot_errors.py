@@ -162,7 +162,7 @@ def test_correlated_field_wins_the_evidence_and_prediction_uses_it():
     # prediction at a reading: the chain through B Exp(Phi(x) W_hat)
     from rwhe.estimation.validation import chain_jacobians, predict
     B = ds.captures[3].tool_pose
-    basis = robot_field.FieldBasis.from_dict(rec["basis"])
+    basis = robot_field.basis_from_dict(rec["basis"])
     Bc = B @ se3_exp(field_matrix(basis.features(B[None])[0]) @ np.asarray(rec["weights"]))
     pred = predict(res, B)
     assert np.allclose(pred.T_camera_board[0], chain_jacobians(res.setup, res.X, Bc, res.Z)[0], atol=1e-12)

@@ -15,11 +15,14 @@ covariance of the reprojection model, or its given board pose with the board
 sigmas; :func:`rwhe.estimation.observations.observed_board_poses`), and the JOINT
 covariance of all the ``e_j``::
 
-    P = G C G^T + blockdiag(J_B,j S J_B,j^T + P_obs,j)
+    P = G C G^T + D + blockdiag(P_obs,j)
 
 ``G_j`` the Jacobian of capture j's prediction on the result's unknowns (X, Z,
 and the field's weights W where the result has a field), ``C`` their covariance,
-``S`` the independent robot noise the result used.  The predictions share the
+``D`` the rest carried through each capture's chain: ``blockdiag(J_B,j S J_B,j^T)``
+with ``S`` the independent robot noise the result used and, with a field, the
+field's variance at the predicted readings that its weights do not carry,
+correlated across them (:func:`rwhe.estimation.robot_field.field_prediction`).  The predictions share the
 errors of X, Z and W, so they are correlated; the joint form scores a common
 offset once, not once per capture.  Under the model ``chi2 = e^T P^-1 e`` follows
 a chi-square law with ``6 m`` degrees of freedom (m the captures with an
@@ -39,7 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from rwhe.errors import RwheError
-from rwhe.geometry import se3_exp, se3_log
+from rwhe.geometry import se3_log
 from rwhe.setups import Setup, invert
 
 
@@ -60,38 +63,38 @@ class CrossPrediction:
 
 def _jacobians(result, setup: Setup, B: np.ndarray, robot_sigmas: np.ndarray):
     """Predicted ``T_camera_board`` per reading, its Jacobian ``G`` (n, 6, p) on the result's unknowns
-    with their covariance ``C`` (p, p), and the independent robot noise's covariance (n, 6, 6)."""
+    with their covariance ``C`` (p, p), and the covariance of the rest (6n, 6n): the independent robot
+    noise and, with a field, the field's variance its weights do not carry
+    (:func:`rwhe.estimation.robot_field.field_prediction`)."""
     from rwhe.estimation.model import chain_jacobians
 
-    S = np.diag(np.asarray(robot_sigmas, float) ** 2)
     record = (getattr(result, "extra", None) or {}).get("robot_errors") or {}
-    field = record.get("model") == "correlated"
-    if field:
-        from rwhe.estimation.robot_field import FieldBasis
-        from rwhe.factors.field import field_matrix
+    if record.get("model") == "correlated":
+        from rwhe.estimation.robot_field import field_prediction
 
-        phi = FieldBasis.from_dict(record["basis"]).features(B)
-        W = np.asarray(record["weights"], float)
-        C = record.get("covariance_xzw")
-    else:
-        C = result.covariance
+        Ts, G, C, D = field_prediction(record, setup, result.X, result.Z, B, robot_sigmas)
+        return None if C is None else (Ts, G, C, D)
+    S = np.diag(np.asarray(robot_sigmas, float) ** 2)
+    C = result.covariance
     if C is None:
         return None
     C = np.asarray(C, float)
-    Ts, Gs, Ds = [], [], []
+    n = len(B)
+    Ts, Gs = [], []
+    D = np.zeros((6 * n, 6 * n))
     for i, Bi in enumerate(B):
-        Phi = field_matrix(phi[i]) if field else None
-        Bc = Bi @ se3_exp(Phi @ W) if field else Bi
-        T, J_X, J_Z, J_B = chain_jacobians(setup, result.X, Bc, result.Z)
-        Gs.append(np.hstack([J_X, J_Z] + ([J_B @ Phi] if field else [])))
-        Ds.append(J_B @ S @ J_B.T)
+        T, J_X, J_Z, J_B = chain_jacobians(setup, result.X, Bi, result.Z)
+        Gs.append(np.hstack([J_X, J_Z]))
+        D[6 * i:6 * i + 6, 6 * i:6 * i + 6] = J_B @ S @ J_B.T
         Ts.append(T)
-    return np.stack(Ts), np.stack(Gs), C, np.stack(Ds)
+    return np.stack(Ts), np.stack(Gs), C, D
 
 
 def cross_prediction(result, dataset, indices) -> CrossPrediction | None:
     """The joint predictive chi-square of captures ``indices`` of ``dataset`` under ``result`` (see the
     module); None where the result has no covariance or no capture has an observation."""
+    from scipy.linalg import block_diag
+
     from rwhe.estimation.observations import observed_board_poses
     from rwhe.estimation.validation import predict, robot_sigmas
 
@@ -112,7 +115,8 @@ def cross_prediction(result, dataset, indices) -> CrossPrediction | None:
     setup = Setup.parse(result.setup)
     if getattr(result, "kinematics", None) is not None:
         p = predict(result, None, dataset.camera, joints=np.stack([c.joints for c in caps]))
-        Ts, G, C, D = p.T_camera_board, None, None, p.covariance
+        Ts, G, C = p.T_camera_board, None, None
+        D = block_diag(*p.covariance)
     else:
         B = np.stack([c.tool_pose for c in caps])
         parts = _jacobians(result, setup, B, robot_sigmas(result, noise))
@@ -125,9 +129,9 @@ def cross_prediction(result, dataset, indices) -> CrossPrediction | None:
     if G is not None:
         Gm = G.reshape(6 * m, -1)
         P += Gm @ C @ Gm.T
+    P += D
     for j, (_, A_cov) in enumerate(obs):
-        s = slice(6 * j, 6 * j + 6)
-        P[s, s] += D[j] + A_cov
+        P[6 * j:6 * j + 6, 6 * j:6 * j + 6] += A_cov
     P = 0.5 * (P + P.T)
     if not np.all(np.isfinite(P)):
         return None

@@ -4,15 +4,15 @@ Model (issue 14, item 1).  Capture i's reading ``B_i`` and true tool pose ``T_i`
 (``T_base_tool``): ``delta_i = Log(inv(B_i) @ T_i) = f(x_i) + e_i`` (GTSAM Pose3
 tangent, ``[w (rad), v (m)]``).  ``e_i ~ N(0, (s_r sigma)^2)`` is the independent
 noise of the independent model, ``sigma`` the robot sigmas the solve was given;
-``f`` is a reduced-rank Gaussian process: ``f(x) = kron(phi(x)^T, I6) W`` with M
-random Fourier features ``phi_m(x) = sqrt(2/M) cos(omega_m . u(x) + beta_m)`` of
-the input ``u(x) = [p - p_mean, lever * Log(R_mean^T R)] / length`` (tool
-position in metres, tool orientation as a rotation vector scaled by ``lever``
-metres per radian; ``lever = 0``: position only), ``omega_m ~ N(0, I6)``,
-``beta_m ~ U(0, 2 pi)`` (seeded: the same data give the same basis), and the
-weights ``W ~ N(0, (a sigma)^2)`` per component: a field of standard deviation
-``a sigma`` at every pose, correlated over ``length`` (squared-exponential
-kernel).  ``W`` is one GTSAM Vector variable (key ``w0``) with a Gaussian prior;
+``f`` is a Gaussian process per tangent component, squared-exponential kernel over the
+input ``u(x) = [p - p_mean, lever * Log(R_mean^T R)]`` (tool position in metres, tool
+orientation as a rotation vector scaled by ``lever`` metres per radian; ``lever = 0``:
+position only) with length scale ``length``, in weight space: ``f(x) = kron(phi(x)^T, I6) W``
+with the exact kernel's basis at the training readings (:mod:`rwhe.estimation.field_basis`:
+``phi(x) = k(x, X) U_r diag(lam_r)^-1/2``, rank at most N) and the weights
+``W ~ N(0, (a sigma)^2)`` per component: a field of standard deviation ``a sigma`` at every
+pose, correlated over ``length``, exactly the process at the training readings.
+``W`` is one GTSAM Vector variable (key ``w0``) with a Gaussian prior;
 each capture's robot prior becomes :func:`rwhe.factors.field.field_factor` on
 (``b<i>``, ``w0``).  With ``a -> 0`` it is the independent model.
 
@@ -36,7 +36,10 @@ the data cannot separate field and independent noise: a warning says so (the
 independent noise is not inflated to cover it).
 
 Prediction at a new reading: ``T = B Exp(Phi(x) W_hat)``, covariance with the
-joint covariance of (X, Z, W) and the independent noise (:func:`predict_field`).
+joint covariance of (X, Z, W), the independent noise and the process's variance at ``x``
+that the weights do not carry, ``a^2 sigma^2 (k(x, x) - phi(x) phi(x)^T)`` (0 at the
+training readings; :func:`field_prediction`, the one place a prediction's covariance is
+made from W's).
 """
 
 from __future__ import annotations
@@ -47,6 +50,15 @@ from dataclasses import field as dc_field
 
 import numpy as np
 
+from rwhe.estimation.field_basis import (  # noqa: F401 - FEATURES, SEED re-exported
+    FEATURES,
+    SEED,
+    FieldBasis,
+    basis_from_dict,
+    make_basis,
+    remainder_covariance,
+    workspace,
+)
 from rwhe.estimation.field_check import PredictiveCheck, accepts_field, posterior_mean, predictive_check
 from rwhe.estimation.field_evidence import (  # noqa: F401 - Linearised, linearise, log_evidence(s) re-exported
     Choice,
@@ -59,8 +71,6 @@ from rwhe.estimation.field_evidence import (  # noqa: F401 - Linearised, lineari
 )
 from rwhe.estimation.noise import pnp_pixel_sigma  # noqa: F401 - re-exported, and patched by the tests
 
-#: random Fourier features of the field (W has 6 * FEATURES components)
-FEATURES = 40
 #: the independent noise's scale on the given robot sigmas
 GRID_SCALE = (0.03, 0.1, 0.3, 1.0, 3.0, 10.0)
 #: the field's amplitude on the given robot sigmas
@@ -76,7 +86,6 @@ GRID_LEVER = (0.0,)
 GRID_BOARD = (0.3, 1.0, 3.0)
 #: log Bayes factor above which ``auto`` takes the field
 AUTO_LOG_BF = 3.0
-SEED = 20261220
 #: how rwhe.estimation.degeneracy.systematic_robot_errors' warning starts
 SYSTEMATIC_WARNING = "the errors look systematic"
 
@@ -85,63 +94,6 @@ def weights_key() -> int:
     """The GTSAM key of the field's weights (:func:`rwhe.factors.field.field_weights_key`)."""
     from rwhe.factors.field import field_weights_key
     return field_weights_key()
-
-
-# --------------------------------------------------------------------------- the basis
-
-@dataclass(frozen=True, eq=False)
-class FieldBasis:
-    """The field's M features at a tool pose; see the module docstring."""
-
-    center_m: np.ndarray            # (3,) mean tool position, base frame
-    R_mean: np.ndarray              # (3, 3) mean tool orientation
-    length_m: float
-    lever_m: float                  # metres per radian of tool rotation
-    omega: np.ndarray               # (M, 6)
-    beta: np.ndarray                # (M,)
-
-    def features(self, tool_poses) -> np.ndarray:
-        """(n, M) feature values at readings ``tool_poses`` (n, 4, 4)."""
-        from rwhe.poses import so3_log
-
-        B = np.asarray(tool_poses, dtype=float).reshape(-1, 4, 4)
-        p = B[:, :3, 3] - self.center_m
-        r = (np.stack([so3_log(self.R_mean.T @ R) for R in B[:, :3, :3]]) if self.lever_m
-             else np.zeros_like(p))                  # position only: the orientation does not enter
-        u = np.hstack([p, self.lever_m * r]) / self.length_m
-        M = len(self.beta)
-        return math.sqrt(2.0 / M) * np.cos(u @ self.omega.T + self.beta)
-
-    def to_dict(self) -> dict:
-        return {"center_m": self.center_m.tolist(), "R_mean": self.R_mean.tolist(), "length_m": self.length_m,
-                "lever_m": self.lever_m, "omega": self.omega.tolist(), "beta": self.beta.tolist()}
-
-    @staticmethod
-    def from_dict(d: dict) -> FieldBasis:
-        return FieldBasis(np.asarray(d["center_m"], float), np.asarray(d["R_mean"], float), float(d["length_m"]),
-                          float(d["lever_m"]), np.asarray(d["omega"], float), np.asarray(d["beta"], float))
-
-
-def workspace(tool_poses) -> tuple[np.ndarray, np.ndarray, float, float]:
-    """(mean position, mean rotation, RMS radius m, RMS rotation angle rad) of the readings."""
-    from rwhe.poses import so3_log
-
-    B = np.asarray(tool_poses, dtype=float)
-    c = B[:, :3, 3].mean(axis=0)
-    U, _, Vt = np.linalg.svd(B[:, :3, :3].sum(axis=0))
-    R = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
-    radius = float(np.sqrt(np.mean(np.sum((B[:, :3, 3] - c) ** 2, axis=1))))
-    angle = float(np.sqrt(np.mean([np.sum(so3_log(R.T @ Ri) ** 2) for Ri in B[:, :3, :3]])))
-    return c, R, max(radius, 1e-3), max(angle, 1e-3)
-
-
-def make_basis(tool_poses, length_m: float, lever_m: float, features: int = FEATURES, seed: int = SEED,
-               ws: tuple | None = None) -> FieldBasis:
-    """``ws``: :func:`workspace` of ``tool_poses`` where the caller has it."""
-    c, R, _, _ = ws or workspace(tool_poses)
-    rng = np.random.default_rng(seed)
-    return FieldBasis(c, R, float(length_m), float(lever_m), rng.normal(size=(features, 6)),
-                      rng.uniform(0.0, 2.0 * math.pi, size=features))
 
 
 # --------------------------------------------------------------------------- evidence
@@ -352,34 +304,52 @@ def _linear_start(lin, values, keys, dims, c: Choice, phi: np.ndarray, robot_sig
 
 # --------------------------------------------------------------------------- prediction
 
-def predict_field(record: dict, setup, X, Z, tool_poses, robot_sigmas: np.ndarray):
-    """Predicted ``T_camera_board`` (n, 4, 4) and covariances (n, 6, 6) at readings ``tool_poses``
-    with the field of ``record`` (``Result.extra["robot_errors"]``, model "correlated"): the
-    corrected pose ``B Exp(Phi W_hat)``, and the covariance of (X, Z, W) and the independent noise
-    carried through the chain.  NaN covariance where the record has none."""
+def field_prediction(record: dict, setup, X, Z, tool_poses, robot_sigmas: np.ndarray):
+    """The prediction at readings ``tool_poses`` (n, 4, 4) with the field of ``record``
+    (``Result.extra["robot_errors"]``, model "correlated"), in parts: ``(T, G, C, D)`` with ``T``
+    (n, 4, 4) the predicted ``T_camera_board`` through the corrected pose ``B Exp(Phi W_hat)``,
+    ``G`` (n, 6, p) each prediction's Jacobian on (X, Z, W), ``C`` (p, p) their joint covariance
+    (None where the record has none), and ``D`` (6n, 6n) the covariance of the rest, carried through
+    each reading's chain: the independent robot noise (per reading) and the field's variance the
+    weights do not carry (:func:`rwhe.estimation.field_basis.remainder_covariance`, correlated across
+    readings).  The joint covariance of the predictions is ``G C G^T + D``
+    (:func:`predict_field` takes its diagonal blocks, the split check all of it)."""
     from rwhe.estimation.model import chain_jacobians
     from rwhe.factors.field import field_matrix
     from rwhe.poses import se3_exp
 
-    basis = FieldBasis.from_dict(record["basis"])
+    B = np.asarray(tool_poses, float).reshape(-1, 4, 4)
+    basis = basis_from_dict(record["basis"])
     W = np.asarray(record["weights"], float)
     C = record.get("covariance_xzw")
     C = None if C is None else np.asarray(C, float)
     S = np.diag(np.asarray(robot_sigmas, float) ** 2)
-    phi = basis.features(tool_poses)
-    Ts, covs = [], []
-    for Bi, ph in zip(np.asarray(tool_poses, float).reshape(-1, 4, 4), phi):
+    phi = basis.features(B)
+    n = len(B)
+    Ts, Gs, J_Bs = [], [], []
+    for Bi, ph in zip(B, phi):
         Phi = field_matrix(ph)
-        Bc = Bi @ se3_exp(Phi @ W)
-        T, J_X, J_Z, J_B = chain_jacobians(setup, X, Bc, Z)
-        if C is None:
-            P = np.full((6, 6), np.nan)
-        else:
-            J = np.hstack([J_X, J_Z, J_B @ Phi])          # the correction enters as T_true = B Exp(Phi W)
-            P = J @ C @ J.T + J_B @ S @ J_B.T
+        T, J_X, J_Z, J_B = chain_jacobians(setup, X, Bi @ se3_exp(Phi @ W), Z)
         Ts.append(T)
+        Gs.append(np.hstack([J_X, J_Z, J_B @ Phi]))     # the correction enters as T_true = B Exp(Phi W)
+        J_Bs.append(J_B)
+    R = remainder_covariance(basis, record["field_sigmas"], B).reshape(n, 6, n, 6)
+    D = np.einsum("iab,ibjc,jdc->iajd", np.stack(J_Bs), R, np.stack(J_Bs))
+    for i, J_B in enumerate(J_Bs):
+        D[i, :, i, :] += J_B @ S @ J_B.T
+    return np.stack(Ts), np.stack(Gs), C, D.reshape(6 * n, 6 * n)
+
+
+def predict_field(record: dict, setup, X, Z, tool_poses, robot_sigmas: np.ndarray):
+    """Predicted ``T_camera_board`` (n, 4, 4) and covariances (n, 6, 6) at readings ``tool_poses``
+    with the field of ``record`` (:func:`field_prediction`'s diagonal blocks of ``G C G^T + D``).
+    NaN covariance where the record has none."""
+    Ts, G, C, D = field_prediction(record, setup, X, Z, tool_poses, robot_sigmas)
+    covs = []
+    for i, Gi in enumerate(G):
+        P = np.full((6, 6), np.nan) if C is None else Gi @ C @ Gi.T + D[6 * i:6 * i + 6, 6 * i:6 * i + 6]
         covs.append(0.5 * (P + P.T))
-    return np.stack(Ts), np.stack(covs)
+    return Ts, np.stack(covs)
 
 
 __all__ = [
@@ -387,6 +357,8 @@ __all__ = [
     "FEATURES",
     "Choice",
     "FieldBasis",
+    "basis_from_dict",
+    "field_prediction",
     "RobotErrorModel",
     "add_robot_error_model",
     "evidence_grid",
@@ -395,6 +367,7 @@ __all__ = [
     "make_basis",
     "pnp_pixel_sigma",
     "predict_field",
+    "remainder_covariance",
     "separable",
     "weights_key",
     "workspace",
