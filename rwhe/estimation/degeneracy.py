@@ -67,13 +67,16 @@ class LinearSystem:
 
 
 def linear_system(graph, values, global_keys: list[int], dims: list[int], *,
-                  keep_rows: bool = True) -> LinearSystem:
+                  keep_rows: bool = True, normal: list | None = None) -> LinearSystem:
     """Linearise every factor once and eliminate each local variable (a robot pose).
 
     Each non-global variable must be local to the factors that touch it and
     to no other non-global variable (true for the robot poses here).  ``keep_rows``
     False: ``Lam`` and ``blocks`` only (``rows`` left empty: no factor's Jacobian
-    spread over all the globals' columns).
+    spread over all the globals' columns).  ``normal`` (a list, if given) receives per factor,
+    in graph order, its normal equations in its own columns: ``(keys, A^T A, A^T b, b^T b, rows)``
+    of its whitened linearisation ``|A dx - b|^2`` (:mod:`rwhe.estimation.deletion` scores the
+    plain fit's captures from them instead of linearising the graph again).
     """
     offs = np.cumsum([0] + dims)
     g_index = {k: (offs[i], dims[i]) for i, k in enumerate(global_keys)}
@@ -108,6 +111,8 @@ def linear_system(graph, values, global_keys: list[int], dims: list[int], *,
         # Lam, the local's part beside it (a wide global, the robot-error field's weights, would otherwise
         # make every capture's product the size of the whole system)
         AtA = A.T @ A
+        if normal is not None:
+            normal.append((keys, AtA, A.T @ bvec, float(bvec @ bvec), len(bvec)))
         for oa, ca, da in spans:
             for ob, cb, db in spans:
                 Lam[oa:oa + da, ob:ob + db] += AtA[ca:ca + da, cb:cb + db]
@@ -121,9 +126,11 @@ def linear_system(graph, values, global_keys: list[int], dims: list[int], *,
     return LinearSystem(p, rows, local, 0.5 * (Lam + Lam.T), blocks)
 
 
-def reduced_information(graph, values, global_keys: list[int], dims: list[int]) -> np.ndarray:
-    """Information of ``global_keys`` with every other variable eliminated (see :func:`linear_system`)."""
-    return linear_system(graph, values, global_keys, dims, keep_rows=False).Lam
+def reduced_information(graph, values, global_keys: list[int], dims: list[int], *,
+                        normal: list | None = None) -> np.ndarray:
+    """Information of ``global_keys`` with every other variable eliminated (see :func:`linear_system`,
+    also for ``normal``)."""
+    return linear_system(graph, values, global_keys, dims, keep_rows=False, normal=normal).Lam
 
 
 @dataclass(frozen=True)

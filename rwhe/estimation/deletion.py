@@ -67,41 +67,40 @@ def screenable(pb) -> bool:
             and not ds.setup.scara and len(ds.captures) >= 4)
 
 
-def deletion_scores(pb, start) -> np.ndarray | None:
+def deletion_scores(pb, start, normal: list | None = None) -> np.ndarray | None:
     """Per capture of ``pb`` its largest deletion score (a fraction of its limit, see the module
     docstring) at the plain fit ``start`` of the same captures; None where the fit without a
-    capture is not determined (too few captures, a singular information)."""
-    import gtsam
-
+    capture is not determined (too few captures, a singular information).  ``normal``: the plain
+    fit's own linearisation at ``start``, per factor of its graph (what
+    :func:`rwhe.estimation.fit.fit` fills in as ``normal``); without it the graph is built and
+    linearised here."""
     ds, thr = pb.dataset, pb.options.outlier_threshold
     kx, kz, kb, _ = keys()
-    graph, _ = stochastic_graph(pb, ds.noise, robot_sigmas(ds.setup, ds.noise))
     n = len(ds.captures)
-    values = gtsam.Values()
-    values.insert(kx, gtsam.Pose3(start.X))
-    values.insert(kz, gtsam.Pose3(start.Z))
-    for i, c in enumerate(start.captures):
-        values.insert(kb(i), gtsam.Pose3(c.T_base_tool_corrected))
-    lin = graph.linearize(values)
-    col = {kx: slice(0, 6), kz: slice(6, 12)}
-    # Per capture its products (every block 6x6, 12x6 or 12x12 once the rows are summed):
-    # robot prior rows (e_r, R) act on b<i> only; observation rows (e, G on X and Z, L on b<i>).
+    if normal is None or len(normal) != 2 * n:
+        normal = linearised(pb, start)
+    # Per capture its products (every block 6x6, 12x6 or 12x12): robot prior rows (e_r, R) act on
+    # b<i> only; observation rows (e, G on X and Z, L on b<i>).
     RR, Re, rr = np.empty((n, 6, 6)), np.empty((n, 6)), np.empty(n)
-    GG, GL, LL = np.empty((n, 12, 12)), np.empty((n, 12, 6)), np.empty((n, 6, 6))
-    Ge, Le, ee, rows = np.empty((n, 12)), np.empty((n, 6)), np.empty(n), np.empty(n)
+    GG, GL, LL = np.zeros((n, 12, 12)), np.zeros((n, 12, 6)), np.empty((n, 6, 6))
+    Ge, Le, ee, rows = np.zeros((n, 12)), np.empty((n, 6)), np.empty(n), np.empty(n)
     for i in range(n):
-        A, b = lin.at(2 * i).jacobian()
-        RR[i], Re[i], rr[i] = A.T @ A, -(A.T @ b), b @ b
-        f = lin.at(2 * i + 1)
-        A, b = f.jacobian()
-        G = np.zeros((len(b), 12))
-        for j, k in enumerate(f.keys()):
-            if k == kb(i):
-                L = A[:, 6 * j:6 * j + 6]
-            else:
-                G[:, col[k]] = A[:, 6 * j:6 * j + 6]
-        GG[i], GL[i], LL[i] = G.T @ G, G.T @ L, L.T @ L
-        Ge[i], Le[i], ee[i], rows[i] = -(G.T @ b), -(L.T @ b), b @ b, len(b)
+        _, RR[i], Atb, rr[i], _ = normal[2 * i]
+        Re[i] = -Atb
+        fkeys, AtA, Atb, ee[i], rows[i] = normal[2 * i + 1]
+        at = {k: slice(6 * j, 6 * j + 6) for j, k in enumerate(fkeys)}
+        lo = at[kb(i)]
+        LL[i], Le[i] = AtA[lo, lo], -Atb[lo]
+        for gk, gs in ((kx, slice(0, 6)), (kz, slice(6, 12))):
+            c = at.get(gk)
+            if c is None:
+                continue
+            Ge[i, gs] = -Atb[c]
+            GL[i, gs] = AtA[c, lo]
+            for hk, hs in ((kx, slice(0, 6)), (kz, slice(6, 12))):
+                h = at.get(hk)
+                if h is not None:
+                    GG[i, gs, hs] = AtA[c, h]
     N = RR + LL                                     # each capture's information on its robot pose
     Ninv = np.linalg.inv(N)
     S = GG - GL @ Ninv @ np.swapaxes(GL, 1, 2)      # Schur blocks on X, Z
@@ -128,10 +127,32 @@ def deletion_scores(pb, start) -> np.ndarray | None:
     return np.maximum(robot, obs)
 
 
-def robust_fit_needed(pb, start) -> bool:
+def linearised(pb, start) -> list:
+    """The normal equations per factor of ``pb``'s plain stochastic graph at the plain fit ``start``
+    (the list :func:`rwhe.estimation.degeneracy.linear_system` fills as ``normal``)."""
+    import gtsam
+
+    kx, kz, kb, _ = keys()
+    graph, _ = stochastic_graph(pb, pb.dataset.noise, robot_sigmas(pb.dataset.setup, pb.dataset.noise))
+    values = gtsam.Values()
+    values.insert(kx, gtsam.Pose3(start.X))
+    values.insert(kz, gtsam.Pose3(start.Z))
+    for i, c in enumerate(start.captures):
+        values.insert(kb(i), gtsam.Pose3(c.T_base_tool_corrected))
+    lin = graph.linearize(values)
+    out = []
+    for j in range(lin.size()):
+        f = lin.at(j)
+        A, b = f.jacobian()
+        out.append((list(f.keys()), A.T @ A, A.T @ b, float(b @ b), len(b)))
+    return out
+
+
+def robust_fit_needed(pb, start, normal: list | None = None) -> bool:
     """False only where ``pb`` is screenable, ``start`` (its plain fit, same captures) exists and
-    every capture's deletion score is below ``SCREEN_MARGIN``: then the robust fit would name nothing."""
+    every capture's deletion score is below ``SCREEN_MARGIN``: then the robust fit would name nothing.
+    ``normal``: the plain fit's linearisation (:func:`deletion_scores`)."""
     if start is None or not screenable(pb) or [c.name for c in start.captures] != [c.name for c in pb.dataset.captures]:
         return True
-    s = deletion_scores(pb, start)
+    s = deletion_scores(pb, start, normal)
     return s is None or not bool(np.all(s < SCREEN_MARGIN))

@@ -34,9 +34,9 @@ SYSTEMATIC_ROBOT_ERRORS = "systematic_robot_errors"
 LINEAR_COVARIANCE = "linear_covariance"
 
 
-def fit(pb: Problem) -> Result:
-    """The fit of ``pb`` by its method, without the outlier test."""
-    return solve_stochastic(pb) if pb.options.method == "stochastic" else solve_pose_error(pb)
+def fit(pb: Problem, *, normal: list | None = None) -> Result:
+    """The fit of ``pb`` by its method, without the outlier test; ``normal``: see :func:`solve_stochastic`."""
+    return solve_stochastic(pb, normal=normal) if pb.options.method == "stochastic" else solve_pose_error(pb)
 
 
 def without_outlier_test(pb: Problem) -> Problem:
@@ -153,8 +153,11 @@ def closed_form_covariance(pb: Problem, model_cov: np.ndarray) -> tuple[np.ndarr
         return model_cov, fallback.format(f"{name} cannot be differentiated at these data")
     return 0.5 * (cov + cov.T), None
 
-def solve_stochastic(pb: Problem) -> Result:
-    """The ``stochastic`` fit: the full graph, the noise re-estimated where asked."""
+def solve_stochastic(pb: Problem, *, normal: list | None = None) -> Result:
+    """The ``stochastic`` fit: the full graph, the noise re-estimated where asked.  ``normal`` (a list, if
+    given) receives the normal equations of every factor of the final graph at the estimate, as the
+    covariance linearised them (:func:`rwhe.estimation.degeneracy.linear_system`; nothing without
+    ``options.covariance``): the outlier test's deletion screen reuses them."""
     dataset, options = pb.dataset, pb.options
     kx, kz, kb, kk = keys()
     B = dataset.tool_poses
@@ -188,7 +191,7 @@ def solve_stochastic(pb: Problem) -> Result:
         camera_refined = Camera.from_vector(values.atVector(kk), cam.image_size)
     full = None
     if options.covariance:
-        full, diag = covariance_and_diagnosis(graph, values, pb, options.refine_intrinsics)
+        full, diag = covariance_and_diagnosis(graph, values, pb, options.refine_intrinsics, normal=normal)
         if full is not None:
             cov = full[:12, :12]
             if options.refine_intrinsics:

@@ -88,10 +88,12 @@ def levenberg_marquardt(graph, values, options):
 
 
 
-def covariance_and_diagnosis(graph, values, pb, with_intrinsics: bool):
+def covariance_and_diagnosis(graph, values, pb, with_intrinsics: bool, *, normal: list | None = None):
     """Joint covariance of (X, Z[, K]) from the reduced information, and the diagnosis,
     for the problem ``pb`` (:class:`rwhe.estimation.model.Problem`: its held components and
-    advice name what is undetermined); the covariance is None where the information is singular."""
+    advice name what is undetermined); the covariance is None where the information is singular.
+    ``normal`` (a list, if given) receives each factor's normal equations at ``values``
+    (:func:`rwhe.estimation.degeneracy.linear_system`)."""
     kx, kz, _, kk = keys()
     unknowns, dims = [kx, kz], [6, 6]
     if with_intrinsics:
@@ -106,7 +108,7 @@ def covariance_and_diagnosis(graph, values, pb, with_intrinsics: bool):
     if values.exists(params_key()):                # the kinematic error parameters: eliminated like K
         unknowns.append(params_key())
         dims.append(values.atVector(params_key()).size)
-    Lam = reduced_information(graph, values, unknowns, dims)
+    Lam = reduced_information(graph, values, unknowns, dims, normal=normal)
     L12 = Lam[:12, :12]
     if len(unknowns) > 2:
         L12 = L12 - Lam[:12, 12:] @ np.linalg.solve(Lam[12:, 12:], Lam[12:, :12])

@@ -203,13 +203,14 @@ def name_outliers(pb: Problem, solve, fits: dict | None = None
         pb = with_clean_noise_estimate(pb, solve, fits)
     elif fits is not None and None not in fits:
         # the plain fit first: the result where nothing is named, and where the robust fit starts
+        normal: list = []                   # its linearisation at its estimate, for the screen below
         try:
-            fits[None] = fit(replace(pb, options=replace(pb.options, outliers=None)))
+            fits[None] = fit(replace(pb, options=replace(pb.options, outliers=None)), normal=normal)
         except DegenerateError:             # no plain fit of all captures: the robust fit starts alone
             pass
         # Where no capture's deletion score comes near its limit, the robust fit would name nothing
         # and the result is the plain fit: skip it (rwhe.estimation.deletion).
-        if SCREEN and not robust_fit_needed(pb, fits.get(None)):
+        if SCREEN and not robust_fit_needed(pb, fits.get(None), normal or None):
             return [], None, []
     n = len(pb.dataset.captures)
     keep = list(range(n))
