@@ -169,7 +169,8 @@ class Board:
         """Row of each id in ``points`` (vectorised) and whether the id is on the board."""
         ids = np.asarray(ids, dtype=np.int64).reshape(-1)
         sorted_ids, order = self._index
-        k = np.clip(np.searchsorted(sorted_ids, ids), 0, len(sorted_ids) - 1)
+        k = np.searchsorted(sorted_ids, ids)           # never below 0; past the end for ids above the last
+        np.minimum(k, len(sorted_ids) - 1, out=k)       # (np.clip's wrapper cost more than the search)
         return order[k], sorted_ids[k] == ids
 
     def lookup(self, ids: np.ndarray) -> np.ndarray:

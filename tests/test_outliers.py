@@ -323,7 +323,8 @@ def test_the_drop_reuses_the_noise_estimates_fit_of_the_kept_captures(monkeypatc
     ds, truth = simulate("eye_in_hand", n_captures=20, seed=1, noise=NOISE, outlier_fraction=0.1)
     fits = []
     real = fit_module.solve_stochastic
-    monkeypatch.setattr(fit_module, "solve_stochastic", lambda pb: fits.append(len(pb.dataset.captures)) or real(pb))
+    monkeypatch.setattr(fit_module, "solve_stochastic",
+                        lambda pb, **kw: fits.append(len(pb.dataset.captures)) or real(pb, **kw))
     res = solve(ds, estimate_noise=True)
     dropped = {i for i, c in enumerate(ds.captures) if c.name in {n for n, _ in res.outliers}}
     assert dropped == set(truth.outliers) and dropped
@@ -347,7 +348,7 @@ def test_the_robust_fit_starts_from_the_plain_fit_the_result_reuses(monkeypatch)
     real_flags, real_fit = O.robust_flags, O.fit
     monkeypatch.setattr(O, "robust_flags", lambda pb, shared=None, start=None, **kw: starts.append(start)
                         or real_flags(pb, shared, start, **kw))
-    monkeypatch.setattr(O, "fit", lambda pb: plain_fits.append(pb) or real_fit(pb))
+    monkeypatch.setattr(O, "fit", lambda pb, **kw: plain_fits.append(pb) or real_fit(pb, **kw))
     res = solve(ds)
     assert res.outliers == () and len(plain_fits) == 1 and len(starts) == 1
     assert starts[0] is not None and np.array_equal(starts[0].X, res.X) and np.array_equal(starts[0].Z, res.Z)

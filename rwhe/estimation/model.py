@@ -33,8 +33,8 @@ from rwhe.setups import Setup, invert
 
 __all__ = ["COMPONENTS", "FIX_SIGMA", "Keys", "keys", "links_for", "Fixed", "parse_fixed", "fixed_from_names",
            "Problem", "subproblem", "robot_sigmas", "held_component_factors", "chain_jacobians",
-           "robot_to_board_jacobian", "capture_factors", "corner_chi2_limit", "capture_kernel", "stochastic_graph",
-           "pose_error_graph", "initial_values"]
+           "robot_to_board_jacobian", "capture_factors", "robot_noise_model", "corner_chi2_limit", "capture_kernel",
+           "stochastic_graph", "pose_error_graph", "initial_values"]
 
 
 class Keys(NamedTuple):
@@ -187,7 +187,7 @@ def robot_to_board_jacobian(setup, X, B_i, Z) -> np.ndarray:
 
 def capture_factors(setup: Setup, i: int, capture, board, noise: Noise, robot_sigmas: np.ndarray,
                     intrinsics, *, robust: str | None = None, robust_threshold: float = 3.0,
-                    robust_capture: bool = False, outlier_threshold: float = 6.0, batch=None):
+                    robust_capture: bool = False, outlier_threshold: float = 6.0, batch=None, robot_model=None):
     """The factors of capture ``i`` in the stochastic graph, with their noise groups.
 
     A prior on ``b<i>`` (the true ``T_base_tool_i``) from the reading, and one
@@ -200,14 +200,15 @@ def capture_factors(setup: Setup, i: int, capture, board, noise: Noise, robot_si
     prior and the board-pose factor and :func:`capture_kernel` on the
     capture's corners as a whole, for finding outlier captures.  ``batch``: the graph's
     :class:`rwhe.factors.reprojection.ReprojectionBatch`, if its corner factors are to be
-    evaluated together (a batch solve; not iSAM2).
+    evaluated together (a batch solve; not iSAM2).  ``robot_model``: the robot prior's noise
+    model (:func:`robot_noise_model` of ``robot_sigmas`` and ``robust_capture``) where the caller
+    built it once for all its captures.
     """
     import gtsam
 
     kx, kz, kb, _ = keys()
-    robot_model = gtsam.noiseModel.Diagonal.Sigmas(robot_sigmas)
-    if robust_capture:
-        robot_model = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Cauchy.Create(3.0), robot_model)
+    if robot_model is None:
+        robot_model = robot_noise_model(robot_sigmas, robust_capture)
     out = [(gtsam.PriorFactorPose3(kb(i), gtsam.Pose3(capture.tool_pose), robot_model),
             ("robot_rotation",) * 3 + ("robot_translation",) * 3)]
     links = links_for(setup, kx, kb(i), kz)
@@ -223,6 +224,17 @@ def capture_factors(setup: Setup, i: int, capture, board, noise: Noise, robot_si
                                 robust=3.0 if robust_capture else None),
                     ("board_rotation",) * 3 + ("board_translation",) * 3))
     return out
+
+
+def robot_noise_model(robot_sigmas: np.ndarray, robust_capture: bool = False):
+    """The noise model of a robot reading's prior in :func:`capture_factors`: the sigmas ``[r (rad),
+    t (m)]``, under a Cauchy loss (3 sigma) with ``robust_capture``."""
+    import gtsam
+
+    model = gtsam.noiseModel.Diagonal.Sigmas(robot_sigmas)
+    if robust_capture:
+        model = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Cauchy.Create(3.0), model)
+    return model
 
 
 def corner_chi2_limit(n_rows: int, threshold: float) -> float:
@@ -267,11 +279,12 @@ def stochastic_graph(pb: Problem, noise: Noise, robot_sigmas: np.ndarray, *, rob
     graph = gtsam.NonlinearFactorGraph()
     groups = []
     batch = ReprojectionBatch()
+    robot_model = robot_noise_model(robot_sigmas, robust_capture)        # one for every capture
     for i, c in enumerate(dataset.captures):
         fs = capture_factors(dataset.setup, i, c, dataset.board, noise, robot_sigmas, intr,
                              robust=options.robust, robust_threshold=options.robust_threshold,
                              robust_capture=robust_capture, outlier_threshold=options.outlier_threshold,
-                             batch=batch)
+                             batch=batch, robot_model=robot_model)
         if kin is not None:                     # the robot prior (first) through the kinematics instead
             fs[0] = kin.capture_factor(kb(i), i, noise, robust=3.0 if robust_capture else None)
         for f, g in fs:

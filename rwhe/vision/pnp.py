@@ -68,8 +68,18 @@ def clear_pnp_memo() -> None:
     _memo.clear()
 
 
+def _planar(obj: np.ndarray) -> bool:
+    """Whether the points ``obj`` (n, 3) lie in a plane (smallest singular value of the centred points
+    below 1e-9 m).  Points all at one height, a flat board in its own frame, are: their centred heights
+    are zero to a few ulp, far below the limit, so the SVD is not needed for them."""
+    z = obj[:, 2]
+    if z.max() == z.min():
+        return True
+    return bool(np.linalg.svd(obj - obj.mean(axis=0), compute_uv=False)[-1] < 1e-9)
+
+
 def _solve_pnp(obj: np.ndarray, uv: np.ndarray, camera: Camera, n: int, fast: bool) -> np.ndarray:
-    planar = np.linalg.svd(obj - obj.mean(axis=0), compute_uv=False)[-1] < 1e-9
+    planar = _planar(obj)
     if not planar and n < 6:
         raise PnPError(f"PnP on a non-planar board needs at least 6 points, got {n}")
     methods = [cv2.SOLVEPNP_ITERATIVE] + ([cv2.SOLVEPNP_IPPE] if planar else []) + [cv2.SOLVEPNP_SQPNP]
@@ -84,7 +94,7 @@ def _solve_pnp(obj: np.ndarray, uv: np.ndarray, camera: Camera, n: int, fast: bo
         if not ok or not (np.all(np.isfinite(rvec)) and np.all(np.isfinite(tvec))):
             continue
         R, _ = cv2.Rodrigues(rvec)
-        if np.any((obj @ R.T + tvec.reshape(1, 3))[:, 2] <= 0):
+        if np.any(obj @ R[2] + tvec[2] <= 0):      # a point behind the camera (its depth: row z of R p + t)
             continue
         if fast:
             # polish to the reprojection minimum: cheap, and the pose errors use it
