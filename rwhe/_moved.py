@@ -5,7 +5,6 @@ monkeypatch of ``rwhe.markers`` both keep working).  New code uses the new paths
 from __future__ import annotations
 
 import importlib
-import importlib.abc
 import importlib.util
 import sys
 
@@ -33,7 +32,11 @@ MOVED = {
 }
 
 
-class _Alias(importlib.abc.MetaPathFinder, importlib.abc.Loader):
+class _Alias:
+    """A meta path finder and loader (the protocols: ``find_spec``; ``create_module`` and
+    ``exec_module``).  Not derived from importlib.abc's classes: importing that module imports
+    importlib.resources and tempfile, about 10 ms of every command's start."""
+
     def find_spec(self, fullname, path=None, target=None):
         if fullname in MOVED:
             return importlib.util.spec_from_loader(fullname, self)

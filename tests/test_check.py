@@ -337,3 +337,24 @@ def test_public_dataset_with_injected_mistake(tmp_path, key, edit, kw, finding):
     rep = check_conventions(_write(tmp_path, _public(key), key, edit=edit, **kw))
     assert rep.alarm and rep.findings[0] == finding, rep.format()
     assert math.isfinite(rep.ratio) and rep.ratio > ALARM_RATIO
+
+
+@pytest.mark.parametrize("mistake", [None, "wrong Euler order", "quaternions xyzw declared wxyz", "mm declared as m"])
+def test_warnings_only_fits_the_alternatives_only_where_they_can_be_reported(tmp_path, mistake):
+    """rwhe calibrate's check (warnings_only) fits only the declared reading when it fits the data,
+    since no alternative is reported then; it gives the full check's warnings and findings either way."""
+    from rwhe.checks.conventions import check_conventions
+
+    if mistake is None:
+        path = _write(tmp_path, _data(), "good")
+    else:
+        observe, kw, edit, _, _ = MISTAKES[mistake]
+        path = _write(tmp_path, _data("eye_in_hand", observe), "bad", edit=edit, **kw)
+    full, quick = check_conventions(path), check_conventions(path, warnings_only=True)
+    assert (quick.warnings, quick.findings) == (full.warnings, full.findings)
+    declared = full.hypotheses[0]
+    assert quick.hypotheses[0] == declared
+    fits_alone = math.isfinite(declared.residual) and declared.residual <= CONSISTENT
+    assert len(quick.hypotheses) == (1 if fits_alone else len(full.hypotheses)) and len(full.hypotheses) > 1
+    # a uniform unit mistake fits the chain as well as the truth: the plausibility test finds it, not a fit
+    assert fits_alone == (mistake in (None, "mm declared as m"))

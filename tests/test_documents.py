@@ -66,3 +66,31 @@ def test_dump_writes_flow_lists_on_one_line():
     text = D.dump_yaml({"K": [D.Flow([1.0, 0.0]), D.Flow([0.0, 1.0])], "name": "x"})
     assert text == "K:\n- [1.0, 0.0]\n- [0.0, 1.0]\nname: x\n"
     assert D.parse_document(text) == {"K": [[1.0, 0.0], [0.0, 1.0]], "name": "x"}
+
+
+def _by_event_scan(text):
+    """What the loader gave before it composed once (issue 16): the event-stream scan, then the load."""
+    D._scan(text, "f.yaml")
+    try:
+        return yaml.load(text, Loader=D.Loader)
+    except yaml.YAMLError as e:
+        raise InputError(D._yaml_message(e, text, "YAML error"), file="f.yaml") from None
+
+
+@pytest.mark.parametrize("text", [
+    "a: 1\nb: {c: 1, c: 2}\nb: 3\n",                      # the first duplicate in the stream, nested
+    "a:\n  b: 1\n  b: 2\nc: " + "[" * 40 + "]" * 40 + "\n",   # a duplicate before deep nesting
+    "- " + "[" * 33 + "]" * 33 + "\n- {a: 1, a: 2}\n",    # deep nesting before a duplicate
+    "[" * 32 + "]" * 32, "[" * 33 + "]" * 33,             # 32 levels pass, 33 do not
+    "a: 1\n'a': 2\n", "? [1]\n: 1\n? [1]\n: 2\n",          # a quoted key, collections as keys: not compared
+    "a: 1\n---\nb: 2\n", "a: [1, 2\n", "x: !!python/object:os.system 1\n", "", "# only a comment\n", "3",
+    "a: 1e-3\nb: 1_000\nc: 0x1F\nd: yes\ne: 2001-12-14\n<<: {f: 1}\n",
+    "a: &x 1\nb: *x\n", "a: *x\n",                         # anchors and aliases: the event scan itself
+])
+def test_one_parse_refuses_and_reads_as_the_event_scan_did(text):
+    def outcome(f):
+        try:
+            return "data", f(text)
+        except InputError as e:
+            return "refused", str(e)
+    assert outcome(lambda t: D.parse_document(t, "f.yaml")) == outcome(_by_event_scan)

@@ -191,7 +191,7 @@ def _plausibility(ds: Dataset, obs: Observations, B: np.ndarray, unit: str) -> t
 
 def check_conventions(source: str | Path | dict | Dataset, *, dataset: Dataset | None = None,
                       base_dir: str | Path | None = None, ratio: float = ALARM_RATIO,
-                      consistent: float = CONSISTENT) -> CheckReport:
+                      consistent: float = CONSISTENT, warnings_only: bool = False) -> CheckReport:
     """Test the readings that could explain the data; see the module docstring.
 
     ``source``: an ``rwhe-dataset/1`` file, a folder (holding ``dataset.yaml``,
@@ -203,7 +203,11 @@ def check_conventions(source: str | Path | dict | Dataset, *, dataset: Dataset |
 
     A reading is reported when its residual is ``ratio`` times lower than the
     declared one's and the declared residual exceeds ``consistent``; a
-    uniform unit mistake when every length is implausible.  Raises
+    uniform unit mistake when every length is implausible.  ``warnings_only``: the
+    alternative readings are fitted only where they could be reported (the declared
+    reading's residual above ``consistent``, or not fitted); where it fits, the report
+    holds the declared hypothesis alone (the same warnings and findings, fewer fits:
+    ``rwhe calibrate`` needs nothing else).  Raises
     :class:`InputError` only for input the reader refuses; a dataset that
     cannot be fitted gives a report with notes and no warnings.
     """
@@ -256,7 +260,9 @@ def check_conventions(source: str | Path | dict | Dataset, *, dataset: Dataset |
         return report()
     has_board_poses = len(obs.pose_rows) > 0
     readings = list(candidate_readings(raw, setup, has_board_poses, ds.board is not None and ds.has_corners))
-    hyps = [evaluate(r, raw, ds, obs) for r in readings]
+    hyps = [evaluate(readings[0], raw, ds, obs)]        # the declared reading
+    if not (warnings_only and math.isfinite(hyps[0].residual) and hyps[0].residual <= consistent):
+        hyps += [evaluate(r, raw, ds, obs) for r in readings[1:]]
     if raw.pose_format == "halcon":
         notes.append("halcon poses carry their own units and order: only inversions and length scale tested")
     if has_board_poses:
@@ -305,7 +311,7 @@ def calibrate_warnings(source: str | Path | dict | Dataset, dataset: Dataset | N
     leaves the calibration to go on with the data as declared.
     """
     try:
-        rep = check_conventions(source, dataset=dataset)
+        rep = check_conventions(source, dataset=dataset, warnings_only=True)
     except Exception as e:  # noqa: BLE001 - the check must not stop a calibration
         return (f"convention check: not run ({type(e).__name__}: {e})",)
     slips = rep.findings.count("unit_slip")           # listed first; the solve refuses them with the same text

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import tempfile
 import threading
 from contextlib import contextmanager
 from pathlib import Path
@@ -48,6 +47,8 @@ def temp_beside(path: str | os.PathLike) -> str:
     """A new empty temporary file in the folder of ``path`` (``.NAME.XXXX.tmp``), for a rename onto ``path``."""
     folder = Path(path).resolve().parent
     folder.mkdir(parents=True, exist_ok=True)
+    import tempfile  # here, not at import: a command that writes nothing does not pay for it
+
     fd, tmp = tempfile.mkstemp(prefix=f".{Path(path).name}.", suffix=".tmp", dir=folder)
     os.close(fd)
     return tmp
@@ -172,6 +173,8 @@ def _same_file(a: Path, b) -> bool:
 def _probe_writable(folder: Path, file: str, option: str) -> None:
     from rwhe.errors import InputError
     try:
+        import tempfile
+
         fd, tmp = tempfile.mkstemp(prefix=".rwhe-probe-", dir=folder)
     except OSError as e:
         raise InputError(f"cannot write in {folder}: {e.strerror or e}", file=file, field=option) from None

@@ -129,6 +129,36 @@ def _scan(text: str, file: str | None) -> None:
         raise InputError(_yaml_message(e, text, "YAML syntax error"), file=file) from None
 
 
+def _scan_tree(root, file: str | None) -> None:
+    """:func:`_scan`'s checks on a composed document without anchors or aliases (a tree of nodes):
+    nesting depth and duplicate keys, the first refusal in the order of the event stream with the
+    same message and line.  A scalar key is compared by its text and whether it is plain, as the
+    event scan compares its text and implicit flag (the two differ only for a plain key with an
+    explicit tag, which this counts as plain)."""
+    scalar, mapping = yaml.ScalarNode, yaml.MappingNode
+    if root.__class__ is scalar:
+        return
+    todo = [(root, 0, None)]                # (node, its depth, the keys seen where it is a mapping's key)
+    while todo:
+        node, depth, keys = todo.pop()
+        if node.__class__ is scalar:        # only keys are pushed as scalars
+            key = (node.value, not node.style)     # plain: style "" (libyaml) or None
+            if key in keys:
+                raise InputError(f"duplicate key {node.value!r} at line {node.start_mark.line + 1}", file=file)
+            keys.add(key)
+            continue
+        if depth >= MAX_DEPTH:
+            raise InputError(f"nesting deeper than {MAX_DEPTH} levels at line {node.start_mark.line + 1}", file=file)
+        if node.__class__ is mapping:
+            seen: set = set()
+            for k, v in reversed(node.value):
+                if v.__class__ is not scalar:
+                    todo.append((v, depth + 1, None))
+                todo.append((k, depth + 1, seen))
+        else:
+            todo.extend((v, depth + 1, None) for v in reversed(node.value) if v.__class__ is not scalar)
+
+
 class _NotJson(Exception):
     pass
 
@@ -167,6 +197,27 @@ def parse_document(text: str, file: str | None = None) -> Any:
     is_json, data = _json(text)
     if is_json and _depth(data) <= MAX_DEPTH:
         return data
+    if "&" not in text and "*" not in text:
+        # No anchor and no alias can be in it: compose once (libyaml), check the tree of nodes, build the
+        # data from it; the scan of the event stream would parse the text a second time.  Anything the
+        # composer refuses takes the path below, which reports it as it always did.
+        loader = Loader(text)
+        try:
+            root = loader.get_single_node()
+        except yaml.YAMLError:
+            root = False
+        try:
+            if root is not False:
+                if root is None:
+                    return None
+                _scan_tree(root, file)
+                return loader.construct_document(root)
+        except yaml.YAMLError as e:
+            raise InputError(_yaml_message(e, text, "YAML error"), file=file) from None
+        except (RecursionError, MemoryError):
+            raise InputError("the document is too large or too deeply nested", file=file) from None
+        finally:
+            loader.dispose()
     _scan(text, file)
     try:
         return yaml.load(text, Loader=Loader)  # a safe loader: plain data only
