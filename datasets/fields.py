@@ -10,6 +10,7 @@ capture and the field.  The dataset file's sections are read by its subclass
 from __future__ import annotations
 
 import math
+from itertools import chain
 from pathlib import Path
 from typing import Any
 
@@ -119,6 +120,15 @@ class Fields:
 
         Refuses ragged lists, strings, booleans, null, NaN and inf.
         """
+        a = numeric_array(v)
+        if a is not None:               # numbers only: numpy has the shape (the checks below name anything else)
+            if shape is not None and (len(a.shape) != len(shape) or any(
+                    s != -1 and s != g for s, g in zip(shape, a.shape))):
+                raise self.error(f"expected shape {_describe(shape)}, got {_describe(a.shape)}",
+                                 capture=capture, field=field)
+            if not np.all(np.isfinite(a)):
+                raise self.error("must be finite (found NaN or inf)", capture=capture, field=field)
+            return a
         got = _shape(v)
         if got is None or (shape is None and not isinstance(v, list)):
             want = "list" if shape is None else _describe(shape)
@@ -159,6 +169,28 @@ class Fields:
                          field=field)
 
 
+def numeric_array(v: Any) -> np.ndarray | None:
+    """``v`` as a float array where it is a regular nested list of Python ints and floats only, as
+    ``np.array(v, dtype=float)`` gives it; None for anything else (a scalar, a ragged list, a string,
+    a bool, null, a numpy scalar, an integer beyond int64), which :meth:`Fields.array` then checks
+    element by element to name what is wrong.  One numpy conversion and one pass over the element
+    types instead of a Python walk over every number."""
+    if not isinstance(v, list):
+        return None
+    try:
+        a = np.array(v)
+    except (ValueError, TypeError, OverflowError):
+        return None
+    if a.dtype.kind not in "fi":
+        return None
+    flat: Any = v
+    for _ in range(a.ndim - 1):
+        flat = chain.from_iterable(flat)
+    if not set(map(type, flat)) <= {int, float}:     # numpy reads True as 1: every element a plain number
+        return None
+    return a.astype(float)
+
+
 def _shape(v: Any) -> tuple[int, ...] | None:
     """Shape of a nested list of scalars, None where it is ragged or not a list."""
     if not isinstance(v, list):
@@ -188,4 +220,4 @@ def _describe(shape: tuple) -> str:
         "list" if shape[0] == -1 else f"list of {shape[0]}")
 
 
-__all__ = ["MAX_ID", "MAX_LENGTH_M", "Fields", "describe", "is_number"]
+__all__ = ["MAX_ID", "MAX_LENGTH_M", "Fields", "describe", "is_number", "numeric_array"]

@@ -336,7 +336,9 @@ class Sections(Fields):
         if not isinstance(raw_ids, list) or not raw_ids:
             raise self.error(f"expected a non-empty list of corner ids, got {describe(raw_ids)}",
                              capture=i, field="corners.ids")
-        ids = np.array([self.integer(k, "corners.ids", i) for k in raw_ids], dtype=np.int64)
+        ids = _plain_ids(raw_ids)
+        if ids is None:                 # not all plain ints in range: each checked, the first bad one named
+            ids = np.array([self.integer(k, "corners.ids", i) for k in raw_ids], dtype=np.int64)
         uv = self.array(self.get(v, "uv", "corners.uv", i), (-1, 2), "corners.uv", i)
         if uv.shape[0] != ids.size:
             raise self.error(f"{ids.size} ids but {uv.shape[0]} uv rows", capture=i,
@@ -360,6 +362,18 @@ class Sections(Fields):
             return Corners(ids=ids, uv=uv)
         except InputError as e:
             raise e.located(file=self.source, capture=i) from None
+
+
+def _plain_ids(raw: list) -> np.ndarray | None:
+    """The ids (int64) where every one is an int (not a bool) from 0 to MAX_ID, as
+    :meth:`rwhe.datasets.fields.Fields.integer` accepts them one by one; else None."""
+    if not set(map(type, raw)) <= {int}:
+        return None
+    try:
+        ids = np.array(raw, dtype=np.int64)
+    except OverflowError:
+        return None
+    return ids if ids.min() >= 0 and ids.max() <= MAX_ID else None
 
 
 def read_camera_section(section: Any, *, source: str | None, base_dir: Path | str = ".",

@@ -562,3 +562,32 @@ def test_read_text_one_error_per_failure(tmp_path):
         with pytest.raises(InputError, match=message) as e:
             read_text(path, limit, what)
         assert str(path) in str(e.value)
+
+
+def test_arrays_of_numbers_read_at_once_as_element_by_element(monkeypatch):
+    """Fields.array converts a list of plain numbers in one numpy call (issue 16); anything else takes
+    the element walk. Both give the same array or the same error, bools and numpy scalars included."""
+    from pathlib import Path
+
+    import rwhe.datasets.fields as F
+    from rwhe.errors import InputError
+
+    fields = F.Fields("f.yaml", Path("."))
+    cases = [[1, 2, 3], [1.5, 2], [[1, 2], [3, 4]], [[1, 2], [3]], [1, True], [[1.0, False]], [1, "a"], [1, None],
+             [float("nan")], [float("inf"), 1], [], [[], []], [2 ** 70], [2 ** 63], [2 ** 62 + 1, 0.5],
+             [np.float64(1.5), 2], [np.int32(3)], [np.True_, 1.0], [[[1, 2], [3, True]]], [{"a": 1}], "x", 3]
+
+    def read(v, shape):
+        try:
+            a = fields.array(v, shape, "uv", 2)
+            return a.dtype, a.shape, a.tolist()
+        except InputError as e:
+            return str(e)
+    for shape in (None, (-1,), (-1, 2), (2, 2), (1, 2, 2)):
+        fast = [read(v, shape) for v in cases]
+        with monkeypatch.context() as m:
+            m.setattr(F, "numeric_array", lambda v: None)
+            walked = [read(v, shape) for v in cases]
+        assert fast == walked
+    assert F.numeric_array([[1, 2], [3, 4.5]]).tolist() == [[1.0, 2.0], [3.0, 4.5]]
+    assert F.numeric_array([1, True]) is None and F.numeric_array([np.float64(1)]) is None
