@@ -51,3 +51,24 @@ def test_a_subcommand_builds_only_its_own_parser():
     argv = "['--quiet', 'calibrate', 'd.yaml', '--outliers', 'flag', '--fix', 'board.rx', '--debug']"
     same = f"a = {argv}; print(vars(build_parser(a).parse_args(a)) == vars(build_parser().parse_args(a)))"
     assert _run(same) == "True"
+
+
+def test_median_is_numpys_without_numpy_ma():
+    """rwhe.numeric.median gives np.median's numbers (odd, even, NaN, an axis) and does not import
+    numpy.ma, which np.median's first call does (about 8 ms of a command's start, issue 16)."""
+    import subprocess
+    import sys
+
+    import numpy as np
+
+    from rwhe.numeric import median
+
+    rng = np.random.default_rng(3)
+    for shape, axis in (((7,), None), ((8,), None), ((5, 4), 1), ((4, 6), 0), ((3, 4, 5), None)):
+        a = rng.normal(size=shape)
+        for x in (a, np.where(rng.random(shape) < 0.1, np.nan, a), (10 * a).astype(int)):
+            m, ref = median(x, axis=axis), np.median(x, axis=axis)
+            assert type(m) is type(ref) and np.array_equal(m, ref, equal_nan=True)
+    code = ("import sys, numpy as np; from rwhe.numeric import median; median(np.arange(5.0)); "
+            "print('numpy.ma' in sys.modules)")
+    assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True).stdout.strip() == "False"

@@ -71,6 +71,7 @@ from rwhe.checks.conventions_fit import (
 )
 from rwhe.checks.conventions_readings import candidate_readings, raw_from_dataset, raw_from_document
 from rwhe.checks.conventions_report import CheckReport, Hypothesis, residual_ratio, short_number
+from rwhe.numeric import median
 from rwhe.problem import Dataset
 from rwhe.setups import Setup
 
@@ -165,8 +166,8 @@ def unit_slips(ds: Dataset) -> list[tuple[int, str, str]]:
 
 def _plausibility(ds: Dataset, obs: Observations, B: np.ndarray, unit: str) -> tuple[str, str] | None:
     """(key, warning) where every length of the file looks like the other unit."""
-    reach = float(np.median(np.linalg.norm(B[:, :3, 3], axis=1)))
-    dist = float(np.median(np.linalg.norm(obs.A[:, :3, 3], axis=1)))
+    reach = float(median(np.linalg.norm(B[:, :3, 3], axis=1)))
+    dist = float(median(np.linalg.norm(obs.A[:, :3, 3], axis=1)))
     extent = None
     if ds.board is not None and ds.has_corners:
         extent = float(np.max(np.ptp(ds.board.points, axis=0)))

@@ -15,6 +15,7 @@ from rwhe.checks.conventions_readings import RawPoses, Reading, interpret_poses
 from rwhe.checks.conventions_report import Hypothesis
 from rwhe.errors import InputError, RwheError
 from rwhe.geometry import adjoint, skew
+from rwhe.numeric import median
 from rwhe.problem import Dataset, Noise
 from rwhe.setups import Setup, invert
 
@@ -53,7 +54,7 @@ def observations(ds: Dataset) -> tuple[Observations, list[str]]:
             covs.append(board_cov)
             keep.append(i)
         elif c.corners is not None and ds.camera is not None and ds.board is not None:
-            from rwhe.vision.detection import solve_pnp
+            from rwhe.vision.pnp import solve_pnp
             try:
                 T = solve_pnp(c.corners, ds.board, ds.camera, fast=True)
                 pts = ds.board.lookup(c.corners.ids)
@@ -160,7 +161,7 @@ def _fit(setup: Setup, B: np.ndarray, A: np.ndarray, cov_A: np.ndarray, noise: N
         if not improved or small:
             break
     chi2 = np.sum(r ** 2, axis=1)
-    residual = math.sqrt(float(np.median(chi2)) / CHI2_6_MEDIAN)
+    residual = math.sqrt(float(median(chi2)) / CHI2_6_MEDIAN)
     implied = X @ A @ invert(Z)                                  # B^s implied by the camera's view
     if setup.robot_sign < 0:
         implied = invert(implied)

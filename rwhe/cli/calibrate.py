@@ -49,8 +49,8 @@ def cmd_calibrate(args) -> int:
     progress.stage(f"loading {args.dataset}")
     # one parse: the convention check gets the document the dataset was built from
     dataset, doc = read_dataset_document(args.dataset, log=print)   # "detections: 88 from cache"
-    from rwhe.rig import MultiDataset
-    if isinstance(dataset, MultiDataset):            # several cameras: one graph (rwhe.cli.multi)
+    rig = sys.modules.get("rwhe.rig")               # a MultiDataset exists only where its module was imported
+    if rig is not None and isinstance(dataset, rig.MultiDataset):   # several cameras: one graph (rwhe.cli.multi)
         from rwhe.cli.multi import calibrate_multi
         return calibrate_multi(args, dataset, options)
     if not args.no_check:

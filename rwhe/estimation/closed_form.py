@@ -24,6 +24,7 @@ import numpy as np
 
 from rwhe.errors import DegenerateError
 from rwhe.geometry import skew
+from rwhe.numeric import median
 from rwhe.poses import average_transforms, rotation_angle, se3_log
 from rwhe.setups import Setup, invert
 
@@ -135,8 +136,8 @@ ONE_SYSTEM = ("andreff", "li")   # rotation block and translation solved in one 
 
 def _score(setup, X, Z, B, A, rotation_sigma, translation_sigma) -> float:
     e = chain_residuals(setup, X, Z, B, A)
-    return float(np.median((np.linalg.norm(e[:, :3], axis=1) / rotation_sigma) ** 2
-                           + (np.linalg.norm(e[:, 3:], axis=1) / translation_sigma) ** 2))
+    return float(median((np.linalg.norm(e[:, :3], axis=1) / rotation_sigma) ** 2
+                        + (np.linalg.norm(e[:, 3:], axis=1) / translation_sigma) ** 2))
 
 
 def screw_pitches(tool_poses: np.ndarray, max_captures: int = 200) -> tuple[float, float]:

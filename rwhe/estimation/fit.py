@@ -21,6 +21,7 @@ from rwhe.estimation.observations import convention_findings
 from rwhe.estimation.optimize import covariance_and_diagnosis, levenberg_marquardt
 from rwhe.factors.reprojection import corner_residuals_px_many
 from rwhe.geometry import rotation_angle, se3_exp, se3_log
+from rwhe.numeric import median
 from rwhe.problem import Camera, Dataset
 from rwhe.result import CaptureResult, Errors, Note, Result, options_to_dict
 from rwhe.setups import Setup, invert
@@ -52,7 +53,7 @@ def check_fit(dataset: Dataset, result: Result) -> Result:
     """``result``, unless its median capture reprojects worse than ABSURD_REPROJECTION_PX:
     then DegenerateError (with what the convention check finds)."""
     per = [c.reprojection_rms_px for c in result.captures if c.reprojection_rms_px is not None]
-    if not per or not float(np.median(per)) > ABSURD_REPROJECTION_PX:
+    if not per or not float(median(per)) > ABSURD_REPROJECTION_PX:
         return result
     found = convention_findings(dataset)
     raise DegenerateError(

@@ -10,6 +10,7 @@ import numpy as np
 from rwhe.errors import DegenerateError, InputError
 from rwhe.factors.reprojection import reprojection_residual
 from rwhe.geometry import rotation_angle
+from rwhe.numeric import median
 from rwhe.poses import check_transform
 from rwhe.problem import Dataset
 
@@ -77,7 +78,7 @@ def motion_mismatch(B: np.ndarray, A: np.ndarray) -> tuple[float, float, float]:
     off = ~np.eye(n, dtype=bool)
 
     def med(M):                     # of each row's off-diagonal median (one call for all rows)
-        return float(np.median(np.median(M[off].reshape(n, n - 1), axis=1)))
+        return float(median(median(M[off].reshape(n, n - 1), axis=1)))
     return med(np.abs(tb - ta)), med(tb), med(ta)
 
 
@@ -120,7 +121,7 @@ def observed_board_poses(dataset: Dataset, *, covariances: bool = True) -> tuple
     k = cam.intrinsics_vector() if cam is not None else None
     for i, c in enumerate(dataset.captures):
         if c.corners is not None:
-            from rwhe.vision.detection import solve_pnp
+            from rwhe.vision.pnp import solve_pnp
             pts = dataset.board.lookup(c.corners.ids)
             try:
                 # stochastic refines the poses anyway; the pose-error methods use the PnP pose itself
