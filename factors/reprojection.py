@@ -360,12 +360,16 @@ def reprojection_factor(links: Sequence[Link], points: np.ndarray, uv: np.ndarra
 
     memo: list = [None, None]     # the inputs of the last evaluation and its result
 
+    var_keys = [(i, links[i].key) for i in var_pos]
+
     def inputs(values, pose=None):
         mats = list(const)
-        for i in var_pos:
-            mats[i] = values.atPose3(links[i].key).matrix() if pose is None else pose(links[i].key)
-        k = values.atVector(keys[-1]) if k_var else k_fixed
-        return mats, k, b"".join(mats[i].tobytes() for i in var_pos) + (k.tobytes() if k_var else b"")
+        for i, key in var_keys:
+            mats[i] = values.atPose3(key).matrix() if pose is None else pose(key)
+        if not k_var:
+            return mats, k_fixed, b"".join([mats[i].tobytes() for i in var_pos])
+        k = values.atVector(keys[-1])
+        return mats, k, b"".join([mats[i].tobytes() for i in var_pos]) + k.tobytes()
 
     config = (tuple(signs), float(sigma_px), loss, float(loss_c), k_var,
               int(intrinsics) if k_var else k_fixed.tobytes())

@@ -128,6 +128,7 @@ class Board:
     dictionary: str | None = None
     legacy: bool | None = None
     _index: tuple = field(default=(), repr=False)
+    _dense: bool = field(default=False, repr=False)     # ids are 0..N-1 in order: row = id
 
     def __post_init__(self):
         ids = np.asarray(self.ids, dtype=np.int64).reshape(-1)
@@ -144,6 +145,7 @@ class Board:
         object.__setattr__(self, "points", pts)
         order = np.argsort(ids, kind="stable")
         object.__setattr__(self, "_index", (ids[order], order))     # sorted ids and where they sit
+        object.__setattr__(self, "_dense", bool(np.array_equal(ids, np.arange(ids.size))))
 
     @staticmethod
     def chessboard(cols: int, rows: int, square: float) -> "Board":
@@ -175,6 +177,10 @@ class Board:
 
     def lookup(self, ids: np.ndarray) -> np.ndarray:
         """Board points (n, 3) of the given ids; raises InputError on unknown ids."""
+        if self._dense:                 # a grid's ids 0..N-1: each id is its row (no search)
+            ids = np.asarray(ids, dtype=np.int64).reshape(-1)
+            if ids.size and ids.min() >= 0 and ids.max() < len(self.points):
+                return self.points[ids]
         rows, ok = self._positions(ids)
         if not ok.all():
             bad = int(np.asarray(ids).reshape(-1)[~ok][0])

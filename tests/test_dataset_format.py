@@ -591,3 +591,24 @@ def test_arrays_of_numbers_read_at_once_as_element_by_element(monkeypatch):
         assert fast == walked
     assert F.numeric_array([[1, 2], [3, 4.5]]).tolist() == [[1.0, 2.0], [3.0, 4.5]]
     assert F.numeric_array([1, True]) is None and F.numeric_array([np.float64(1)]) is None
+
+
+def test_board_lookup_of_a_grid_takes_rows_by_id_and_refuses_the_same():
+    """A board whose ids are 0..N-1 in order looks points up by row (issue 16): the same points as the
+    search of any other board, and the same error for an id that is not on it."""
+    from rwhe.errors import InputError
+    from rwhe.problem import Board
+
+    grid = Board.chessboard(5, 4, 0.03)
+    order = np.random.default_rng(1).permutation(20)
+    shuffled = Board("points", grid.ids[order], grid.points[order])
+    assert grid._dense and not shuffled._dense
+    ids = np.array([3, 0, 19, 7, 7])
+    assert np.array_equal(grid.lookup(ids), shuffled.lookup(ids))
+    for bad in ([3, 20], [-1], [2, 25, 1]):
+        msgs = []
+        for b in (grid, shuffled):
+            with pytest.raises(InputError) as e:
+                b.lookup(np.array(bad))
+            msgs.append(str(e.value))
+        assert msgs[0] == msgs[1] and f"corner id {[i for i in bad if not 0 <= i < 20][0]} is not" in msgs[0]

@@ -84,8 +84,9 @@ def linear_system(graph, values, global_keys: list[int], dims: list[int], *,
     rows, local = [], []
     Lam = np.zeros((p, p))
     blocks: dict[int, tuple] = {}                  # local key -> (Hgb (p, 6), Hbb (6, 6)), summed over its factors
-    for i in range(graph.size()):
-        lf = graph.at(i).linearize(values)
+    lin = graph.linearize(values)                   # every factor in one call (the same linearisations)
+    for i in range(lin.size()):
+        lf = lin.at(i)
         A, bvec = lf.jacobian()
         keys = list(lf.keys())
         others = [k for k in keys if k not in g_index]
@@ -121,8 +122,11 @@ def linear_system(graph, values, global_keys: list[int], dims: list[int], *,
             for oa, ca, da in spans:
                 Hgb[oa:oa + da] += AtA[ca:ca + da, c_local:c_local + 6]
             Hbb += AtA[c_local:c_local + 6, c_local:c_local + 6]
-    for Hgb, Hbb in blocks.values():
-        Lam -= Hgb @ np.linalg.solve(Hbb, Hgb.T)
+    if blocks:                                      # the locals' solves in one batched call (LAPACK per block)
+        Hgbs = np.stack([b[0] for b in blocks.values()])
+        K = np.linalg.solve(np.stack([b[1] for b in blocks.values()]), np.swapaxes(Hgbs, 1, 2))
+        for Hgb, Ki in zip(Hgbs, K):
+            Lam -= Hgb @ Ki
     return LinearSystem(p, rows, local, 0.5 * (Lam + Lam.T), blocks)
 
 

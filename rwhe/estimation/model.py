@@ -46,10 +46,16 @@ class Keys(NamedTuple):
     k: int
 
 
+_KEYS: list = []                    # the Keys, made at the first call (gtsam imported then, not with the module)
+
+
 def keys() -> Keys:
     """The keys of the model's variables (``kx, kz, kb, kk = keys()``)."""
-    import gtsam
-    return Keys(gtsam.symbol("x", 0), gtsam.symbol("z", 0), (lambda i: gtsam.symbol("b", i)), gtsam.symbol("k", 0))
+    if not _KEYS:
+        import gtsam
+        _KEYS.append(Keys(gtsam.symbol("x", 0), gtsam.symbol("z", 0), (lambda i: gtsam.symbol("b", i)),
+                          gtsam.symbol("k", 0)))
+    return _KEYS[0]
 
 
 def links_for(setup: Setup, X, B, Z) -> list[Link]:
