@@ -1,6 +1,6 @@
 """Wall time of whole rwhe commands, each beside a baseline measured in the same run (issue 16).
 
-    python bench/cli.py [--repeats 3] [--no-write]
+    python bench/cli.py [--repeats 3] [--no-write] [--only calibrate30,solve]
 
 Every command runs as a fresh process (``python -m rwhe.cli ...``), as a user
 starts it, interleaved with its baseline (who goes first alternates); the
@@ -19,7 +19,9 @@ Commands: ``rwhe demo`` cold (its detection cache deleted before each run)
 and warm; ``rwhe calibrate`` of a 30-capture corners file written by
 ``rwhe simulate``; ``rwhe calibrate`` of the demo's 88 Tabb captures (warm
 cache); ``rwhe compare`` of the same.  Then the in-process solve of
-``bench/speed.py`` (30 captures) against OpenCV's PnP + PARK.
+``bench/speed.py`` (30 captures) against OpenCV's PnP + PARK.  ``--only`` runs some of
+these (``demo-cold``, ``demo-warm``, ``calibrate30``, ``calibrate88``, ``compare``, ``solve``;
+comma-separated) and implies ``--no-write``.
 
 The processes run with ``PYTHONDONTWRITEBYTECODE`` removed and rwhe's
 folders byte-compiled first (``compileall``), so modules are imported from
@@ -127,11 +129,20 @@ def _load() -> str:
         return "?"
 
 
+PARTS = ("demo-cold", "demo-warm", "calibrate30", "calibrate88", "compare", "solve")
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--no-write", action="store_true")
+    ap.add_argument("--only", default=None, help="comma-separated: " + ", ".join(PARTS))
     args = ap.parse_args()
+    only = set(PARTS) if args.only is None else set(args.only.split(","))
+    if only - set(PARTS):
+        ap.error(f"--only: unknown {', '.join(sorted(only - set(PARTS)))}; expected {', '.join(PARTS)}")
+    if args.only is not None:
+        args.no_write = True
     py = sys.executable
     from rwhe.datasets.demo import demo_dataset_path
 
@@ -152,16 +163,23 @@ def main():
         opencv = [py, "-c", OPENCV, str(demo)]
         rwhe = [py, "-m", "rwhe.cli"]
         n_demo = max(2, args.repeats - 1)
-        rows = [("`rwhe demo`, cold (cache deleted)", "OpenCV pipeline, 88 images",
-                 *_pair("demo cold", rwhe + ["demo"], opencv, env, cwd, n_demo, clear))]
-        rows.append(("`rwhe demo`, warm", "OpenCV pipeline, 88 images",
-                     *_pair("demo warm", rwhe + ["demo"], opencv, env, cwd, n_demo)))
-        rows.append(("`rwhe calibrate sim30.yaml` (30 captures, 2,627 corners)", "bare Python: imports + YAML",
-                     *_pair("calibrate 30", rwhe + ["calibrate", sim], bare(sim), env, cwd, args.repeats)))
-        rows.append(("`rwhe calibrate` demo dataset (88 Tabb captures, warm cache)", "bare Python: imports + YAML",
-                     *_pair("calibrate 88", rwhe + ["calibrate", str(demo)], bare(demo), env, cwd, n_demo)))
-        rows.append(("`rwhe compare` demo dataset (88 captures, 13 methods, warm cache)", "OpenCV pipeline, 88 images",
-                     *_pair("compare 88", rwhe + ["compare", str(demo)], opencv, env, cwd, 1)))
+        rows = []
+        if "demo-cold" in only:
+            rows.append(("`rwhe demo`, cold (cache deleted)", "OpenCV pipeline, 88 images",
+                         *_pair("demo cold", rwhe + ["demo"], opencv, env, cwd, n_demo, clear)))
+        if "demo-warm" in only:
+            rows.append(("`rwhe demo`, warm", "OpenCV pipeline, 88 images",
+                         *_pair("demo warm", rwhe + ["demo"], opencv, env, cwd, n_demo)))
+        if "calibrate30" in only:
+            rows.append(("`rwhe calibrate sim30.yaml` (30 captures, 2,627 corners)", "bare Python: imports + YAML",
+                         *_pair("calibrate 30", rwhe + ["calibrate", sim], bare(sim), env, cwd, args.repeats)))
+        if "calibrate88" in only:
+            rows.append(("`rwhe calibrate` demo dataset (88 Tabb captures, warm cache)", "bare Python: imports + YAML",
+                         *_pair("calibrate 88", rwhe + ["calibrate", str(demo)], bare(demo), env, cwd, n_demo)))
+        if "compare" in only:
+            rows.append(("`rwhe compare` demo dataset (88 captures, 13 methods, warm cache)",
+                         "OpenCV pipeline, 88 images", *_pair("compare 88", rwhe + ["compare", str(demo)], opencv,
+                                                              env, cwd, 1)))
     # the solve alone, in process, as bench/speed.py
     import numpy as np
     from speed import opencv_pipeline, rwhe_solve, timed_pair
@@ -169,6 +187,13 @@ def main():
     from rwhe.datasets.synthetic import simulate
 
     ds, _ = simulate("eye_in_hand", n_captures=30, seed=3)
+    if "solve" not in only:
+        for name, base, a, b, ca, cb in rows:
+            print(f"{name}: {_fmt(a)} s against {base} {_fmt(b)} s: ratio "
+                  f"{statistics.median(a) / statistics.median(b):.2f}; CPU {statistics.median(ca):.2f} / "
+                  f"{statistics.median(cb):.2f} s: {statistics.median(ca) / statistics.median(cb):.2f}")
+        print(f"load average {load0} at the start, {_load()} at the end")
+        return
     (ours, ours_cpu), (cv, cv_cpu) = timed_pair(lambda: rwhe_solve(ds), lambda: opencv_pipeline(ds), 15)
     q = lambda xs, p: float(np.percentile(xs, p)) * 1e3  # noqa: E731
     solve_ratio = statistics.median(ours) / statistics.median(cv)
