@@ -17,11 +17,6 @@ import numpy as np
 
 from rwhe import poses
 from rwhe.datasets.fields import MAX_ID, Fields, describe
-from rwhe.datasets.kinematics_section import (  # noqa: F401  (DH_KEYS, KINEMATICS_KEYS re-exported)
-    DH_KEYS,
-    KINEMATICS_KEYS,
-    read_kinematics_document,
-)
 from rwhe.errors import InputError
 from rwhe.problem import MAX_PIXELS, Board, Camera, Capture, Corners, Noise
 from rwhe.units import FILE_ANGLE_UNITS as ANGLE_UNITS
@@ -394,12 +389,23 @@ def read_camera_section(section: Any, *, source: str | None, base_dir: Path | st
 def read_kinematics_file(path):
     """``(chain, dh_table or None, form)`` of a kinematics file: ``units``, ``robot`` and ``kinematics``
     sections as in a dataset file (:func:`rwhe.datasets.kinematics_section.read_kinematics_document`)."""
+    from rwhe.datasets.kinematics_section import read_kinematics_document
     from rwhe.io.documents import read_document
 
     p = Path(path)
     return read_kinematics_document(Sections(str(p), p.parent), read_document(p))
 
 
+def __getattr__(name: str):
+    """``DH_KEYS`` and ``KINEMATICS_KEYS``, re-exported from :mod:`rwhe.datasets.kinematics_section`
+    when first asked for: that module imports the robot chain, which a file without kinematics
+    does not need (a few ms of every command's start)."""
+    if name in ("DH_KEYS", "KINEMATICS_KEYS"):
+        from rwhe.datasets import kinematics_section
+        return getattr(kinematics_section, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
 __all__ = ["Sections", "read_camera_section", "read_kinematics_file", "BOARD_KEYS", "BOARD_LENGTHS", "CAMERA_KEYS",
-           "OBSERVATIONS", "KINEMATICS_KEYS", "DH_KEYS", "MAX_GRID", "UV_MARGIN_PX", "MIN_BOARD_LENGTH_M",
+           "OBSERVATIONS", "MAX_GRID", "UV_MARGIN_PX", "MIN_BOARD_LENGTH_M",
            "MAX_JOINT_RAD", "LENGTH_UNITS", "ANGLE_UNITS"]
