@@ -19,6 +19,7 @@ writes plain data, a :class:`Flow` list on one line.
 
 from __future__ import annotations
 
+import gc
 import json
 import os
 import re
@@ -201,12 +202,18 @@ def parse_document(text: str, file: str | None = None) -> Any:
         # No anchor and no alias can be in it: compose once (libyaml), check the tree of nodes, build the
         # data from it; the scan of the event stream would parse the text a second time.  Anything the
         # composer refuses takes the path below, which reports it as it always did.
+        # The cyclic garbage collector is paused meanwhile: the tens of thousands of nodes, lists and
+        # floats of a dataset file set it off every 700 allocations, and its older generations walk every
+        # object of the modules loaded (numpy, gtsam, cv2), a third of the load; plain data without
+        # aliases holds no cycles for it to find.
+        paused = gc.isenabled()
+        gc.disable()
         loader = Loader(text)
         try:
-            root = loader.get_single_node()
-        except yaml.YAMLError:
-            root = False
-        try:
+            try:
+                root = loader.get_single_node()
+            except yaml.YAMLError:
+                root = False
             if root is not False:
                 if root is None:
                     return None
@@ -218,6 +225,8 @@ def parse_document(text: str, file: str | None = None) -> Any:
             raise InputError("the document is too large or too deeply nested", file=file) from None
         finally:
             loader.dispose()
+            if paused:
+                gc.enable()
     _scan(text, file)
     try:
         return yaml.load(text, Loader=Loader)  # a safe loader: plain data only
