@@ -204,12 +204,14 @@ def test_calibrate_parses_the_dataset_once_with_the_c_loader(tmp_path, monkeypat
 
     assert not yaml.__with_libyaml__ or issubclass(D.Loader, yaml.CSafeLoader)
     assert cli.main(["simulate", "--captures", "8", "--seed", "2", "--out", str(tmp_path / "sim.yaml")]) == 0
-    loads, scans = [], []
-    real_load, real_scan = yaml.load, D._scan
+    # one parse by the C loader (composed once: issue 16, fourth part), its hardening checks once, on the tree
+    parses, scans, trees = [], [], []
+    real_node, real_scan, real_tree = D.Loader.get_single_node, D._scan, D._scan_tree
+    monkeypatch.setattr(D.Loader, "get_single_node", lambda self: (parses.append(type(self)), real_node(self))[1])
     monkeypatch.setattr(D, "_scan", lambda text, file: (scans.append(file), real_scan(text, file))[1])
-    monkeypatch.setattr(D.yaml, "load", lambda text, Loader: (loads.append(Loader), real_load(text, Loader=Loader))[1])
+    monkeypatch.setattr(D, "_scan_tree", lambda root, file: (trees.append(file), real_tree(root, file))[1])
     assert cli.main(["calibrate", str(tmp_path / "sim.yaml")]) == 0
-    assert scans == [str(tmp_path / "sim.yaml")] and loads == [D.Loader]
+    assert parses == [D.Loader] and scans == [] and trees == [str(tmp_path / "sim.yaml")]
     assert "T_tool_camera" in capsys.readouterr().out
 
 
