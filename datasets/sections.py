@@ -17,11 +17,6 @@ import numpy as np
 
 from rwhe import poses
 from rwhe.datasets.fields import MAX_ID, Fields, describe
-from rwhe.datasets.kinematics_section import (  # noqa: F401  (DH_KEYS, KINEMATICS_KEYS re-exported)
-    DH_KEYS,
-    KINEMATICS_KEYS,
-    read_kinematics_document,
-)
 from rwhe.errors import InputError
 from rwhe.problem import MAX_PIXELS, Board, Camera, Capture, Corners, Noise
 from rwhe.units import FILE_ANGLE_UNITS as ANGLE_UNITS
@@ -336,7 +331,9 @@ class Sections(Fields):
         if not isinstance(raw_ids, list) or not raw_ids:
             raise self.error(f"expected a non-empty list of corner ids, got {describe(raw_ids)}",
                              capture=i, field="corners.ids")
-        ids = np.array([self.integer(k, "corners.ids", i) for k in raw_ids], dtype=np.int64)
+        ids = _plain_ids(raw_ids)
+        if ids is None:                 # not all plain ints in range: each checked, the first bad one named
+            ids = np.array([self.integer(k, "corners.ids", i) for k in raw_ids], dtype=np.int64)
         uv = self.array(self.get(v, "uv", "corners.uv", i), (-1, 2), "corners.uv", i)
         if uv.shape[0] != ids.size:
             raise self.error(f"{ids.size} ids but {uv.shape[0]} uv rows", capture=i,
@@ -362,6 +359,18 @@ class Sections(Fields):
             raise e.located(file=self.source, capture=i) from None
 
 
+def _plain_ids(raw: list) -> np.ndarray | None:
+    """The ids (int64) where every one is an int (not a bool) from 0 to MAX_ID, as
+    :meth:`rwhe.datasets.fields.Fields.integer` accepts them one by one; else None."""
+    if not set(map(type, raw)) <= {int}:
+        return None
+    try:
+        ids = np.array(raw, dtype=np.int64)
+    except OverflowError:
+        return None
+    return ids if ids.min() >= 0 and ids.max() <= MAX_ID else None
+
+
 def read_camera_section(section: Any, *, source: str | None, base_dir: Path | str = ".",
                         need_intrinsics: bool = True) -> Camera | None:
     """The one reader of a ``camera:`` section (``K`` 3x3, ``dist``, ``image_size``; pixels).
@@ -380,12 +389,23 @@ def read_camera_section(section: Any, *, source: str | None, base_dir: Path | st
 def read_kinematics_file(path):
     """``(chain, dh_table or None, form)`` of a kinematics file: ``units``, ``robot`` and ``kinematics``
     sections as in a dataset file (:func:`rwhe.datasets.kinematics_section.read_kinematics_document`)."""
+    from rwhe.datasets.kinematics_section import read_kinematics_document
     from rwhe.io.documents import read_document
 
     p = Path(path)
     return read_kinematics_document(Sections(str(p), p.parent), read_document(p))
 
 
+def __getattr__(name: str):
+    """``DH_KEYS`` and ``KINEMATICS_KEYS``, re-exported from :mod:`rwhe.datasets.kinematics_section`
+    when first asked for: that module imports the robot chain, which a file without kinematics
+    does not need (a few ms of every command's start)."""
+    if name in ("DH_KEYS", "KINEMATICS_KEYS"):
+        from rwhe.datasets import kinematics_section
+        return getattr(kinematics_section, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
 __all__ = ["Sections", "read_camera_section", "read_kinematics_file", "BOARD_KEYS", "BOARD_LENGTHS", "CAMERA_KEYS",
-           "OBSERVATIONS", "KINEMATICS_KEYS", "DH_KEYS", "MAX_GRID", "UV_MARGIN_PX", "MIN_BOARD_LENGTH_M",
+           "OBSERVATIONS", "MAX_GRID", "UV_MARGIN_PX", "MIN_BOARD_LENGTH_M",
            "MAX_JOINT_RAD", "LENGTH_UNITS", "ANGLE_UNITS"]
