@@ -205,10 +205,12 @@ def _recording():
 
 
 def run(label: str, ds, opencv: bool, k: int = 5, reuse: dict | None = None, split: bool = False,
-        field_free: bool = False) -> dict:
+        field_free: bool = False, solve_all: bool = False) -> dict:
     """``reuse``: rows of an earlier run of this dataset to keep for the models the field does not touch
     (:data:`FIELD_FREE`, OpenCV); the others are solved again.  ``split``: the spatial split check of
-    :data:`SPLIT_MODELS` too.  ``field_free``: only the rows the field does not touch (for a later ``reuse``)."""
+    :data:`SPLIT_MODELS` too.  ``field_free``: only the rows the field does not touch (for a later ``reuse``).
+    ``solve_all``: solve "auto + estimate-noise" in every fold, also where auto took the field in all of
+    them (else its rows are auto's: the same solve, rwhe.estimation.outliers.correlated_errors_found)."""
     t0 = time.perf_counter()
     _recording()
     rows, auto_picks, splits = {}, {}, {}
@@ -221,8 +223,8 @@ def run(label: str, ds, opencv: bool, k: int = 5, reuse: dict | None = None, spl
                 continue
             if name == "correlated":
                 continue                        # after auto: where auto took the field in every fold it is the same
-            if name == "auto + estimate-noise" and all(auto_picks[kd] == ["correlated"] * k for kd in auto_picks):
-                rows[name] = rows["auto"]       # estimate_noise acts on the independent model only
+            if name == "auto + estimate-noise" and not solve_all and all(auto_picks[kd] == ["correlated"] * k for kd in auto_picks):
+                rows[name] = rows["auto"]       # the same solve where the field is taken (correlated_errors_found)
                 continue
             if kept(name):
                 rows[name] = reuse["rows"][name]
@@ -338,6 +340,8 @@ def main():
     ap.add_argument("--split-only", action="store_true", help="only the split check of " + ", ".join(SPLIT_MODELS))
     ap.add_argument("--split-summary", nargs="*", default=None, help="print the split table of these JSON-lines files")
     ap.add_argument("--out", default=None, help="append JSON lines here")
+    ap.add_argument("--solve-all", action="store_true", help="solve auto + estimate-noise in every fold, also where "
+                    "auto took the field in all of them")
     ap.add_argument("--reuse", default=None, help="JSON lines of an earlier run: keep its rows of the models "
                     "that do not use the field (independent, robot exact, OpenCV), solve auto and correlated again")
     ap.add_argument("--basis", choices=("exact", "rff"), default=None,
@@ -398,8 +402,8 @@ def main():
                 with open(args.out, "a") as f:
                     f.write(json.dumps(r) + "\n")
             continue
-        r = {**run(label, ds, args.opencv, reuse=old, split=args.split_check, field_free=args.field_free),
-             "basis": field_basis.BASIS}
+        r = {**run(label, ds, args.opencv, reuse=old, split=args.split_check, field_free=args.field_free,
+                   solve_all=args.solve_all), "basis": field_basis.BASIS}
         results.append(r)
         print(table(r) + "\n", flush=True)
     if args.out and not args.split_only:

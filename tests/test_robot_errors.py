@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 import warnings
 
 import numpy as np
@@ -270,3 +271,33 @@ def test_auto_records_the_blocked_check_and_refuses_the_field_where_it_fails(mon
         f"{rec['log_evidence_field'] - rec['log_evidence_independent']:.1f}) but the field does not predict beyond "
         f"the training poses (blocked check t = {rec['predictive_check']['t']:+.1f}); the noise is not re-estimated: "
         "variance-component estimation would inflate the independent robot noise to cover the correlated error"]
+
+
+def test_estimate_noise_with_the_field_judges_outliers_as_without_it(monkeypatch):
+    """Where the plain fit takes the field, the evidence has estimated the variance components with it:
+    ``estimate_noise`` then leaves the solve and its outlier test as they are without it (the same capture
+    dropped, the same readings kept as systematic, the same estimate).  Judged instead by the field's noise
+    (its small independent part, the PnP pixel sigma), the independent robust fit of the outlier test fails
+    other captures: the old behaviour, forced here, names different readings."""
+    from rwhe.estimation import outliers
+
+    ds, truth = simulate(seed=5, n_captures=40)
+    ds = with_error_field(ds, truth, np.random.default_rng(5), scale=0.002, tilt_deg=0.05)
+    bad = ds.captures[7]
+    uv = bad.corners.uv.copy()
+    uv[:len(uv) // 2] += 5.0                       # half its corners 5 px off: a gross detection error
+    ds = ds.replace(captures=ds.captures[:7] + (replace(bad, corners=replace(bad.corners, uv=uv)),)
+                    + ds.captures[8:])
+    kept = lambda r: [w for w in r.warnings if "as their neighbours' do" in w]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        plain = solve(ds, robot_errors="auto")
+        noise = solve(ds, robot_errors="auto", estimate_noise=True)
+        monkeypatch.setattr(outliers, "correlated_errors_found", lambda result: False)
+        old = solve(ds, robot_errors="auto", estimate_noise=True)
+    assert plain.extra["robot_errors"]["model"] == "correlated"
+    assert [o.name for o in plain.outliers if o.dropped] == [bad.name]
+    assert [o.name for o in noise.outliers if o.dropped] == [bad.name]
+    assert kept(noise) == kept(plain) and len(kept(plain)) == 1
+    assert np.allclose(noise.X, plain.X, atol=1e-12) and np.allclose(noise.covariance, plain.covariance, atol=1e-15)
+    assert kept(old) != kept(plain)

@@ -193,14 +193,23 @@ def name_outliers(pb: Problem, solve, fits: dict | None = None
     A robust fit (:func:`robust_flags`) names the captures that disagree with the
     rest; it is repeated on the remaining captures (up to ``OUTLIER_ROUNDS`` fits, only
     while it names new ones), so that an outlier masked by worse ones is found too.
-    With ``estimate_noise`` they are judged by the noise the data show.  ``fits`` (a dict, if
-    given) receives the plain fits made on the way: with ``estimate_noise`` those of
-    :func:`with_clean_noise_estimate`, else the plain fit of all captures (``fits[None]``); each
-    robust fit starts from the one of its captures, or of the most captures (without
-    ``estimate_noise`` from its X and Z only, the robot poses at their readings: 6 iterations on 30
-    clean captures against 7 from the closed form)."""
-    if pb.options.estimate_noise:
-        pb = with_clean_noise_estimate(pb, solve, fits)
+    With ``estimate_noise`` they are judged by the noise the data show, unless the plain fit
+    found the robot's errors correlated (:func:`correlated_errors_found`): then by the given
+    noise, as without it.  ``fits`` (a dict, if given) receives the plain fits made on the way:
+    with ``estimate_noise`` those of :func:`with_clean_noise_estimate`, else the plain fit of all
+    captures (``fits[None]``); each robust fit starts from the one of its captures, or of the most
+    captures (judged by the given noise from its X and Z only, the robot poses at their readings: 6
+    iterations on 30 clean captures against 7 from the closed form)."""
+    by_estimate = pb.options.estimate_noise
+    if by_estimate:
+        first = check_fit(pb.dataset, fit(replace(pb, options=replace(pb.options, outliers=None))))
+        if fits is not None:
+            fits[None] = first
+        by_estimate = not correlated_errors_found(first)
+        if by_estimate:
+            pb = with_clean_noise_estimate(pb, solve, fits, first)
+        elif SCREEN and not robust_fit_needed(pb, first):      # judged by the given noise: as below
+            return [], None, []
     elif fits is not None and None not in fits:
         # the plain fit first: the result where nothing is named, and where the robust fit starts
         try:
@@ -223,7 +232,7 @@ def name_outliers(pb: Problem, solve, fits: dict | None = None
         # capture whose corners are listed in reverse order makes the plain fit turn its robot pose by
         # 180 deg, and from there the robust fit would blame the robot reading, not the corners.
         found = [(keep[j], why) for j, why in robust_flags(subproblem(pb, keep), common, start,
-                                                           corrected=pb.options.estimate_noise)]
+                                                           corrected=by_estimate)]
         shared.update((keep[j], why) for j, why in common)
         if not found:
             break
@@ -307,7 +316,22 @@ def flagged(result, names: list, named, kept: tuple = ()):
 
 
 
-def with_clean_noise_estimate(pb: Problem, solve, fits: dict | None = None) -> Problem:
+def correlated_errors_found(result: Result) -> bool:
+    """Whether ``result``'s robot-error model found the robot's errors correlated: the field taken
+    (``robot_errors="correlated"``, or ``"auto"`` accepting it), or ``auto`` refusing a field the evidence
+    favours (its blocked check recorded).  The outlier test's robust fit is an independent-noise model,
+    and neither noise of such a fit is that model's: the field's variance components (its independent
+    part ``s sigma``, the PnP pixel sigma) leave the field's share of each capture's error unexplained,
+    so the captures where the field is largest fail, and variance-component estimation under the
+    independent model inflates the robot noise to cover the field and hides real outliers.  Such a
+    solve's outlier test judges by the given noise, as without ``estimate_noise`` (the evidence has
+    already estimated the variance components jointly with the field, which is all ``estimate_noise``
+    then does)."""
+    rec = result.extra.get("robot_errors") or {}
+    return rec.get("model") == "correlated" or "predictive_check" in rec
+
+
+def with_clean_noise_estimate(pb: Problem, solve, fits: dict | None = None, first: Result | None = None) -> Problem:
     """``pb`` whose dataset noise is estimated from the data without its suspect captures.
 
     The robust fit that names outliers judges captures by the dataset's noise; with
@@ -315,10 +339,12 @@ def with_clean_noise_estimate(pb: Problem, solve, fits: dict | None = None) -> P
     inflate a plain estimate (five times over, with 10 % outliers), so: estimate on all
     captures, name the suspects under that, estimate again without them.  ``fits`` (if given)
     receives both fits: ``fits[None]`` on all captures, ``fits[tuple(kept)]`` without the
-    suspects (see :func:`with_outlier_decision`)."""
+    suspects (see :func:`with_outlier_decision`); ``first``: the plain fit of all captures, where
+    the caller has it."""
     dataset, options = pb.dataset, pb.options
     plain = replace(options, outliers=None)
-    first = check_fit(dataset, fit(replace(pb, options=plain)))   # solve() without its set-up again
+    if first is None:
+        first = check_fit(dataset, fit(replace(pb, options=plain)))   # solve() without its set-up again
     if fits is not None:
         fits[None] = first
     pb1 = replace(pb, dataset=dataset.replace(noise=NoiseEstimate.from_dict(first.noise_estimated).applied_to(
