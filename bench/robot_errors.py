@@ -223,7 +223,8 @@ def run(label: str, ds, opencv: bool, k: int = 5, reuse: dict | None = None, spl
                 continue
             if name == "correlated":
                 continue                        # after auto: where auto took the field in every fold it is the same
-            if name == "auto + estimate-noise" and not solve_all and all(auto_picks[kd] == ["correlated"] * k for kd in auto_picks):
+            if name == "auto + estimate-noise" and not solve_all and all(
+                    auto_picks[kd] == ["correlated"] * k for kd in auto_picks):
                 rows[name] = rows["auto"]       # the same solve where the field is taken (correlated_errors_found)
                 continue
             if kept(name):

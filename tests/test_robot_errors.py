@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 import warnings
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -273,21 +273,27 @@ def test_auto_records_the_blocked_check_and_refuses_the_field_where_it_fails(mon
         "variance-component estimation would inflate the independent robot noise to cover the correlated error"]
 
 
-def test_estimate_noise_with_the_field_judges_outliers_as_without_it(monkeypatch):
-    """Where the plain fit takes the field, the evidence has estimated the variance components with it:
-    ``estimate_noise`` then leaves the solve and its outlier test as they are without it (the same capture
-    dropped, the same readings kept as systematic, the same estimate).  Judged instead by the field's noise
-    (its small independent part, the PnP pixel sigma), the independent robust fit of the outlier test fails
-    other captures: the old behaviour, forced here, names different readings."""
+@pytest.mark.parametrize("gross", ["corners", "reading"])
+def test_estimate_noise_with_the_field_judges_outliers_as_without_it(monkeypatch, gross):
+    """Where the plain fit takes the field (corners: half of one capture's corners 5 px off), or the fit
+    without its suspects does (reading: one robot reading of another pose, 11 deg and 2 m off, which hides
+    the field from the evidence of all captures), the evidence has estimated the variance components with
+    the field: ``estimate_noise`` then leaves the solve and its outlier test as they are without it (the
+    same capture dropped, the same readings kept as systematic, the same estimate).  Judged instead by the
+    field's noise (its small independent part, the PnP pixel sigma), the independent robust fit of the
+    outlier test fails other captures: the old behaviour, forced here, names different readings."""
     from rwhe.estimation import outliers
 
     ds, truth = simulate(seed=5, n_captures=40)
     ds = with_error_field(ds, truth, np.random.default_rng(5), scale=0.002, tilt_deg=0.05)
     bad = ds.captures[7]
-    uv = bad.corners.uv.copy()
-    uv[:len(uv) // 2] += 5.0                       # half its corners 5 px off: a gross detection error
-    ds = ds.replace(captures=ds.captures[:7] + (replace(bad, corners=replace(bad.corners, uv=uv)),)
-                    + ds.captures[8:])
+    if gross == "corners":
+        uv = bad.corners.uv.copy()
+        uv[:len(uv) // 2] += 5.0
+        bad = replace(bad, corners=replace(bad.corners, uv=uv))
+    else:
+        bad = replace(bad, tool_pose=bad.tool_pose @ se3_exp(np.r_[0.2, 0.0, 0.0, 2.0, 0.0, 0.0]))
+    ds = ds.replace(captures=ds.captures[:7] + (bad,) + ds.captures[8:])
     kept = lambda r: [w for w in r.warnings if "as their neighbours' do" in w]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

@@ -193,21 +193,23 @@ def name_outliers(pb: Problem, solve, fits: dict | None = None
     A robust fit (:func:`robust_flags`) names the captures that disagree with the
     rest; it is repeated on the remaining captures (up to ``OUTLIER_ROUNDS`` fits, only
     while it names new ones), so that an outlier masked by worse ones is found too.
-    With ``estimate_noise`` they are judged by the noise the data show, unless the plain fit
-    found the robot's errors correlated (:func:`correlated_errors_found`): then by the given
-    noise, as without it.  ``fits`` (a dict, if given) receives the plain fits made on the way:
-    with ``estimate_noise`` those of :func:`with_clean_noise_estimate`, else the plain fit of all
-    captures (``fits[None]``); each robust fit starts from the one of its captures, or of the most
-    captures (judged by the given noise from its X and Z only, the robot poses at their readings: 6
-    iterations on 30 clean captures against 7 from the closed form)."""
+    With ``estimate_noise`` they are judged by the noise the data show, unless the plain fit, or
+    the fit without its suspects, found the robot's errors correlated
+    (:func:`correlated_errors_found`): then by the given noise, as without it.  ``fits`` (a dict,
+    if given) receives the plain fits made on the way: with ``estimate_noise`` those of
+    :func:`with_clean_noise_estimate`, else the plain fit of all captures (``fits[None]``); each
+    robust fit starts from the one of its captures, or of the most captures (judged by the given
+    noise from the plain fit's X and Z only, the robot poses at their readings: 6 iterations on 30
+    clean captures against 7 from the closed form)."""
     by_estimate = pb.options.estimate_noise
     if by_estimate:
         first = check_fit(pb.dataset, fit(replace(pb, options=replace(pb.options, outliers=None))))
         if fits is not None:
             fits[None] = first
-        by_estimate = not correlated_errors_found(first)
+        judged = None if correlated_errors_found(first) else with_clean_noise_estimate(pb, solve, fits, first)
+        by_estimate = judged is not None
         if by_estimate:
-            pb = with_clean_noise_estimate(pb, solve, fits, first)
+            pb = judged
         elif SCREEN and not robust_fit_needed(pb, first):      # judged by the given noise: as below
             return [], None, []
     elif fits is not None and None not in fits:
@@ -223,11 +225,14 @@ def name_outliers(pb: Problem, solve, fits: dict | None = None
     n = len(pb.dataset.captures)
     keep = list(range(n))
     clean = next((k for k in (fits or {}) if k is not None), None)     # the fit without the suspects
+    if not by_estimate:                     # judged by the given noise: each robust fit starts from the plain fit
+        clean = None
     named: dict[int, str] = {}
     shared: dict[int, str] = {}
     for _ in range(OUTLIER_ROUNDS):
         common: list = []
-        start = None if fits is None else fits.get(tuple(keep), fits.get(clean, fits.get(None)))
+        start = None if fits is None else (fits.get(tuple(keep), fits.get(clean, fits.get(None))) if by_estimate
+                                           else fits.get(None))
         # Without estimate_noise the robust fit takes the plain fit's X and Z but the readings: a
         # capture whose corners are listed in reverse order makes the plain fit turn its robot pose by
         # 180 deg, and from there the robust fit would blame the robot reading, not the corners.
@@ -331,8 +336,12 @@ def correlated_errors_found(result: Result) -> bool:
     return rec.get("model") == "correlated" or "predictive_check" in rec
 
 
-def with_clean_noise_estimate(pb: Problem, solve, fits: dict | None = None, first: Result | None = None) -> Problem:
-    """``pb`` whose dataset noise is estimated from the data without its suspect captures.
+def with_clean_noise_estimate(pb: Problem, solve, fits: dict | None = None,
+                              first: Result | None = None) -> Problem | None:
+    """``pb`` whose dataset noise is estimated from the data without its suspect captures; None where
+    the fit without them finds the robot's errors correlated (:func:`correlated_errors_found`: its
+    noise is the field's, not an independent model's), and the captures are then judged by the given
+    noise.
 
     The robust fit that names outliers judges captures by the dataset's noise; with
     ``estimate_noise`` that must be the noise the data show, not the prior.  Gross outliers
@@ -355,6 +364,8 @@ def with_clean_noise_estimate(pb: Problem, solve, fits: dict | None = None, firs
         clean = solve(dataset.replace(captures=tuple(dataset.captures[i] for i in keep)), options=plain)
         if fits is not None:
             fits[tuple(keep)] = clean
+        if correlated_errors_found(clean):
+            return None
         est = clean.noise_estimated
         pb1 = replace(pb, dataset=dataset.replace(noise=NoiseEstimate.from_dict(est).applied_to(dataset.noise)))
     return pb1
