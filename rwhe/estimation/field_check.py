@@ -89,6 +89,23 @@ def posterior_mean(lin, train: np.ndarray, scale: float, board: float, phi: np.n
     ``amplitude``, or none): ``(x, db)`` with ``x`` the step of the globals (X, Z[, K]) followed by
     the field's weights over the robot sigmas ``V = W / sigma`` (index 6m + c), and ``db`` (t, 6)
     the training captures' robot-pose steps; None where they do not determine the unknowns."""
+    red = reduced_system(lin, train, scale, board, phi, amplitude)
+    if red is None:
+        return None
+    S, r, sol = red
+    try:
+        x = np.linalg.solve(S, r)
+    except np.linalg.LinAlgError:
+        return None
+    return x, sol[:, :, -1] - sol[:, :, :-1] @ x
+
+
+def reduced_system(lin, train: np.ndarray, scale: float, board: float, phi: np.ndarray | None,
+                   amplitude: float) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """The normal equations of :func:`posterior_mean` with the training captures' robot poses
+    eliminated: ``(S, r, sol)``, ``S x = r`` over the globals and the field's weights (``S`` the
+    posterior information, symmetric), ``sol`` (t, 6, p + 6M + 1) each capture's eliminated block;
+    None where a capture's block is singular."""
     p = lin.p
     w, ib = 1.0 / scale ** 2, 1.0 / board ** 2
     A = lin.A_rob[train]
@@ -110,13 +127,12 @@ def posterior_mean(lin, train: np.ndarray, scale: float, board: float, phi: np.n
         g[p:] = -w * (ph.T @ lin.b_rob[train]).reshape(-1)
     try:
         sol = np.linalg.solve(H_ii, np.concatenate([H_ib, g_i[:, :, None]], axis=2))
-        F = H_ib.reshape(-1, p + m6)
-        S = H - F.T @ sol[:, :, :-1].reshape(-1, p + m6)
-        r = g - F.T @ sol[:, :, -1].reshape(-1)
-        x = np.linalg.solve(0.5 * (S + S.T), r)
     except np.linalg.LinAlgError:
         return None
-    return x, sol[:, :, -1] - sol[:, :, :-1] @ x
+    F = H_ib.reshape(-1, p + m6)
+    S = H - F.T @ sol[:, :, :-1].reshape(-1, p + m6)
+    r = g - F.T @ sol[:, :, -1].reshape(-1)
+    return 0.5 * (S + S.T), r, sol
 
 
 def held_out_squared_error(lin, train: np.ndarray, test: np.ndarray, scale: float, board: float,
@@ -164,4 +180,4 @@ def accepts_field(check: PredictiveCheck | None) -> bool:
 
 
 __all__ = ["CHECK_FOLDS", "MIN_TRAINING", "REFUSE_T", "PredictiveCheck", "accepts_field", "held_out_squared_error",
-           "posterior_mean", "predictive_check"]
+           "posterior_mean", "predictive_check", "reduced_system"]
