@@ -1,0 +1,152 @@
+"""The correlated solve made cheaper (issue 14, "Cost"), its results unchanged: the field's choice and
+X, Z, W against a run of the code before (tests/data/robot_field_reference.json, written by the solve of
+main at 89778de on the cases below), and the pieces that replaced GTSAM's solve of the field's graph
+against it."""
+
+from __future__ import annotations
+
+import json
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rwhe.datasets.synthetic import simulate, with_error_field
+from rwhe.estimation.batch import solve
+
+REFERENCE = json.loads((Path(__file__).parent / "data" / "robot_field_reference.json").read_text())
+CHOICE = ("model", "scale", "amplitude", "length_radius", "lever", "independent_scale")
+EVIDENCE = ("board_scale", "log_evidence_independent", "log_evidence_field", "pixel_px_pnp")
+
+
+def _with_field(setup, seed, n, **kw):
+    ds, truth = simulate(setup, seed=seed, n_captures=n, **kw)
+    return with_error_field(ds, truth, np.random.default_rng(seed), scale=0.01, tilt_deg=0.3)
+
+
+def _case(name):
+    if name.startswith("bench"):
+        return simulate("eye_in_hand", n_captures=30, seed=3)[0]     # bench/robot_errors_cost.py's data
+    if name.startswith("field"):
+        return _with_field("eye_in_hand", 5, 40)
+    if name.startswith("eth"):
+        return _with_field("eye_to_hand", 8, 24)
+    if name.startswith("poses"):
+        return _with_field("eye_in_hand", 6, 25, observe="board_pose")
+    return _with_field("eye_in_hand", 7, 25)
+
+
+def _rel(a, b) -> float:
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    return float(np.max(np.abs(a - b)) / np.max(np.abs(b)))
+
+
+@pytest.mark.parametrize("name", sorted(REFERENCE))
+def test_the_field_chooses_and_estimates_as_before(name):
+    ref = REFERENCE[name]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = solve(_case(name), **ref["options"])
+    rec = res.extra["robot_errors"]
+    assert {k: rec.get(k) for k in CHOICE} == {k: ref.get(k) for k in CHOICE}
+    for k in EVIDENCE:
+        if k in ref:
+            assert rec[k] == pytest.approx(ref[k], rel=1e-9), k
+    assert _rel(res.X, ref["X"]) < 1e-9 and _rel(res.Z, ref["Z"]) < 1e-9
+    if "weights" in ref:
+        assert _rel(rec["weights"], ref["weights"]) < 1e-9
+    if "predictive_check" in ref:
+        for k, v in ref["predictive_check"].items():
+            assert rec["predictive_check"][k] == pytest.approx(v, rel=1e-9), k
+    # the covariance inverts an information of condition 1e9 and more (the weights): its rounding shows
+    assert _rel(res.covariance, ref["covariance"]) < 1e-7
+
+
+def _field_graph():
+    """The field's graph and start values of the bench data (what the correlated solve optimises)."""
+    import rwhe.estimation.robot_field as rf
+
+    got = {}
+    orig = rf.add_robot_error_model
+
+    def keep(*a, **k):
+        got["m"] = orig(*a, **k)
+        return got["m"]
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(rf, "add_robot_error_model", keep)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            solve(_case("bench"), robot_errors="correlated", outliers=None)
+    return got["m"]
+
+
+def test_the_local_schur_step_is_the_damped_graphs_own_solve():
+    import gtsam
+
+    m = _field_graph()
+    lin = m.graph.linearize(m.values)
+    step = m.linear_solver()(lin)
+    for lam in (1e-5, 1e-2, 10.0):
+        damped = lin.clone()
+        for k in m.values.keys():
+            d = m.values.zeroVectors().at(k).size
+            damped.push_back(gtsam.JacobianFactor(k, np.sqrt(lam) * np.eye(d), np.zeros(d),
+                                                  gtsam.noiseModel.Unit.Create(d)))
+        ref, mine = damped.optimize(), step(lam)
+        scale = max(np.max(np.abs(ref.at(k))) for k in m.values.keys())
+        assert max(np.max(np.abs(ref.at(k) - mine.at(k))) for k in m.values.keys()) < 1e-9 * scale
+
+
+def test_the_local_schur_solver_leaves_a_graph_whose_locals_are_tied_to_gtsam():
+    import gtsam
+
+    from rwhe.estimation.optimize import local_schur_solver
+
+    m = _field_graph()
+    kb0, kb1 = gtsam.symbol("b", 0), gtsam.symbol("b", 1)
+    g = gtsam.NonlinearFactorGraph(m.graph)
+    g.add(gtsam.BetweenFactorPose3(kb0, kb1, m.values.atPose3(kb0).between(m.values.atPose3(kb1)),
+                                   gtsam.noiseModel.Isotropic.Sigma(6, 1.0)))
+    locals_ = [k for k in m.values.keys() if gtsam.Symbol(k).chr() == ord("b")]
+    assert local_schur_solver(m.values, locals_)(g.linearize(m.values)) is None
+    assert local_schur_solver(m.values, locals_)(m.graph.linearize(m.values)) is not None
+
+
+def test_the_reduced_information_from_the_dense_one_equals_the_factor_by_factor_one():
+    from rwhe.estimation.degeneracy import reduced_information
+    from rwhe.estimation.optimize import local_schur_information
+
+    m = _field_graph()
+    import gtsam
+
+    keys = [gtsam.symbol("x", 0), gtsam.symbol("z", 0), gtsam.symbol("w", 0)]
+    dims = [6, 6, m.values.atVector(keys[2]).size]
+    ref = reduced_information(m.graph, m.values, keys, dims)
+    mine = local_schur_information(m.graph.linearize(m.values), m.values, keys)
+    assert np.max(np.abs(mine - ref)) < 1e-10 * np.max(np.abs(ref))
+
+
+def test_the_shifted_terms_equal_the_eigendecomposition():
+    from rwhe.estimation.field_evidence import ShiftedTerms
+
+    rng = np.random.default_rng(3)
+    A = rng.normal(size=(40, 30))
+    K, g = A.T @ A, rng.normal(size=30)
+    lam, U = np.linalg.eigh(K)
+    terms = ShiftedTerms(K, g)
+    for shift in (1e-3, 1.0, 30.0):
+        fit, logdet = terms(shift)
+        assert fit == pytest.approx(float(np.sum((U.T @ g) ** 2 / (lam + shift))), rel=1e-10)
+        assert logdet == pytest.approx(float(np.sum(np.log(lam + shift))), rel=1e-10)
+        assert terms.eig is None                        # every shift by its Cholesky factor
+    # an information that is not PSD (rounding): the eigendecomposition, its negative eigenvalues clipped at 0
+    V = np.linalg.qr(rng.normal(size=(30, 30)))[0]
+    lam = np.r_[-1.0, np.linspace(1.0, 5.0, 29)]
+    terms = ShiftedTerms((V * lam) @ V.T, g)
+    fit, logdet = terms(1e-3)
+    assert terms.eig is not None
+    ev = np.clip(lam, 0.0, None) + 1e-3
+    assert fit == pytest.approx(float(np.sum((V.T @ g) ** 2 / ev)), rel=1e-9)
+    assert logdet == pytest.approx(float(np.sum(np.log(ev))), rel=1e-9)
