@@ -154,48 +154,94 @@ def eliminate(lin: Linearised, scale: float, board: float) -> Eliminated | None:
     return Eliminated(w, X_g, x_b, Y, L_g, y_g, -0.5 * (c - quad) - 0.5 * logdet + base)
 
 
-def field_evidences(lin: Linearised, e: Eliminated, phi: np.ndarray, amplitudes) -> list[float]:
-    """:func:`log_evidences` of the field with features ``phi`` and each of ``amplitudes`` from ``e``."""
-    n, p, w = lin.n, lin.p, e.w
+@dataclass(frozen=True)
+class FieldFeatures:
+    """What the field's evidence needs of its features ``phi`` (n, M) alone, made once per basis and shared
+    by every scale (:func:`field_features`)."""
+
+    phi: np.ndarray          # (n, M)
+    PP: np.ndarray           # (n, M * M) each capture's phi_i phi_i^T
+    G6: np.ndarray           # (6M, 6M) kron(phi^T phi, I6)
+
+
+def field_features(phi: np.ndarray) -> FieldFeatures:
+    phi = np.asarray(phi, dtype=float)
+    n, M = phi.shape
+    return FieldFeatures(phi, (phi[:, :, None] * phi[:, None, :]).reshape(n, M * M), np.kron(phi.T @ phi, np.eye(6)))
+
+
+@dataclass(frozen=True)
+class ScaleTerms:
+    """What the field's evidence needs of one :class:`Eliminated` alone, made once per scale and shared by
+    every basis (:func:`scale_terms`)."""
+
+    Q: np.ndarray            # (n, 36) A_i H_ii^-1 A_i^T
+    P: np.ndarray            # (n, 6p) H_gi H_ii^-1 A_i^T, index (a, c) -> 6a + c
+    r: np.ndarray            # (n, 6) A_i H_ii^-1 g_i - b_i
+
+
+def scale_terms(lin: Linearised, e: Eliminated) -> ScaleTerms:
+    n, p = lin.n, lin.p
     AT = np.swapaxes(lin.A_rob, 1, 2)
-    M = phi.shape[1]
+    Q = lin.A_rob @ e.Y
+    P = np.swapaxes(e.X_g, 1, 2) @ AT
+    r = np.einsum("nab,nb->na", lin.A_rob, e.x_b) - lin.b_rob
+    return ScaleTerms(Q.reshape(n, 36), P.reshape(n, 6 * p), r)
+
+
+def field_evidences(lin: Linearised, e: Eliminated, phi, amplitudes, *, terms: ScaleTerms | None = None) -> list[float]:
+    """:func:`log_evidences` of the field with features ``phi`` (n, M; or its :func:`field_features`) and
+    each of ``amplitudes`` from ``e`` (``terms``: its :func:`scale_terms`, where the caller has them)."""
+    f = phi if isinstance(phi, FieldFeatures) else field_features(phi)
+    t = terms if terms is not None else scale_terms(lin, e)
+    p, w = lin.p, e.w
+    M = f.phi.shape[1]
     # V = W / sigma (per component); V's whitened columns in capture i's robot rows: -kron(phi_i^T, I6),
     # so H_iv = -w kron(phi_i^T, A_i^T), index (m, c) -> 6m + c
-    Q = lin.A_rob @ e.Y                                             # A_i H_ii^-1 A_i^T
-    PP = (phi[:, :, None] * phi[:, None, :]).reshape(n, M * M)
-    S = (PP.T @ Q.reshape(n, 36)).reshape(M, M, 6, 6).transpose(0, 2, 1, 3).reshape(6 * M, 6 * M)
-    K = w * np.kron(phi.T @ phi, np.eye(6)) - w * w * S
-    P = np.swapaxes(e.X_g, 1, 2) @ AT                                # H_gi H_ii^-1 A_i^T, (n, p, 6)
-    H_gv = w * (phi.T @ P.reshape(n, 6 * p)).reshape(M, p, 6).transpose(1, 0, 2).reshape(p, 6 * M)
-    Ax = np.einsum("nab,nb->na", lin.A_rob, e.x_b)                   # A_i H_ii^-1 g_i
-    g_v = w * (phi.T @ (Ax - lin.b_rob)).reshape(-1)
+    S = (f.PP.T @ t.Q).reshape(M, M, 6, 6).transpose(0, 2, 1, 3).reshape(6 * M, 6 * M)
+    H_gv = w * (f.phi.T @ t.P).reshape(M, p, 6).transpose(1, 0, 2).reshape(p, 6 * M)
+    g_v = w * (f.phi.T @ t.r).reshape(-1)
     Z = np.linalg.solve(e.L_g, H_gv)                                # eliminate X, Z[, K] from the field's block
-    K = K - Z.T @ Z
+    K = w * f.G6 - (w * w) * S - Z.T @ Z
     g_v = g_v - Z.T @ e.y_g
     K = 0.5 * (K + K.T)
+    shifted = ShiftedTerms(K, g_v)
     out = []
     for a in amplitudes:
-        fit_v, logdet_v = _shifted_terms(K, g_v, 1.0 / a ** 2)
+        fit_v, logdet_v = shifted(1.0 / a ** 2)
         out.append(e.independent + 0.5 * fit_v - 0.5 * logdet_v - 6 * M * math.log(a))
     return out
 
 
-def _shifted_terms(K: np.ndarray, g: np.ndarray, shift: float) -> tuple[float, float]:
-    """``(g^T (K + shift I)^-1 g, log det (K + shift I))`` for the field's information ``K`` (PSD up to
-    rounding): a Cholesky factor per amplitude (LAPACK's, on a copy: a third of one eigendecomposition's
-    cost), an eigendecomposition with the rounding's negative eigenvalues clipped where it fails."""
-    from scipy.linalg.lapack import dpotrf, dtrtrs
+class ShiftedTerms:
+    """``shift -> (g^T (K + shift I)^-1 g, log det (K + shift I))`` for the field's information ``K`` (PSD up
+    to rounding): a Cholesky factor per shift (LAPACK's, in one Fortran-ordered buffer: a third of one
+    eigendecomposition's cost, and the amplitudes are five), an eigendecomposition with the rounding's
+    negative eigenvalues clipped where it fails.  One eigendecomposition for all shifts would be cheaper
+    only above fifteen of them (measured at 180: eigh 2.7 ms, a factor 0.1 ms)."""
 
-    d = np.arange(len(K))
-    M = K.copy()
-    M[d, d] += shift
-    L, info = dpotrf(M, lower=1, clean=0, overwrite_a=1)
-    if info != 0:
-        lam, U = np.linalg.eigh(K)
-        ev = np.clip(lam, 0.0, None) + shift
-        return float(np.sum((U.T @ g) ** 2 / ev)), float(np.sum(np.log(ev)))
-    y, _ = dtrtrs(L, g, lower=1)                    # L^-1 g: g^T (L L^T)^-1 g = |y|^2
-    return float(y @ y), 2.0 * float(np.sum(np.log(L[d, d])))
+    def __init__(self, K: np.ndarray, g: np.ndarray):
+        self.K, self.g = K, g
+        self.d = np.arange(len(K))
+        self.buf = np.empty_like(K, order="F")
+        self.eig = None
+
+    def __call__(self, shift: float) -> tuple[float, float]:
+        from scipy.linalg.lapack import dpotrf, dtrtrs
+
+        d, M = self.d, self.buf
+        M[...] = self.K.T                               # K symmetric: its transpose is the F-ordered copy
+        M[d, d] += shift
+        L, info = dpotrf(M, lower=1, clean=0, overwrite_a=1)
+        if info != 0:
+            if self.eig is None:
+                lam, U = np.linalg.eigh(self.K)
+                self.eig = np.clip(lam, 0.0, None), U.T @ self.g
+            lam, Ug = self.eig
+            ev = lam + shift
+            return float(np.sum(Ug ** 2 / ev)), float(np.sum(np.log(ev)))
+        y, _ = dtrtrs(L, self.g, lower=1)               # L^-1 g: g^T (L L^T)^-1 g = |y|^2
+        return float(y @ y), 2.0 * float(np.sum(np.log(L[d, d])))
 
 
 def log_evidence(lin: Linearised, scale: float, board: float, phi: np.ndarray | None, amplitude: float) -> float:
@@ -203,5 +249,5 @@ def log_evidence(lin: Linearised, scale: float, board: float, phi: np.ndarray | 
     return log_evidences(lin, scale, board, phi, (amplitude,))[0]
 
 
-__all__ = ["Choice", "Eliminated", "Linearised", "eliminate", "field_evidences", "linearise", "log_evidence",
-           "log_evidences"]
+__all__ = ["Choice", "Eliminated", "FieldFeatures", "Linearised", "ScaleTerms", "ShiftedTerms", "eliminate",
+           "field_evidences", "field_features", "linearise", "log_evidence", "log_evidences", "scale_terms"]
