@@ -34,12 +34,12 @@ def field_matrix(phi: np.ndarray) -> np.ndarray:
 
 
 def field_residual(T: np.ndarray, reading: np.ndarray, W: np.ndarray, phi: np.ndarray, sigmas: np.ndarray,
-                   *, jacobians: bool = False, Phi: np.ndarray | None = None):
+                   *, jacobians: bool = False, Phi: np.ndarray | None = None, J_W: np.ndarray | None = None):
     """Whitened residual (6,) and, with ``jacobians``, ``(dr/dT (6, 6), dr/dW (6, 6M))``.
 
     ``T``, ``reading``: 4x4 (metres); ``W``: (6M,); ``phi``: (M,); ``sigmas``: (6,)
     [rx ry rz (rad), tx ty tz (m)] of the independent part; ``Phi``: :func:`field_matrix` of
-    ``phi`` where the caller keeps it.
+    ``phi`` where the caller keeps it, ``J_W``: ``dr/dW`` (constant: ``-S^-1 Phi``) likewise.
     """
     import gtsam
 
@@ -53,7 +53,7 @@ def field_residual(T: np.ndarray, reading: np.ndarray, W: np.ndarray, phi: np.nd
     r = w * (gtsam.Pose3.Logmap(P) - Phi @ W)
     if not jacobians:
         return r
-    return r, (w[:, None] * gtsam.Pose3.LogmapDerivative(P), -(w[:, None] * Phi))
+    return r, (w[:, None] * gtsam.Pose3.LogmapDerivative(P), -(w[:, None] * Phi) if J_W is None else J_W)
 
 
 def field_factor(pose_key: int, weights_key: int, reading: np.ndarray, phi: np.ndarray, sigmas: np.ndarray,
@@ -65,6 +65,7 @@ def field_factor(pose_key: int, weights_key: int, reading: np.ndarray, phi: np.n
     phi = np.asarray(phi, dtype=float)
     sigmas = np.asarray(sigmas, dtype=float)
     Phi = field_matrix(phi)                          # once: every linearisation uses it
+    J_W = -(1.0 / sigmas)[:, None] * Phi              # and its Jacobian on W, a constant
     model = gtsam.noiseModel.Unit.Create(6)
     if robust is not None:
         model = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Cauchy.Create(robust), model)
@@ -74,7 +75,7 @@ def field_factor(pose_key: int, weights_key: int, reading: np.ndarray, phi: np.n
         W = values.atVector(weights_key)
         if H is None:
             return field_residual(T, reading, W, phi, sigmas, Phi=Phi)
-        r, (J_T, J_W) = field_residual(T, reading, W, phi, sigmas, jacobians=True, Phi=Phi)
+        r, (J_T, _) = field_residual(T, reading, W, phi, sigmas, jacobians=True, Phi=Phi, J_W=J_W)
         H[0] = J_T
         H[1] = J_W
         return r

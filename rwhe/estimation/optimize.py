@@ -17,7 +17,7 @@ from rwhe.estimation.degeneracy import diagnose, reduced_information
 from rwhe.estimation.model import keys
 
 
-def levenberg_marquardt(graph, values, options):
+def levenberg_marquardt(graph, values, options, *, linear_solver=None):
     """Levenberg-Marquardt, driven from Python; returns ``(values, errors)``.
 
     GTSAM's C++ optimizers keep their Values in C++, and every call of a
@@ -33,6 +33,11 @@ def levenberg_marquardt(graph, values, options):
     when the relative decrease falls below ``options.min_error`` (any object
     with those two fields: :class:`rwhe.estimation.options.SolveOptions`,
     :class:`rwhe.estimation.session.SessionOptions`).
+
+    ``linear_solver``: where given, ``linear_solver(lin)`` for each linearisation ``lin`` gives the
+    function ``lam -> step`` (a VectorValues, or None where the damped system is indeterminate) that
+    takes the place of the damped graph's ``optimize`` (:func:`local_schur_solver`); the same steps,
+    the same decisions.
     """
     import gtsam
 
@@ -57,14 +62,18 @@ def levenberg_marquardt(graph, values, options):
             break
         lin = graph.linearize(values)
         lin_err0 = lin.error(zero)
+        step = None if linear_solver is None else linear_solver(lin)
         while True:
-            damped = lin.clone()
-            for f in damping_factors(lam):
-                damped.push_back(f)
-            try:
-                delta = damped.optimize()
-            except RuntimeError:            # indeterminate system: more damping, as GTSAM's LM does
-                delta = None
+            if step is not None:
+                delta = step(lam)
+            else:
+                damped = lin.clone()
+                for f in damping_factors(lam):
+                    damped.push_back(f)
+                try:
+                    delta = damped.optimize()
+                except RuntimeError:        # indeterminate system: more damping, as GTSAM's LM does
+                    delta = None
             if delta is not None:
                 predicted = lin_err0 - lin.error(delta)
                 new_values = values.retract(delta)
@@ -87,6 +96,103 @@ def levenberg_marquardt(graph, values, options):
     return values, tuple(float(e) for e in history)
 
 
+def local_schur_solver(values, local_keys):
+    """A ``linear_solver`` for :func:`levenberg_marquardt`: the damped step ``(H + lam I) d = eta`` of a
+    graph whose ``local_keys`` (6-dof variables, the robot poses) are each tied to the other variables
+    (the globals) only, never to each other, solved as the graph's own elimination would but densely:
+    each local eliminated in its 6x6 block, then the globals' reduced system by a Cholesky factor of
+    its Jacobi-scaled matrix.  For the robot-error field's graph, whose weights (one wide variable) are
+    tied to every robot pose: GTSAM's multifrontal QR then carries the weights' columns through every
+    capture's elimination and a root of 30 x 6 rows per capture (9-13 ms a solve at 30 x 88, against
+    about 1 ms here from the dense information).  A linearisation whose locals are tied to each other
+    takes the graph's own solve (the factory returns None)."""
+    import gtsam
+
+    local_keys = list(local_keys)
+    is_local = set(local_keys)
+    global_keys = [k for k in values.keys() if k not in is_local]
+    zero = values.zeroVectors()
+    gdims = [zero.at(k).size for k in global_keys]
+    if any(zero.at(k).size != 6 for k in local_keys):
+        raise ValueError("local_schur_solver: every local variable must have 6 dofs")
+    ordering = gtsam.Ordering()
+    for k in local_keys + global_keys:
+        ordering.push_back(k)
+    nb, m = len(local_keys), 6 * len(local_keys)
+    idx, six = np.arange(nb), np.arange(6)
+    block = np.kron(np.eye(nb, dtype=bool), np.ones((6, 6), dtype=bool))
+
+    def factory(lin):
+        H, eta = lin.hessian(ordering)
+        if np.any(H[:m, :m][~block]):              # two locals tied: not this structure
+            return None
+        p = H.shape[0] - m
+        Hbb0 = H[:m, :m].reshape(nb, 6, nb, 6)[idx, :, idx, :]
+        Hbg = H[:m, m:]
+        rhs = np.concatenate([Hbg, eta[:m, None]], axis=1).reshape(nb, 6, p + 1)
+        gd = np.arange(p)
+
+        def step(lam):
+            from scipy.linalg import cho_factor, cho_solve
+
+            Hbb = Hbb0.copy()
+            Hbb[:, six, six] += lam
+            try:
+                sol = (np.linalg.inv(Hbb) @ rhs).reshape(m, p + 1)        # H_bb^-1 [H_bg, eta_b]
+                T = Hbg.T @ sol
+                S = H[m:, m:] - T[:, :p]
+                S[gd, gd] += lam
+                if not np.all(np.diag(S) > 0):
+                    return None
+                d = 1.0 / np.sqrt(np.diag(S))
+                cf = cho_factor(S * d[:, None] * d[None, :], lower=True, check_finite=False)
+                dg = cho_solve(cf, (eta[m:] - T[:, p]) * d, check_finite=False) * d
+            except (np.linalg.LinAlgError, FloatingPointError):
+                return None
+            if not np.all(np.isfinite(dg)):
+                return None
+            db = (sol[:, p] - sol[:, :p] @ dg).reshape(nb, 6)
+            delta = gtsam.VectorValues()
+            for k, v in zip(local_keys, db):
+                delta.insert(k, v)
+            for k, o, dd in zip(global_keys, np.cumsum([0] + gdims[:-1]), gdims):
+                delta.insert(k, dg[o:o + dd])
+            return delta
+
+        return step
+
+    return factory
+
+
+def local_schur_information(lin, values, global_keys) -> np.ndarray | None:
+    """The information of ``global_keys`` (in that order) of the linearised graph ``lin`` with every other
+    variable of ``values`` eliminated, from the dense information (:func:`local_schur_solver`'s
+    structure: each other variable 6 dofs, tied to the globals only); None where it is not that
+    structure (:func:`rwhe.estimation.degeneracy.reduced_information` then)."""
+    import gtsam
+
+    zero = values.zeroVectors()
+    is_global = set(global_keys)
+    local_keys = [k for k in values.keys() if k not in is_global]
+    if any(zero.at(k).size != 6 for k in local_keys):
+        return None
+    ordering = gtsam.Ordering()
+    for k in local_keys + list(global_keys):
+        ordering.push_back(k)
+    nb, m = len(local_keys), 6 * len(local_keys)
+    H, _ = lin.hessian(ordering)
+    if np.any(H[:m, :m][~np.kron(np.eye(nb, dtype=bool), np.ones((6, 6), dtype=bool))]):
+        return None
+    idx = np.arange(nb)
+    Hbb = H[:m, :m].reshape(nb, 6, nb, 6)[idx, :, idx, :]
+    Hbg = H[:m, m:]
+    try:
+        sol = (np.linalg.inv(Hbb) @ Hbg.reshape(nb, 6, -1)).reshape(m, -1)
+    except np.linalg.LinAlgError:
+        return None
+    Lam = H[m:, m:] - Hbg.T @ sol
+    return 0.5 * (Lam + Lam.T)
+
 
 def covariance_and_diagnosis(graph, values, pb, with_intrinsics: bool, *, normal: list | None = None):
     """Joint covariance of (X, Z[, K]) from the reduced information, and the diagnosis,
@@ -108,7 +214,11 @@ def covariance_and_diagnosis(graph, values, pb, with_intrinsics: bool, *, normal
     if values.exists(params_key()):                # the kinematic error parameters: eliminated like K
         unknowns.append(params_key())
         dims.append(values.atVector(params_key()).size)
-    Lam = reduced_information(graph, values, unknowns, dims, normal=normal)
+    Lam = None
+    if values.exists(kw) and normal is None:       # the wide weights: the dense information's Schur complement
+        Lam = local_schur_information(graph.linearize(values), values, unknowns)
+    if Lam is None:
+        Lam = reduced_information(graph, values, unknowns, dims, normal=normal)
     L12 = Lam[:12, :12]
     if len(unknowns) > 2:
         L12 = L12 - Lam[:12, 12:] @ np.linalg.solve(Lam[12:, 12:], Lam[12:, :12])

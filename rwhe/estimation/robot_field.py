@@ -65,9 +65,11 @@ from rwhe.estimation.field_evidence import (  # noqa: F401 - Linearised, lineari
     Linearised,
     eliminate,
     field_evidences,
+    field_features,
     linearise,
     log_evidence,
     log_evidences,
+    scale_terms,
 )
 from rwhe.estimation.noise import pnp_pixel_sigma  # noqa: F401 - re-exported, and patched by the tests
 
@@ -99,7 +101,9 @@ def weights_key() -> int:
 # --------------------------------------------------------------------------- evidence
 
 def evidence_grid(lin: Linearised, tool_poses, *, boards=(1.0,)) -> tuple[list[Choice], list[Choice]]:
-    """(independent models, field models) with their log evidence, each sorted best first."""
+    """(independent models, field models) with their log evidence, each sorted best first.  Each basis's
+    features (:func:`rwhe.estimation.field_evidence.field_features`) are made once and shared by every
+    scale, each scale's elimination (:func:`eliminate`, :func:`scale_terms`) once and shared by every basis."""
     ws = workspace(tool_poses)
     _, _, radius, angle = ws
     ind, fld = [], []
@@ -107,13 +111,15 @@ def evidence_grid(lin: Linearised, tool_poses, *, boards=(1.0,)) -> tuple[list[C
     for length in GRID_LENGTH:
         for lever in GRID_LEVER:
             basis = make_basis(tool_poses, length * radius, lever * radius / angle, ws=ws)
-            bases[(length, lever)] = basis.features(tool_poses)
+            bases[(length, lever)] = field_features(basis.features(tool_poses))
     for bd in boards:
         for s in GRID_SCALE:
             e = eliminate(lin, s, bd)                      # shared by the independent model and every field
             ind.append(Choice(s, 0.0, 0.0, 0.0, bd, -math.inf if e is None else e.independent))
-            for (length, lever), phi in bases.items():
-                evs = [-math.inf] * len(GRID_AMPLITUDE) if e is None else field_evidences(lin, e, phi, GRID_AMPLITUDE)
+            terms = None if e is None else scale_terms(lin, e)
+            for (length, lever), f in bases.items():
+                evs = ([-math.inf] * len(GRID_AMPLITUDE) if e is None else
+                       field_evidences(lin, e, f, GRID_AMPLITUDE, terms=terms))
                 for a, ev in zip(GRID_AMPLITUDE, evs):
                     fld.append(Choice(s, a, length, lever, bd, ev))
     return (sorted(ind, key=lambda c: -c.log_evidence), sorted(fld, key=lambda c: -c.log_evidence))
@@ -163,6 +169,15 @@ class RobotErrorModel:
                 f"predict beyond the training poses (blocked check t = {self.check.t:+.1f}); the noise is not "
                 "re-estimated: variance-component estimation would inflate the independent robot noise to cover "
                 "the correlated error")
+
+    def linear_solver(self):
+        """The ``linear_solver`` of the field's :func:`rwhe.estimation.optimize.levenberg_marquardt`: the
+        robot poses eliminated block by block, then X, Z[, K] and the weights densely
+        (:func:`rwhe.estimation.optimize.local_schur_solver`)."""
+        import gtsam
+
+        from rwhe.estimation.optimize import local_schur_solver
+        return local_schur_solver(self.values, [k for k in self.values.keys() if gtsam.Symbol(k).chr() == ord("b")])
 
     def record(self, values=None, joint_cov: np.ndarray | None = None) -> dict:
         """The result's ``extra["robot_errors"]`` entry: model, hyperparameters, evidence, and for
@@ -217,6 +232,7 @@ def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorM
 
     from rwhe.estimation.model import capture_factors
     from rwhe.factors.field import field_factor
+    from rwhe.factors.reprojection import ReprojectionBatch
 
     ds, options = pb.dataset, pb.options
     n = len(ds.captures)
@@ -264,9 +280,10 @@ def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorM
     intr = kk if options.refine_intrinsics else (ds.camera.intrinsics_vector() if ds.camera is not None else None)
     kw = weights_key()
     g2 = gtsam.NonlinearFactorGraph()
+    batch = ReprojectionBatch()                 # the corner factors evaluated together, as the stochastic graph's
     for i, cap in enumerate(ds.captures):
         obs = capture_factors(ds.setup, i, cap, ds.board, new_noise, sig, intr, robust=options.robust,
-                              robust_threshold=options.robust_threshold)[1][0]
+                              robust_threshold=options.robust_threshold, batch=batch)[1][0]
         g2.add(field_factor(gtsam.symbol("b", i), kw, cap.tool_pose, phi[i], sig))
         g2.add(obs)
     for j in range(2 * n, graph.size()):
