@@ -215,7 +215,8 @@ def covariance_and_diagnosis(graph, values, pb, with_intrinsics: bool, *, normal
         unknowns.append(params_key())
         dims.append(values.atVector(params_key()).size)
     Lam = None
-    if values.exists(kw) and normal is None:       # the wide weights: the dense information's Schur complement
+    if values.exists(kw):                          # the wide weights: the dense information's Schur complement
+        # (``normal`` is then left empty: the deletion screen's normal equations are the independent graph's)
         Lam = local_schur_information(graph.linearize(values), values, unknowns)
     if Lam is None:
         Lam = reduced_information(graph, values, unknowns, dims, normal=normal)
