@@ -31,9 +31,15 @@ fraction of its own limit (1: the limit):
   (``sqrt(z) / threshold``); a board pose: its whitened norm over the threshold.
 
 :func:`deletion_scores` gives the largest per capture; :func:`robust_fit_needed` says whether any
-reaches ``SCREEN_MARGIN``.  Only the plain stochastic default is screened (no held components,
-SCARA, kinematics, intrinsics refined, corner loss, estimated noise or robot error field); any
-other problem is sent to the robust fit as before.
+reaches ``SCREEN_MARGIN``.  Only the plain stochastic model is screened (no held components,
+SCARA, kinematics, intrinsics refined, corner loss or estimated noise); any other problem is sent to
+the robust fit as before.  With ``robot_errors`` "auto" or "correlated" the robust fit is still the
+independent model's (:func:`rwhe.estimation.outliers.robust_flags`), and so are the scores: where auto
+kept the independent model the plain fit is that model's own; where the field was taken, its X, Z and
+robot poses are the point the independent graph is linearised at, one Gauss-Newton step from the
+independent fit (the scores there within 0.3 % of those at the independent fit with a field in the
+data, 4 % with gross outliers far above the limit: docs/benchmarks.md, "Cost of the correlated solve,
+again").
 """
 
 from __future__ import annotations
@@ -63,7 +69,7 @@ def screenable(pb) -> bool:
     """Whether ``pb`` is a problem :func:`deletion_scores` models (see the module docstring)."""
     o, ds = pb.options, pb.dataset
     return (o.method == "stochastic" and not o.estimate_noise and not o.refine_intrinsics and not o.robust
-            and o.robot_errors == "independent" and not pb.fixed and pb.kinematic is None
+            and not pb.fixed and pb.kinematic is None
             and not ds.setup.scara and len(ds.captures) >= 4)
 
 
