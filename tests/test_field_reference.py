@@ -150,3 +150,30 @@ def test_the_shifted_terms_equal_the_eigendecomposition():
     ev = np.clip(lam, 0.0, None) + 1e-3
     assert fit == pytest.approx(float(np.sum((V.T @ g) ** 2 / ev)), rel=1e-9)
     assert logdet == pytest.approx(float(np.sum(np.log(ev))), rel=1e-9)
+
+
+@pytest.mark.parametrize("name", ["bench_correlated", "field_auto", "poses_field_correlated"])
+def test_the_pruned_grid_has_the_full_grids_best_and_every_model_near_it(name):
+    """The solve's grid (window 2) leaves out only models the full grid puts more than 2 log-units below
+    its best; the best and the models within the window are the full grid's, with the same numbers."""
+    import rwhe.estimation.robot_field as rf
+
+    got = {}
+    orig = rf.evidence_grid
+
+    def keep(lin, B, **kw):
+        got["args"] = (lin, B, kw["boards"])
+        return orig(lin, B, **kw)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(rf, "evidence_grid", keep)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            solve(_case(name), robot_errors="correlated", outliers=None)
+    lin, B, boards = got["args"]
+    ind, full = orig(lin, B, boards=boards)
+    ind2, pruned = orig(lin, B, boards=boards, window=rf.SEPARABLE_WINDOW)
+    assert ind2 == ind and len(full) == len(rf.GRID_SCALE) * len(rf.GRID_LENGTH) * len(rf.GRID_AMPLITUDE) * len(boards)
+    near = [c for c in full if c.log_evidence >= full[0].log_evidence - rf.SEPARABLE_WINDOW]
+    assert pruned == near and pruned[0] == full[0]
+    assert rf.separable(pruned) == rf.separable(full)

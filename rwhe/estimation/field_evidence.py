@@ -189,9 +189,17 @@ def scale_terms(lin: Linearised, e: Eliminated) -> ScaleTerms:
     return ScaleTerms(Q.reshape(n, 36), P.reshape(n, 6 * p), r)
 
 
-def field_evidences(lin: Linearised, e: Eliminated, phi, amplitudes, *, terms: ScaleTerms | None = None) -> list[float]:
+def field_evidences(lin: Linearised, e: Eliminated, phi, amplitudes, *, terms: ScaleTerms | None = None,
+                    above: float | None = None, window: float = 0.0) -> list[float | None]:
     """:func:`log_evidences` of the field with features ``phi`` (n, M; or its :func:`field_features`) and
-    each of ``amplitudes`` from ``e`` (``terms``: its :func:`scale_terms`, where the caller has them)."""
+    each of ``amplitudes`` from ``e`` (``terms``: its :func:`scale_terms`, where the caller has them).
+
+    ``above`` (a log evidence, e.g. the best found so far minus ``window``): the amplitudes whose log
+    evidence is certainly below it, and below the best of these amplitudes minus ``window``, are not
+    factored and come back None.  The largest amplitude ``a_max`` (``t_min = 1/a_max^2``) is factored first;
+    for ``a < a_max``, with ``K`` PSD, ``g^T (K + tI)^-1 g`` is at most ``|g|^2 / t`` and at most its value at
+    ``t_min``, and ``log det(I + K/t) >= (t_min/t) log det(I + K/t_min)`` (``log(1 + x)`` is concave and 0 at
+    0), so the log evidence is at most ``independent + min(a^2 |g|^2, q_max)/2 - (a/a_max)^2 L_max/2``."""
     f = phi if isinstance(phi, FieldFeatures) else field_features(phi)
     t = terms if terms is not None else scale_terms(lin, e)
     p, w = lin.p, e.w
@@ -206,10 +214,30 @@ def field_evidences(lin: Linearised, e: Eliminated, phi, amplitudes, *, terms: S
     g_v = g_v - Z.T @ e.y_g
     K = 0.5 * (K + K.T)
     shifted = ShiftedTerms(K, g_v)
-    out = []
-    for a in amplitudes:
+
+    def evidence(a):
         fit_v, logdet_v = shifted(1.0 / a ** 2)
-        out.append(e.independent + 0.5 * fit_v - 0.5 * logdet_v - 6 * M * math.log(a))
+        return e.independent + 0.5 * fit_v - 0.5 * logdet_v - 6 * M * math.log(a), fit_v, logdet_v
+
+    if above is None or not amplitudes:
+        return [evidence(a)[0] for a in amplitudes]
+    out: list[float | None] = [None] * len(amplitudes)
+    top = int(np.argmax(amplitudes))
+    a_max = amplitudes[top]
+    out[top], q_max, logdet_max = evidence(a_max)
+    L_max = logdet_max + 6 * M * math.log(a_max ** 2)               # log det(I + a_max^2 K)
+    g2 = float(g_v @ g_v)
+    best = out[top]
+    for j in sorted(range(len(amplitudes)), key=lambda j: -amplitudes[j]):
+        a = amplitudes[j]
+        if j == top:
+            continue
+        bound = e.independent + 0.5 * min(a * a * g2, q_max) - 0.5 * (a / a_max) ** 2 * L_max
+        floor = max(above, best - window)
+        if bound < floor - 1e-6 * max(1.0, abs(floor)):             # a margin for the rounding of both sides
+            continue
+        out[j] = evidence(a)[0]
+        best = max(best, out[j])
     return out
 
 

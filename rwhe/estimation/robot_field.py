@@ -88,6 +88,9 @@ GRID_LEVER = (0.0,)
 GRID_BOARD = (0.3, 1.0, 3.0)
 #: log Bayes factor above which ``auto`` takes the field
 AUTO_LOG_BF = 3.0
+#: the log-units below the best field model within which :func:`separable` asks whether the data separate
+#: field and noise (the solve's grid evaluates exactly the models that may lie within it)
+SEPARABLE_WINDOW = 2.0
 #: how rwhe.estimation.degeneracy.systematic_robot_errors' warning starts
 SYSTEMATIC_WARNING = "the errors look systematic"
 
@@ -100,32 +103,47 @@ def weights_key() -> int:
 
 # --------------------------------------------------------------------------- evidence
 
-def evidence_grid(lin: Linearised, tool_poses, *, boards=(1.0,)) -> tuple[list[Choice], list[Choice]]:
+def evidence_grid(lin: Linearised, tool_poses, *, boards=(1.0,), window: float | None = None
+                  ) -> tuple[list[Choice], list[Choice]]:
     """(independent models, field models) with their log evidence, each sorted best first.  Each basis's
     features (:func:`rwhe.estimation.field_evidence.field_features`) are made once and shared by every
-    scale, each scale's elimination (:func:`eliminate`, :func:`scale_terms`) once and shared by every basis."""
+    scale, each scale's elimination (:func:`eliminate`, :func:`scale_terms`) once and shared by every basis.
+
+    ``window``: the field models more than ``window`` log-units below the best are left out of the list,
+    and those an upper bound shows to be (:func:`field_evidences`' ``above``) are not factored at all: the
+    scales are taken best independent evidence first, so that the best found so far rises early.  The
+    best model and every model within ``window`` of it are those of the full grid, with the same numbers."""
     ws = workspace(tool_poses)
     _, _, radius, angle = ws
-    ind, fld = [], []
     bases = {}
     for length in GRID_LENGTH:
         for lever in GRID_LEVER:
             basis = make_basis(tool_poses, length * radius, lever * radius / angle, ws=ws)
             bases[(length, lever)] = field_features(basis.features(tool_poses))
-    for bd in boards:
-        for s in GRID_SCALE:
-            e = eliminate(lin, s, bd)                      # shared by the independent model and every field
-            ind.append(Choice(s, 0.0, 0.0, 0.0, bd, -math.inf if e is None else e.independent))
-            terms = None if e is None else scale_terms(lin, e)
-            for (length, lever), f in bases.items():
-                evs = ([-math.inf] * len(GRID_AMPLITUDE) if e is None else
-                       field_evidences(lin, e, f, GRID_AMPLITUDE, terms=terms))
-                for a, ev in zip(GRID_AMPLITUDE, evs):
+    scales = [(bd, s, eliminate(lin, s, bd)) for bd in boards for s in GRID_SCALE]   # shared by every field
+    ind = [Choice(s, 0.0, 0.0, 0.0, bd, -math.inf if e is None else e.independent) for bd, s, e in scales]
+    evs = {}
+    best = -math.inf
+    order = range(len(scales)) if window is None else sorted(range(len(scales)), key=lambda j: -ind[j].log_evidence)
+    for j in order:
+        bd, s, e = scales[j]
+        terms = None if e is None else scale_terms(lin, e)
+        for key, f in bases.items():
+            got = ([-math.inf] * len(GRID_AMPLITUDE) if e is None else
+                   field_evidences(lin, e, f, GRID_AMPLITUDE, terms=terms,
+                                   above=None if window is None else best - window, window=window or 0.0))
+            evs[(j, key)] = got
+            best = max([best] + [v for v in got if v is not None])
+    fld = []
+    for j, (bd, s, _) in enumerate(scales):                       # the full grid's order (ties as before)
+        for (length, lever) in bases:
+            for a, ev in zip(GRID_AMPLITUDE, evs[(j, (length, lever))]):
+                if ev is not None and (window is None or ev >= best - window):
                     fld.append(Choice(s, a, length, lever, bd, ev))
     return (sorted(ind, key=lambda c: -c.log_evidence), sorted(fld, key=lambda c: -c.log_evidence))
 
 
-def separable(field_models: list[Choice], window: float = 2.0) -> tuple[bool, float, float]:
+def separable(field_models: list[Choice], window: float = SEPARABLE_WINDOW) -> tuple[bool, float, float]:
     """(separable, lowest, highest field share a^2 / (a^2 + s^2)) among the field models within
     ``window`` log-units of the best."""
     best = field_models[0].log_evidence
@@ -249,7 +267,7 @@ def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorM
         boards = (pixel / noise.pixel_px,)
     else:
         boards = GRID_BOARD
-    ind, fld = evidence_grid(lin, B, boards=boards)
+    ind, fld = evidence_grid(lin, B, boards=boards, window=SEPARABLE_WINDOW)   # what separable() reads
     unchanged = RobotErrorModel("independent", graph, values, noise, robot_sigmas, None, ind[0],
                                 pixel_estimated=pixel, best_field=fld[0])
     c = fld[0]
