@@ -65,9 +65,11 @@ from rwhe.estimation.field_evidence import (  # noqa: F401 - Linearised, lineari
     Linearised,
     eliminate,
     field_evidences,
+    field_features,
     linearise,
     log_evidence,
     log_evidences,
+    scale_terms,
 )
 from rwhe.estimation.noise import pnp_pixel_sigma  # noqa: F401 - re-exported, and patched by the tests
 
@@ -86,6 +88,9 @@ GRID_LEVER = (0.0,)
 GRID_BOARD = (0.3, 1.0, 3.0)
 #: log Bayes factor above which ``auto`` takes the field
 AUTO_LOG_BF = 3.0
+#: the log-units below the best field model within which :func:`separable` asks whether the data separate
+#: field and noise (the solve's grid evaluates exactly the models that may lie within it)
+SEPARABLE_WINDOW = 2.0
 #: how rwhe.estimation.degeneracy.systematic_robot_errors' warning starts
 SYSTEMATIC_WARNING = "the errors look systematic"
 
@@ -98,28 +103,47 @@ def weights_key() -> int:
 
 # --------------------------------------------------------------------------- evidence
 
-def evidence_grid(lin: Linearised, tool_poses, *, boards=(1.0,)) -> tuple[list[Choice], list[Choice]]:
-    """(independent models, field models) with their log evidence, each sorted best first."""
+def evidence_grid(lin: Linearised, tool_poses, *, boards=(1.0,), window: float | None = None
+                  ) -> tuple[list[Choice], list[Choice]]:
+    """(independent models, field models) with their log evidence, each sorted best first.  Each basis's
+    features (:func:`rwhe.estimation.field_evidence.field_features`) are made once and shared by every
+    scale, each scale's elimination (:func:`eliminate`, :func:`scale_terms`) once and shared by every basis.
+
+    ``window``: the field models more than ``window`` log-units below the best are left out of the list,
+    and those an upper bound shows to be (:func:`field_evidences`' ``above``) are not factored at all: the
+    scales are taken best independent evidence first, so that the best found so far rises early.  The
+    best model and every model within ``window`` of it are those of the full grid, with the same numbers."""
     ws = workspace(tool_poses)
     _, _, radius, angle = ws
-    ind, fld = [], []
     bases = {}
     for length in GRID_LENGTH:
         for lever in GRID_LEVER:
             basis = make_basis(tool_poses, length * radius, lever * radius / angle, ws=ws)
-            bases[(length, lever)] = basis.features(tool_poses)
-    for bd in boards:
-        for s in GRID_SCALE:
-            e = eliminate(lin, s, bd)                      # shared by the independent model and every field
-            ind.append(Choice(s, 0.0, 0.0, 0.0, bd, -math.inf if e is None else e.independent))
-            for (length, lever), phi in bases.items():
-                evs = [-math.inf] * len(GRID_AMPLITUDE) if e is None else field_evidences(lin, e, phi, GRID_AMPLITUDE)
-                for a, ev in zip(GRID_AMPLITUDE, evs):
+            bases[(length, lever)] = field_features(basis.features(tool_poses))
+    scales = [(bd, s, eliminate(lin, s, bd)) for bd in boards for s in GRID_SCALE]   # shared by every field
+    ind = [Choice(s, 0.0, 0.0, 0.0, bd, -math.inf if e is None else e.independent) for bd, s, e in scales]
+    evs = {}
+    best = -math.inf
+    order = range(len(scales)) if window is None else sorted(range(len(scales)), key=lambda j: -ind[j].log_evidence)
+    for j in order:
+        bd, s, e = scales[j]
+        terms = None if e is None else scale_terms(lin, e)
+        for key, f in bases.items():
+            got = ([-math.inf] * len(GRID_AMPLITUDE) if e is None else
+                   field_evidences(lin, e, f, GRID_AMPLITUDE, terms=terms,
+                                   above=None if window is None else best - window, window=window or 0.0))
+            evs[(j, key)] = got
+            best = max([best] + [v for v in got if v is not None])
+    fld = []
+    for j, (bd, s, _) in enumerate(scales):                       # the full grid's order (ties as before)
+        for (length, lever) in bases:
+            for a, ev in zip(GRID_AMPLITUDE, evs[(j, (length, lever))]):
+                if ev is not None and (window is None or ev >= best - window):
                     fld.append(Choice(s, a, length, lever, bd, ev))
     return (sorted(ind, key=lambda c: -c.log_evidence), sorted(fld, key=lambda c: -c.log_evidence))
 
 
-def separable(field_models: list[Choice], window: float = 2.0) -> tuple[bool, float, float]:
+def separable(field_models: list[Choice], window: float = SEPARABLE_WINDOW) -> tuple[bool, float, float]:
     """(separable, lowest, highest field share a^2 / (a^2 + s^2)) among the field models within
     ``window`` log-units of the best."""
     best = field_models[0].log_evidence
@@ -163,6 +187,15 @@ class RobotErrorModel:
                 f"predict beyond the training poses (blocked check t = {self.check.t:+.1f}); the noise is not "
                 "re-estimated: variance-component estimation would inflate the independent robot noise to cover "
                 "the correlated error")
+
+    def linear_solver(self):
+        """The ``linear_solver`` of the field's :func:`rwhe.estimation.optimize.levenberg_marquardt`: the
+        robot poses eliminated block by block, then X, Z[, K] and the weights densely
+        (:func:`rwhe.estimation.optimize.local_schur_solver`)."""
+        import gtsam
+
+        from rwhe.estimation.optimize import local_schur_solver
+        return local_schur_solver(self.values, [k for k in self.values.keys() if gtsam.Symbol(k).chr() == ord("b")])
 
     def record(self, values=None, joint_cov: np.ndarray | None = None) -> dict:
         """The result's ``extra["robot_errors"]`` entry: model, hyperparameters, evidence, and for
@@ -217,6 +250,7 @@ def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorM
 
     from rwhe.estimation.model import capture_factors
     from rwhe.factors.field import field_factor
+    from rwhe.factors.reprojection import ReprojectionBatch
 
     ds, options = pb.dataset, pb.options
     n = len(ds.captures)
@@ -233,7 +267,7 @@ def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorM
         boards = (pixel / noise.pixel_px,)
     else:
         boards = GRID_BOARD
-    ind, fld = evidence_grid(lin, B, boards=boards)
+    ind, fld = evidence_grid(lin, B, boards=boards, window=SEPARABLE_WINDOW)   # what separable() reads
     unchanged = RobotErrorModel("independent", graph, values, noise, robot_sigmas, None, ind[0],
                                 pixel_estimated=pixel, best_field=fld[0])
     c = fld[0]
@@ -264,9 +298,10 @@ def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorM
     intr = kk if options.refine_intrinsics else (ds.camera.intrinsics_vector() if ds.camera is not None else None)
     kw = weights_key()
     g2 = gtsam.NonlinearFactorGraph()
+    batch = ReprojectionBatch()                 # the corner factors evaluated together, as the stochastic graph's
     for i, cap in enumerate(ds.captures):
         obs = capture_factors(ds.setup, i, cap, ds.board, new_noise, sig, intr, robust=options.robust,
-                              robust_threshold=options.robust_threshold)[1][0]
+                              robust_threshold=options.robust_threshold, batch=batch)[1][0]
         g2.add(field_factor(gtsam.symbol("b", i), kw, cap.tool_pose, phi[i], sig))
         g2.add(obs)
     for j in range(2 * n, graph.size()):
