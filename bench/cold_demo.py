@@ -73,6 +73,8 @@ def main():
     ap.add_argument("--ref", default="main", help="git revision to compare against (git archive)")
     ap.add_argument("--other", help="an extracted tree to compare against instead of --ref")
     ap.add_argument("--no-rrd", action="store_true", help="run `rwhe demo --no-rrd` (no recording)")
+    ap.add_argument("--warm", action="store_true",
+                    help="the warm demo instead: each tree detects once, untimed, and keeps its cache")
     args = ap.parse_args()
     env = dict(os.environ)
     env.pop("PYTHONDONTWRITEBYTECODE", None)
@@ -98,6 +100,10 @@ def main():
             if not all(w.startswith(str(tree)) for w in where):
                 raise SystemExit(f"{name} does not import its own files")
         demo_args = ["demo", "--no-rrd"] if args.no_rrd else ["demo"]
+        if args.warm:
+            for tree in trees.values():
+                subprocess.run([py, str(launcher), str(tree), *demo_args], env=env, cwd=tmp, check=True,
+                               stdout=subprocess.DEVNULL)
         runs = {name: [] for name in (*trees, "OpenCV pipeline")}
         names = list(runs)
         for r in range(args.repeats):
@@ -108,7 +114,8 @@ def main():
                 cwd.mkdir(exist_ok=True)
                 if name in trees:
                     tree = trees[name]
-                    subprocess.run(["rm", "-rf", str(tree / "datasets" / "demo" / ".rwhe-cache")], check=True)
+                    if not args.warm:
+                        subprocess.run(["rm", "-rf", str(tree / "datasets" / "demo" / ".rwhe-cache")], check=True)
                     t = _timed([py, str(launcher), str(tree), *demo_args], env, cwd)
                     if not (tree / "datasets" / "demo" / ".rwhe-cache").is_dir():
                         raise SystemExit(f"{name}: its demo did not write its own detection cache")
@@ -118,7 +125,8 @@ def main():
                 print(f"repeat {r} {name}: wall {t[0]:.2f} s, CPU {t[1] + t[2]:.2f} s (user {t[1]:.2f}, "
                       f"system {t[2]:.2f}); load before {load:.2f}", flush=True)
     cmd = "rwhe demo --no-rrd" if args.no_rrd else "rwhe demo"
-    print(f"\n| `{cmd}`, cold | wall s: median (min-max) | CPU s (user + system): median (min-max) "
+    kind = "warm" if args.warm else "cold"
+    print(f"\n| `{cmd}`, {kind} | wall s: median (min-max) | CPU s (user + system): median (min-max) "
           "| 1-min load before the runs |")
     print("|---|---|---|---|")
     for name, rs in runs.items():
