@@ -82,7 +82,7 @@ def _by_event_scan(text):
     "a:\n  b: 1\n  b: 2\nc: " + "[" * 40 + "]" * 40 + "\n",   # a duplicate before deep nesting
     "- " + "[" * 33 + "]" * 33 + "\n- {a: 1, a: 2}\n",    # deep nesting before a duplicate
     "[" * 32 + "]" * 32, "[" * 33 + "]" * 33,             # 32 levels pass, 33 do not
-    "a: 1\n'a': 2\n", "? [1]\n: 1\n? [1]\n: 2\n",          # a quoted key, collections as keys: not compared
+    "? [1]\n: 1\n? [1]\n: 2\n",                            # collections as keys: not compared
     "a: 1\n---\nb: 2\n", "a: [1, 2\n", "x: !!python/object:os.system 1\n", "", "# only a comment\n", "3",
     "a: 1e-3\nb: 1_000\nc: 0x1F\nd: yes\ne: 2001-12-14\n<<: {f: 1}\n",
     "a: &x 1\nb: *x\n", "a: *x\n",                         # anchors and aliases: the event scan itself
@@ -94,3 +94,52 @@ def test_one_parse_refuses_and_reads_as_the_event_scan_did(text):
         except InputError as e:
             return "refused", str(e)
     assert outcome(lambda t: D.parse_document(t, "f.yaml")) == outcome(_by_event_scan)
+
+
+_KEYS = [                                       # (text, the duplicate's line, or the data: no duplicate)
+    ("a: 1\na: 2\n", 2), ("a: 1\n'a': 2\n", 2), ("!!str a: 1\n'a': 2\n", 2), ("a: 1\n!!str a: 2\n", 2),
+    ("1: x\n!!int 1: y\n", 2), ("1: x\n0x1: y\n", 2), ("~: 1\nnull: 2\n", 2),  # one key in the data
+    ('1: x\n"1": y\n', {1: "x", "1": "y"}), ("a: 1\nb: {'a': 2}\n", {"a": 1, "b": {"a": 2}}),  # two keys
+]
+
+
+@pytest.mark.parametrize("text, line", _KEYS)
+@pytest.mark.parametrize("path", ["one parse", "event scan"])
+def test_duplicate_keys_are_the_keys_the_data_holds(text, line, path):
+    """A key is a duplicate where the mapping built would hold it once (``a``, ``'a'`` and ``!!str a``
+    are one string), whichever path checks it: an anchor sends the text through the event scan."""
+    if path == "event scan":
+        text += "z: &anchor 3\n"
+    if isinstance(line, dict):
+        assert D.parse_document(text, "f.yaml") == dict(line, **({"z": 3} if path == "event scan" else {}))
+        return
+    with pytest.raises(InputError) as e:
+        D.parse_document(text, "f.yaml")
+    key = text.split("\n")[line - 1].split(":")[0].split()[-1].strip("'\"")
+    assert str(e.value) == f"f.yaml: duplicate key {key!r} at line {line}"
+
+
+@pytest.mark.parametrize("text, line", _KEYS)
+def test_the_two_paths_compare_keys_alike(text, line):
+    tree = yaml.compose(text, Loader=D.Loader)
+    outcomes = []
+    for check in (lambda: D._scan_tree(tree, "f.yaml"), lambda: D._scan(text, "f.yaml")):
+        try:
+            check()
+            outcomes.append(None)
+        except InputError as e:
+            outcomes.append(str(e))
+    assert outcomes[0] == outcomes[1] and (outcomes[0] is None) == isinstance(line, dict)
+
+
+def test_deep_nesting_without_libyaml_is_the_depth_error(monkeypatch):
+    """The pure-Python composer recurses once a level: 2,000 levels exhaust the stack before any check
+    runs; the event scan, which does not recurse, names the depth as libyaml's path does."""
+    pure = type("Pure", (yaml.SafeLoader,), {"yaml_implicit_resolvers": D.Loader.yaml_implicit_resolvers})
+    monkeypatch.setattr(D, "Loader", pure)
+    deep = "a: " + "[" * 2000 + "]" * 2000 + "\n"
+    with pytest.raises(InputError) as e:
+        D.parse_document(deep, "f.yaml")
+    assert str(e.value) == "f.yaml: nesting deeper than 32 levels at line 1"
+    assert D.parse_document("a: [[1e-3]]\n", "f.yaml") == {"a": [[0.001]]}   # the fallback still reads
+

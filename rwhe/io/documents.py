@@ -5,10 +5,16 @@ exchange formats, capture folders, inline ``--board`` mappings) goes through
 :func:`read_document` (a file) or :func:`parse_document` (text).  Parsing
 uses a safe loader (plain data only, never Python objects) that also reads
 YAML 1.2 floats such as ``1e-3`` as numbers; JSON is read as the YAML it is.
-Before anything is built a scan of the event stream refuses nesting deeper
-than :data:`MAX_DEPTH`, aliases that expand to far more data than the file
-holds, and duplicate keys (strict JSON is parsed by :mod:`json`, the same data
-faster); files over ``max_bytes`` are refused unread
+Two paths check it before the data are built.  Text with no ``&`` or ``*``
+(no anchor or alias can be in it) is composed once into a tree of nodes,
+checked there for nesting deeper than :data:`MAX_DEPTH` and duplicate keys,
+and built from that tree; anything else (and whatever the composer refuses
+or cannot nest that deep) first goes through a scan of the event stream that
+also refuses aliases expanding to far more data than the file holds.  Both
+give the same refusals, the first in the order of the text; keys are compared
+as the data will hold them (``a``, ``'a'`` and ``!!str a`` are one key, ``1``
+and ``"1"`` two).  Strict JSON is parsed by :mod:`json` (the same data,
+faster).  Files over ``max_bytes`` are refused unread
 (:func:`rwhe.io.atomic.read_text`).  Every problem is an
 :class:`rwhe.errors.InputError` naming the file and, where it has one, the
 line.
@@ -77,6 +83,29 @@ def _yaml_message(err: yaml.YAMLError, text: str, what: str) -> str:
     return " ".join(f"{what}{_line(err)}: {problem}".split())
 
 
+_STR = "tag:yaml.org,2002:str"
+_SCALAR_TAGS = ("tag:yaml.org,2002:null", "tag:yaml.org,2002:bool", "tag:yaml.org,2002:int",
+                "tag:yaml.org,2002:float", "tag:yaml.org,2002:binary", "tag:yaml.org,2002:timestamp")
+_constructor = yaml.constructor.SafeConstructor()
+
+
+def _key(tag: str, value: str) -> Any:
+    """A scalar key (its resolved tag, its text) as the mapping built will hold it: two keys are one
+    where a dict takes them for one (``a``, ``'a'``, ``!!str a``; ``1``, ``!!int 1``, ``0x1``), two
+    otherwise (``1``, ``"1"``).  A key its tag cannot build from the text is (tag, text): the load
+    refuses it in its turn."""
+    if tag == _STR:
+        return value
+    if tag in _SCALAR_TAGS:
+        try:
+            key = _constructor.yaml_constructors[tag](_constructor, yaml.ScalarNode(tag, value))
+            hash(key)
+            return key
+        except Exception:  # noqa: BLE001  any failure to build is the load's to report, in its order
+            pass
+    return (tag, value)
+
+
 def _scan(text: str, file: str | None) -> None:
     """Check nesting depth, alias expansion and duplicate keys on the event stream."""
     stack: list[list] = []  # per open collection: [expanded size, anchor, keys seen | None, key next]
@@ -87,9 +116,9 @@ def _scan(text: str, file: str | None) -> None:
         if stack and stack[-1][2] is not None:
             top = stack[-1]
             if top[3] and key is not None:
-                if key in top[2]:
-                    raise InputError(f"duplicate key {key[0]!r} at line {mark.line + 1}", file=file)
-                top[2].add(key)
+                if key[0] in top[2]:
+                    raise InputError(f"duplicate key {key[1]!r} at line {mark.line + 1}", file=file)
+                top[2].add(key[0])
             top[3] = not top[3]
 
     def grow(n: int) -> None:
@@ -99,8 +128,10 @@ def _scan(text: str, file: str | None) -> None:
         else:
             done += n
 
+    loader = Loader(text)
     try:
-        for ev in yaml.parse(text, Loader=Loader):
+        while loader.check_event():
+            ev = loader.get_event()
             if isinstance(ev, (yaml.SequenceStartEvent, yaml.MappingStartEvent)):
                 literal += 1
                 if len(stack) >= MAX_DEPTH:
@@ -116,7 +147,10 @@ def _scan(text: str, file: str | None) -> None:
                 grow(size)
             elif isinstance(ev, yaml.ScalarEvent):
                 literal += 1
-                slot((ev.value, bool(ev.implicit[0])), ev.start_mark)
+                tag = ev.tag                # resolved as the composer resolves it
+                if tag is None or tag == "!":
+                    tag = loader.resolve(yaml.ScalarNode, ev.value, ev.implicit)
+                slot((_key(tag, ev.value), ev.value), ev.start_mark)
                 if ev.anchor:
                     sizes[ev.anchor] = 1
                 grow(1)
@@ -128,14 +162,15 @@ def _scan(text: str, file: str | None) -> None:
                                      file=file)
     except yaml.YAMLError as e:
         raise InputError(_yaml_message(e, text, "YAML syntax error"), file=file) from None
+    finally:
+        loader.dispose()
 
 
 def _scan_tree(root, file: str | None) -> None:
     """:func:`_scan`'s checks on a composed document without anchors or aliases (a tree of nodes):
     nesting depth and duplicate keys, the first refusal in the order of the event stream with the
-    same message and line.  A scalar key is compared by its text and whether it is plain, as the
-    event scan compares its text and implicit flag (the two differ only for a plain key with an
-    explicit tag, which this counts as plain)."""
+    same message and line.  Scalar keys are compared by :func:`_key` of the tag the composer resolved,
+    as the event scan compares them."""
     scalar, mapping = yaml.ScalarNode, yaml.MappingNode
     if root.__class__ is scalar:
         return
@@ -143,7 +178,7 @@ def _scan_tree(root, file: str | None) -> None:
     while todo:
         node, depth, keys = todo.pop()
         if node.__class__ is scalar:        # only keys are pushed as scalars
-            key = (node.value, not node.style)     # plain: style "" (libyaml) or None
+            key = _key(node.tag, node.value)
             if key in keys:
                 raise InputError(f"duplicate key {node.value!r} at line {node.start_mark.line + 1}", file=file)
             keys.add(key)
@@ -201,7 +236,8 @@ def parse_document(text: str, file: str | None = None) -> Any:
     if "&" not in text and "*" not in text:
         # No anchor and no alias can be in it: compose once (libyaml), check the tree of nodes, build the
         # data from it; the scan of the event stream would parse the text a second time.  Anything the
-        # composer refuses takes the path below, which reports it as it always did.
+        # composer refuses, or nests deeper than the pure-Python composer's recursion reaches (no libyaml),
+        # takes the path below, which reports it as it always did.
         # The cyclic garbage collector is paused meanwhile: the tens of thousands of nodes, lists and
         # floats of a dataset file set it off every 700 allocations, and its older generations walk every
         # object of the modules loaded (numpy, gtsam, cv2), a third of the load; plain data without
@@ -212,7 +248,7 @@ def parse_document(text: str, file: str | None = None) -> Any:
         try:
             try:
                 root = loader.get_single_node()
-            except yaml.YAMLError:
+            except (yaml.YAMLError, RecursionError):   # the pure-Python composer recurses per level
                 root = False
             if root is not False:
                 if root is None:
