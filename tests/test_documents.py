@@ -143,3 +143,12 @@ def test_deep_nesting_without_libyaml_is_the_depth_error(monkeypatch):
     assert str(e.value) == "f.yaml: nesting deeper than 32 levels at line 1"
     assert D.parse_document("a: [[1e-3]]\n", "f.yaml") == {"a": [[0.001]]}   # the fallback still reads
 
+
+def test_results_are_written_as_pyyamls_emitter_writes_them():
+    """The YAML result file is PyYAML's text whichever emitter writes it: libyaml writes an empty key
+    differently (``'': 1`` for ``? ''`` then ``: 1``), such data take PyYAML's."""
+    from rwhe.result.base import dumps_result
+
+    for d in ({"estimator": "x", "": 1.5, "notes": ["", {"": "a"}]}, {"a": {"": None}}, {"a": "", "b": [1, "x"]},
+              {"estimator": "park", "X": [[1.0, 0.0], [0.0, 1.0]], "note": "plain ascii: text"}):
+        assert dumps_result(d, yaml_out=True) == yaml.dump(d, Dumper=yaml.SafeDumper, sort_keys=False)

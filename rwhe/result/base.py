@@ -326,9 +326,9 @@ def _clean(o):
 
 
 def _plain_text(o) -> bool:
-    """Whether every string in ``o`` (cleaned data) is printable ASCII."""
+    """Whether every string in ``o`` (cleaned data) is printable ASCII and not empty."""
     if isinstance(o, str):
-        return o.isascii() and o.isprintable()
+        return o != "" and o.isascii() and o.isprintable()
     if isinstance(o, dict):
         return all(_plain_text(k) and _plain_text(v) for k, v in o.items())
     if isinstance(o, list):
@@ -342,7 +342,8 @@ def dumps_result(d: dict, *, yaml_out: bool = False) -> str:
         import yaml
         # libyaml's emitter writes the text of PyYAML's own four times faster (a 30-capture result: 18 ms),
         # character for character, except where a long double-quoted string (one with escapes: non-ASCII,
-        # control characters) is wrapped; such data take PyYAML's emitter, so the file is the same text.
+        # control characters) is wrapped and for an empty key (libyaml `'': 1`, PyYAML `? ''` then `: 1`);
+        # data with any such string, or any empty one, take PyYAML's emitter, so the file is the same text.
         fast = getattr(yaml, "CSafeDumper", None) if _plain_text(d) else None
         return yaml.dump(d, Dumper=fast or yaml.SafeDumper, sort_keys=False)
     return json.dumps(d, indent=1) + "\n"
