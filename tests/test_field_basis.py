@@ -196,3 +196,68 @@ def test_the_default_basis_is_the_exact_kernel_and_its_rank_at_most_the_captures
     basis = make_basis(B, 0.05, 0.0)
     assert isinstance(basis, KernelBasis) and basis.features(B).shape == (15, 15)
     assert math.isclose(float(se_kernel(np.zeros((1, 6)), np.zeros((1, 6)), 1.0)[0, 0]), 1.0)
+
+
+def _record(rng, kind, n_train=20):
+    """A correlated record with the field of ``kind`` over ``n_train`` readings, random weights and a random
+    positive-definite joint covariance of (X, Z, W); and those readings."""
+    B = _readings(rng, n_train)
+    basis = make_basis(B, 0.2, 0.0, kind=kind)
+    p = 12 + 6 * basis.features(B[:1]).shape[1]
+    A = rng.normal(size=(p, p))
+    sig = np.r_[np.full(3, 1e-3), np.full(3, 5e-4)]
+    return {"model": "correlated", "basis": basis.to_dict(), "weights": (1e-4 * rng.normal(size=p - 12)).tolist(),
+            "covariance_xzw": (1e-7 * (A @ A.T / p + np.eye(p))).tolist(), "field_sigmas": (3 * sig).tolist()}, B, sig
+
+
+def _frames():
+    from rwhe.setups import Setup
+    X, Z = se3_exp(np.r_[0.1, 0.2, 0.3, 0.01, 0.02, 0.1]), se3_exp(np.r_[0.3, -0.1, 0.2, 0.5, 0.1, 0.0])
+    return Setup.parse("eye_in_hand"), X, Z
+
+
+@pytest.mark.parametrize("kind", ["exact", "rff"])
+def test_predict_field_is_the_joint_predictions_diagonal_blocks(kind):
+    """Reading by reading (no (n, n) matrix) the covariances are the joint prediction's diagonal blocks
+    ``G C G^T + D``, at training readings (no remainder) and new ones partly outside them."""
+    rng = np.random.default_rng(9)
+    record, B, sig = _record(rng, kind)
+    setup, X, Z = _frames()
+    at = np.concatenate([B[:4], _readings(rng, 8, spread_m=0.6)])
+    Ts, covs = robot_field.predict_field(record, setup, X, Z, at, sig)
+    Tj, G, C, D = robot_field.field_prediction(record, setup, X, Z, at, sig)
+    assert np.array_equal(Ts, Tj)
+    if kind == "exact":
+        assert np.any(basis_from_dict(record["basis"]).remainder_diag(at[4:]) > 0.1)   # the remainder enters
+    for i, (Gi, P) in enumerate(zip(G, covs)):
+        full = Gi @ C @ Gi.T + D[6 * i:6 * i + 6, 6 * i:6 * i + 6]
+        assert np.max(np.abs(P - 0.5 * (full + full.T))) <= 1e-12 * np.max(np.abs(full))
+    # the remainder's diagonal is the (n, n) remainder's
+    basis = basis_from_dict(record["basis"])
+    assert np.allclose(basis.remainder_diag(at), np.diag(basis.remainder(at)), rtol=0, atol=1e-12)
+
+
+def test_predict_field_makes_no_matrix_of_the_readings_squared(monkeypatch):
+    """3,000 readings: predict_field never forms the (n, n) remainder or the joint prediction (each is
+    refused here), and its peak allocation stays below one (n, n) array of floats."""
+    import tracemalloc
+
+    rng = np.random.default_rng(10)
+    record, _, sig = _record(rng, "exact")
+    setup, X, Z = _frames()
+    n = 3000
+    at = _readings(rng, n, spread_m=0.4)
+
+    def refused(*args, **kwargs):
+        raise AssertionError("an (n, n) matrix of the readings")
+    for name in ("field_prediction", "remainder_covariance"):
+        monkeypatch.setattr(robot_field, name, refused)
+    monkeypatch.setattr(KernelBasis, "remainder", refused)
+    tracemalloc.start()
+    try:
+        Ts, covs = robot_field.predict_field(record, setup, X, Z, at, sig)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert Ts.shape == (n, 4, 4) and covs.shape == (n, 6, 6) and np.all(np.isfinite(covs))
+    assert peak < 8 * n * n, peak

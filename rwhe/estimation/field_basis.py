@@ -17,7 +17,8 @@ basis values ``phi`` (n, M).  Two bases:
   process there.  At a new reading ``phi(x)`` is the kernel's Nystrom extension: ``phi(x) W``
   is the process's conditional mean given its values at the training readings, and the
   process's conditional variance ``k(x, x) - phi(x) phi(x)^T`` is what the weights do not
-  carry (:meth:`KernelBasis.remainder`; prediction adds it, times the field's variances).
+  carry (:meth:`KernelBasis.remainder`; prediction adds it, times the field's variances; one
+  reading at a time, its diagonal :meth:`KernelBasis.remainder_diag` without the (n, n) matrix).
   Deterministic: no seed.
 - :class:`FourierBasis` (``"rff"``): M random Fourier features
   ``sqrt(2/M) cos(omega_m . u(x) / length + beta_m)``, ``omega_m ~ N(0, I6)``,
@@ -105,6 +106,11 @@ class KernelBasis:
         s, V = np.linalg.eigh(R)
         return (V * np.clip(s, 0.0, None)) @ V.T
 
+    def remainder_diag(self, tool_poses) -> np.ndarray:
+        """(n,) the diagonal of :meth:`remainder` without its (n, n) matrix: each reading's own
+        ``max(0, k(x, x) - |phi(x)|^2)`` with ``k(x, x) = 1`` (what prediction reading by reading needs)."""
+        return np.clip(1.0 - np.sum(self.features(tool_poses) ** 2, axis=1), 0.0, None)
+
     def to_dict(self) -> dict:
         return {"kind": "exact", "center_m": self.center_m.tolist(), "R_mean": self.R_mean.tolist(),
                 "length_m": self.length_m, "lever_m": self.lever_m, "inputs_m": self.inputs_m.tolist(),
@@ -132,6 +138,10 @@ class FourierBasis:
         """Zero (n, n): the features' own prior is the field's model, as results with this basis predicted."""
         n = len(np.asarray(tool_poses, dtype=float).reshape(-1, 4, 4))
         return np.zeros((n, n))
+
+    def remainder_diag(self, tool_poses) -> np.ndarray:
+        """Zero (n,): the diagonal of :meth:`remainder`."""
+        return np.zeros(len(np.asarray(tool_poses, dtype=float).reshape(-1, 4, 4)))
 
     def to_dict(self) -> dict:
         # the keys of result files written before the exact basis (no "kind"): the same files again
@@ -182,5 +192,12 @@ def remainder_covariance(basis: FieldBasis, field_sigmas: np.ndarray, tool_poses
     return np.kron(basis.remainder(tool_poses), np.diag(np.asarray(field_sigmas, float) ** 2))
 
 
+def remainder_variances(basis: FieldBasis, field_sigmas: np.ndarray, tool_poses) -> np.ndarray:
+    """(n, 6) the diagonal of each reading's own 6x6 block of :func:`remainder_covariance` (the blocks are
+    diagonal), ``basis.remainder_diag * field_sigmas^2``, in O(n) memory: what a prediction reading by
+    reading adds, where the cross terms between readings are not needed."""
+    return basis.remainder_diag(tool_poses)[:, None] * np.asarray(field_sigmas, float)[None, :] ** 2
+
+
 __all__ = ["BASIS", "FEATURES", "RANK_RTOL", "SEED", "FieldBasis", "FourierBasis", "KernelBasis", "basis_from_dict",
-           "kernel_inputs", "make_basis", "remainder_covariance", "se_kernel", "workspace"]
+           "kernel_inputs", "make_basis", "remainder_covariance", "remainder_variances", "se_kernel", "workspace"]

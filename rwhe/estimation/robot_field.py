@@ -38,8 +38,8 @@ independent noise is not inflated to cover it).
 Prediction at a new reading: ``T = B Exp(Phi(x) W_hat)``, covariance with the
 joint covariance of (X, Z, W), the independent noise and the process's variance at ``x``
 that the weights do not carry, ``a^2 sigma^2 (k(x, x) - phi(x) phi(x)^T)`` (0 at the
-training readings; :func:`field_prediction`, the one place a prediction's covariance is
-made from W's).
+training readings).  :func:`field_prediction` makes it jointly over the readings (the split
+check), :func:`predict_field` reading by reading, from the same Jacobians.
 """
 
 from __future__ import annotations
@@ -57,6 +57,7 @@ from rwhe.estimation.field_basis import (  # noqa: F401 - FEATURES, SEED re-expo
     basis_from_dict,
     make_basis,
     remainder_covariance,
+    remainder_variances,
     workspace,
 )
 from rwhe.estimation.field_check import PredictiveCheck, accepts_field, posterior_mean, predictive_check
@@ -339,52 +340,63 @@ def _linear_start(lin, values, keys, dims, c: Choice, phi: np.ndarray, robot_sig
 
 # --------------------------------------------------------------------------- prediction
 
+def _chains(record: dict, setup, X, Z, B: np.ndarray):
+    """``(basis, T, G, J_B, C)`` of the field of ``record`` at readings ``B`` (n, 4, 4): each reading's
+    predicted ``T_camera_board`` through ``B Exp(Phi W_hat)``, its Jacobian on (X, Z, W), on its robot
+    pose, and the record's joint covariance of (X, Z, W) (None where it has none)."""
+    from rwhe.estimation.model import chain_jacobians
+    from rwhe.factors.field import field_matrix
+    from rwhe.poses import se3_exp
+
+    basis = basis_from_dict(record["basis"])
+    W = np.asarray(record["weights"], float)
+    C = record.get("covariance_xzw")
+    C = None if C is None else np.asarray(C, float)
+    Ts, Gs, J_Bs = [], [], []
+    for Bi, ph in zip(B, basis.features(B)):
+        Phi = field_matrix(ph)
+        T, J_X, J_Z, J_B = chain_jacobians(setup, X, Bi @ se3_exp(Phi @ W), Z)
+        Ts.append(T)
+        Gs.append(np.hstack([J_X, J_Z, J_B @ Phi]))     # the correction enters as T_true = B Exp(Phi W)
+        J_Bs.append(J_B)
+    return basis, np.stack(Ts), np.stack(Gs), np.stack(J_Bs), C
+
+
 def field_prediction(record: dict, setup, X, Z, tool_poses, robot_sigmas: np.ndarray):
-    """The prediction at readings ``tool_poses`` (n, 4, 4) with the field of ``record``
+    """The joint prediction at readings ``tool_poses`` (n, 4, 4) with the field of ``record``
     (``Result.extra["robot_errors"]``, model "correlated"), in parts: ``(T, G, C, D)`` with ``T``
     (n, 4, 4) the predicted ``T_camera_board`` through the corrected pose ``B Exp(Phi W_hat)``,
     ``G`` (n, 6, p) each prediction's Jacobian on (X, Z, W), ``C`` (p, p) their joint covariance
     (None where the record has none), and ``D`` (6n, 6n) the covariance of the rest, carried through
     each reading's chain: the independent robot noise (per reading) and the field's variance the
     weights do not carry (:func:`rwhe.estimation.field_basis.remainder_covariance`, correlated across
-    readings).  The joint covariance of the predictions is ``G C G^T + D``
-    (:func:`predict_field` takes its diagonal blocks, the split check all of it)."""
-    from rwhe.estimation.model import chain_jacobians
-    from rwhe.factors.field import field_matrix
-    from rwhe.poses import se3_exp
-
+    readings).  The joint covariance of the predictions is ``G C G^T + D``: O(n^2) memory, O(n^3) time,
+    for the split check, which needs the cross terms; :func:`predict_field` makes only its diagonal
+    blocks, reading by reading."""
     B = np.asarray(tool_poses, float).reshape(-1, 4, 4)
-    basis = basis_from_dict(record["basis"])
-    W = np.asarray(record["weights"], float)
-    C = record.get("covariance_xzw")
-    C = None if C is None else np.asarray(C, float)
-    S = np.diag(np.asarray(robot_sigmas, float) ** 2)
-    phi = basis.features(B)
+    basis, Ts, G, J_B, C = _chains(record, setup, X, Z, B)
     n = len(B)
-    Ts, Gs, J_Bs = [], [], []
-    for Bi, ph in zip(B, phi):
-        Phi = field_matrix(ph)
-        T, J_X, J_Z, J_B = chain_jacobians(setup, X, Bi @ se3_exp(Phi @ W), Z)
-        Ts.append(T)
-        Gs.append(np.hstack([J_X, J_Z, J_B @ Phi]))     # the correction enters as T_true = B Exp(Phi W)
-        J_Bs.append(J_B)
     R = remainder_covariance(basis, record["field_sigmas"], B).reshape(n, 6, n, 6)
-    D = np.einsum("iab,ibjc,jdc->iajd", np.stack(J_Bs), R, np.stack(J_Bs))
-    for i, J_B in enumerate(J_Bs):
-        D[i, :, i, :] += J_B @ S @ J_B.T
-    return np.stack(Ts), np.stack(Gs), C, D.reshape(6 * n, 6 * n)
+    D = np.einsum("iab,ibjc,jdc->iajd", J_B, R, J_B)
+    S = np.diag(np.asarray(robot_sigmas, float) ** 2)
+    for i, Ji in enumerate(J_B):
+        D[i, :, i, :] += Ji @ S @ Ji.T
+    return Ts, G, C, D.reshape(6 * n, 6 * n)
 
 
 def predict_field(record: dict, setup, X, Z, tool_poses, robot_sigmas: np.ndarray):
     """Predicted ``T_camera_board`` (n, 4, 4) and covariances (n, 6, 6) at readings ``tool_poses``
-    with the field of ``record`` (:func:`field_prediction`'s diagonal blocks of ``G C G^T + D``).
-    NaN covariance where the record has none."""
-    Ts, G, C, D = field_prediction(record, setup, X, Z, tool_poses, robot_sigmas)
-    covs = []
-    for i, Gi in enumerate(G):
-        P = np.full((6, 6), np.nan) if C is None else Gi @ C @ Gi.T + D[6 * i:6 * i + 6, 6 * i:6 * i + 6]
-        covs.append(0.5 * (P + P.T))
-    return Ts, np.stack(covs)
+    with the field of ``record``: :func:`field_prediction`'s diagonal blocks of ``G C G^T + D``, made
+    reading by reading (``G_i C G_i^T + J_B,i (S + r_i diag(field_sigmas^2)) J_B,i^T`` with ``r_i`` the
+    remainder's diagonal, :func:`rwhe.estimation.field_basis.remainder_variances`): O(n) memory, no
+    (n, n) matrix.  NaN covariance where the record has none."""
+    B = np.asarray(tool_poses, float).reshape(-1, 4, 4)
+    basis, Ts, G, J_B, C = _chains(record, setup, X, Z, B)
+    if C is None:
+        return Ts, np.full((len(B), 6, 6), np.nan)
+    rest = remainder_variances(basis, record["field_sigmas"], B) + np.asarray(robot_sigmas, float) ** 2
+    P = G @ C @ np.swapaxes(G, 1, 2) + (J_B * rest[:, None, :]) @ np.swapaxes(J_B, 1, 2)
+    return Ts, 0.5 * (P + np.swapaxes(P, 1, 2))
 
 
 __all__ = [
