@@ -210,8 +210,6 @@ def name_outliers(pb: Problem, solve, fits: dict | None = None
         by_estimate = judged is not None
         if by_estimate:
             pb = judged
-        elif SCREEN and not robust_fit_needed(pb, first):      # judged by the given noise: as below
-            return [], None, []
     elif fits is not None and None not in fits:
         # the plain fit first: the result where nothing is named, and where the robust fit starts
         normal: list = []                   # its linearisation at its estimate, for the screen below
