@@ -13,7 +13,7 @@ import pytest
 import rwhe.estimation.outliers as O
 from rwhe import solve
 from rwhe.datasets.synthetic import simulate
-from rwhe.estimation.deletion import SCREEN_MARGIN, deletion_scores, robust_fit_needed
+from rwhe.estimation.deletion import SCREEN_MARGIN, deletion_scores, robust_fit_needed, screenable
 from rwhe.estimation.model import robot_sigmas
 from rwhe.geometry import se3_exp
 
@@ -101,3 +101,39 @@ def test_the_deletion_score_is_the_fit_without_the_capture(monkeypatch):
     s = deletion_scores(pb, start)
     assert s[3] == pytest.approx(robot, rel=0.02)
     assert int(np.argmax(s)) == 3 and robot > 0.5      # the reading moved is the one it scores highest
+
+
+@pytest.mark.parametrize("robot_errors", ["independent", "correlated"])
+def test_the_screen_reuses_only_the_independent_graphs_linearisation(monkeypatch, robot_errors):
+    """The screen reads normal-equation factor 2i as capture i's robot prior and 2i+1 as its observation:
+    it is given the plain fit's linearisation only where that is the independent graph's; with the field
+    taken it linearises its own, even where the covariance took the field graph's factor by factor (the
+    dense path, forced here)."""
+    import rwhe.estimation.optimize as opt
+
+    monkeypatch.setattr(opt, "local_schur_information", lambda *a, **k: None)
+    given = []
+    orig = O.robust_fit_needed
+
+    def spy(pb, start, normal=None):
+        given.append(normal)
+        return orig(pb, start, normal)
+    monkeypatch.setattr(O, "robust_fit_needed", spy)
+    ds, _ = simulate(seed=4, n_captures=12)
+    res = solve(ds, robot_errors=robot_errors)
+    assert res.extra.get("robot_errors", {"model": "independent"})["model"] == robot_errors
+    assert len(given) == 1
+    if robot_errors == "correlated":
+        assert given[0] is None
+    else:
+        assert len(given[0]) == 2 * len(ds.captures)
+
+
+def test_estimate_noise_is_not_screened(monkeypatch):
+    """The screen models the given noise only (screenable): with estimate_noise the robust fit runs, on a
+    clean set too, where the same set without it is screened and skips it."""
+    ds, _ = simulate(seed=5, n_captures=12)
+    seen = recorded(monkeypatch)
+    assert solve(ds).outliers == () and seen == []
+    assert solve(ds, estimate_noise=True).outliers == () and len(seen) >= 1
+    assert all(not screenable(pb) for pb, _ in seen)

@@ -158,7 +158,8 @@ def solve_stochastic(pb: Problem, *, normal: list | None = None) -> Result:
     """The ``stochastic`` fit: the full graph, the noise re-estimated where asked.  ``normal`` (a list, if
     given) receives the normal equations of every factor of the final graph at the estimate, as the
     covariance linearised them (:func:`rwhe.estimation.degeneracy.linear_system`; nothing without
-    ``options.covariance``): the outlier test's deletion screen reuses them."""
+    ``options.covariance``, nor where the robot-error field is taken): the outlier test's deletion
+    screen reuses them."""
     dataset, options = pb.dataset, pb.options
     kx, kz, kb, kk = keys()
     B = dataset.tool_poses
@@ -192,7 +193,10 @@ def solve_stochastic(pb: Problem, *, normal: list | None = None) -> Result:
         camera_refined = Camera.from_vector(values.atVector(kk), cam.image_size)
     full = None
     if options.covariance:
-        full, diag = covariance_and_diagnosis(graph, values, pb, options.refine_intrinsics, normal=normal)
+        # the deletion screen reads factor 2i as capture i's robot prior and 2i+1 as its observation: the
+        # independent graph's layout, not the field's (its robot factors carry W): it linearises its own
+        full, diag = covariance_and_diagnosis(graph, values, pb, options.refine_intrinsics,
+                                              normal=None if correlated else normal)
         if full is not None:
             cov = full[:12, :12]
             if options.refine_intrinsics:
