@@ -53,9 +53,13 @@ def test_the_field_chooses_and_estimates_as_before(name):
     for k in EVIDENCE:
         if k in ref:
             assert rec[k] == pytest.approx(ref[k], rel=1e-9), k
-    assert _rel(res.X, ref["X"]) < 1e-9 and _rel(res.Z, ref["Z"]) < 1e-9
+    # The number of BLAS threads alone (the same code on one thread or two; OpenBLAS picks its kernels by
+    # CPU too) moves the robust case's X by 7.5e-9 and its weights by 7.7e-7: the reweighting amplifies the
+    # rounding of the weights' information, of condition 1e9 and more.  A change of the solve moves them by
+    # orders of magnitude more; the field's choice above is compared exactly.
+    assert _rel(res.X, ref["X"]) < 1e-7 and _rel(res.Z, ref["Z"]) < 1e-7
     if "weights" in ref:
-        assert _rel(rec["weights"], ref["weights"]) < 1e-9
+        assert _rel(rec["weights"], ref["weights"]) < 1e-5
     if "predictive_check" in ref:
         for k, v in ref["predictive_check"].items():
             assert rec["predictive_check"][k] == pytest.approx(v, rel=1e-9), k
