@@ -348,9 +348,14 @@ def main():
     ap.add_argument("--basis", choices=("exact", "rff"), default=None,
                     help="the field's basis (rwhe.estimation.field_basis.BASIS; default rwhe's): the exact kernel "
                     "at the training readings or the 40 random Fourier features")
+    ap.add_argument("--board-grid", default=None,
+                    help="comma-separated board-sigma scales the evidence tries on pose-only data "
+                    "(rwhe.estimation.robot_field.GRID_BOARD; default rwhe's 0.3,1,3)")
     args = ap.parse_args()
-    from rwhe.estimation import field_basis
+    from rwhe.estimation import field_basis, robot_field
     field_basis.BASIS = args.basis or field_basis.BASIS
+    if args.board_grid:
+        robot_field.GRID_BOARD = tuple(float(x) for x in args.board_grid.split(","))
     if args.summary:
         print(summary([json.loads(line) for f in args.summary for line in Path(f).read_text().splitlines()]))
         return
