@@ -176,7 +176,9 @@ def solve_stochastic(pb: Problem, *, normal: list | None = None) -> Result:
         field = add_robot_error_model(graph, values, pb, noise, sigmas)
         graph, values, noise, sigmas = field.graph, field.values, field.noise, field.robot_sigmas
         if field.model == "correlated":
-            values, history = levenberg_marquardt(graph, values, options, linear_solver=field.linear_solver())
+            # from the linearised model's mean: one step reaches the optimum where the model holds (model_stop)
+            values, history = levenberg_marquardt(graph, values, options, linear_solver=field.linear_solver(),
+                                                  model_stop=True)
     correlated = field is not None and field.model == "correlated"
     refused = field is not None and field.refused      # correlated errors the field cannot carry: no VCE
     if refused and options.estimate_noise:

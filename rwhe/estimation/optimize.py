@@ -17,7 +17,7 @@ from rwhe.estimation.degeneracy import diagnose, reduced_information
 from rwhe.estimation.model import keys
 
 
-def levenberg_marquardt(graph, values, options, *, linear_solver=None):
+def levenberg_marquardt(graph, values, options, *, linear_solver=None, model_stop: bool = False):
     """Levenberg-Marquardt, driven from Python; returns ``(values, errors)``.
 
     GTSAM's C++ optimizers keep their Values in C++, and every call of a
@@ -38,6 +38,14 @@ def levenberg_marquardt(graph, values, options, *, linear_solver=None):
     function ``lam -> step`` (a VectorValues, or None where the damped system is indeterminate) that
     takes the place of the damped graph's ``optimize`` (:func:`local_schur_solver`); the same steps,
     the same decisions.
+
+    ``model_stop``: also converged after an accepted step whose actual decrease equals the linear model's
+    predicted decrease to within ``options.min_error * err``: the graph is then quadratic to within the
+    tolerance over that step, so the step reached the minimum the next linearisation would find (up to
+    the damping), and that linearisation, its solve and its error are skipped.  For the robot-error
+    field's solve, which starts at the linearised model's mean (on the bench data: actual and predicted
+    decrease 9.76466e-7 and 9.76485e-7 at an error of 1293, the next step's decrease 4e-12, X and Z
+    within 8e-11 of the full run).
     """
     import gtsam
 
@@ -89,6 +97,8 @@ def levenberg_marquardt(graph, values, options, *, linear_solver=None):
                 return values, tuple(float(e) for e in history)
         lam /= lam_factor
         converged = err - new_err < options.min_error * err
+        if model_stop and abs((err - new_err) - predicted) < options.min_error * err:
+            converged = True
         values, err = new_values, new_err
         history.append(err)
         if converged:
