@@ -156,10 +156,8 @@ def test_the_shifted_terms_equal_the_eigendecomposition():
     assert logdet == pytest.approx(float(np.sum(np.log(ev))), rel=1e-9)
 
 
-@pytest.mark.parametrize("name", ["bench_correlated", "field_auto", "poses_field_correlated"])
-def test_the_pruned_grid_has_the_full_grids_best_and_every_model_near_it(name):
-    """The solve's grid (window 2) leaves out only models the full grid puts more than 2 log-units below
-    its best; the best and the models within the window are the full grid's, with the same numbers."""
+def _grid_args(name):
+    """``(lin, tool poses, boards)`` the correlated solve of case ``name`` gives its evidence grid."""
     import rwhe.estimation.robot_field as rf
 
     got = {}
@@ -174,10 +172,46 @@ def test_the_pruned_grid_has_the_full_grids_best_and_every_model_near_it(name):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             solve(_case(name), robot_errors="correlated", outliers=None)
-    lin, B, boards = got["args"]
+    return got["args"]
+
+
+@pytest.mark.parametrize("name", ["bench_correlated", "field_auto", "poses_field_correlated"])
+def test_the_pruned_grid_has_the_full_grids_best_and_every_model_near_it(name):
+    """The solve's grid (window 2) leaves out only models the full grid puts more than 2 log-units below
+    its best; the best and the models within the window are the full grid's, with the same numbers."""
+    import rwhe.estimation.robot_field as rf
+
+    orig = rf.evidence_grid
+    lin, B, boards = _grid_args(name)
     ind, full = orig(lin, B, boards=boards)
     ind2, pruned = orig(lin, B, boards=boards, window=rf.SEPARABLE_WINDOW)
     assert ind2 == ind and len(full) == len(rf.GRID_SCALE) * len(rf.GRID_LENGTH) * len(rf.GRID_AMPLITUDE) * len(boards)
     near = [c for c in full if c.log_evidence >= full[0].log_evidence - rf.SEPARABLE_WINDOW]
     assert pruned == near and pruned[0] == full[0]
     assert rf.separable(pruned) == rf.separable(full)
+
+
+@pytest.mark.parametrize("name", ["bench_correlated", "field_auto", "poses_field_correlated"])
+def test_the_observation_floor_bounds_every_field_of_a_scale(name):
+    """No field of any basis and amplitude has a log evidence above its scale's bound from
+    observation_floor, the bound by which the grid skips whole scales; on the bench data (independent
+    errors) it skips the two largest scales, whose fields the full grid puts 83 and 257 below the best."""
+    import rwhe.estimation.robot_field as rf
+    from rwhe.estimation.field_evidence import eliminate, observation_floor
+
+    lin, B, boards = _grid_args(name)
+    _, full = rf.evidence_grid(lin, B, boards=boards)
+    floor = observation_floor(lin)
+    skipped = []
+    for bd in boards:
+        for s in rf.GRID_SCALE:
+            e = eliminate(lin, s, bd)
+            if e is None:
+                continue
+            bound = e.independent + 0.5 * max(0.0, e.residual - floor / bd ** 2)
+            top = max(c.log_evidence for c in full if c.scale == s and c.board == bd)
+            assert top <= bound + 1e-9 * abs(bound), (s, bd)
+            if bound < full[0].log_evidence - rf.SEPARABLE_WINDOW - 1.0:
+                skipped.append(s)
+    if name == "bench_correlated":
+        assert skipped == [3.0, 10.0]

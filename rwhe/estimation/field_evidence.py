@@ -127,6 +127,7 @@ class Eliminated:
     L_g: np.ndarray          # Cholesky factor of the globals' reduced information
     y_g: np.ndarray
     independent: float       # the independent model's log evidence
+    residual: float = math.inf   # its least squares' whitened residual sum of squares, c - g^T H^-1 g
 
 
 def eliminate(lin: Linearised, scale: float, board: float) -> Eliminated | None:
@@ -151,7 +152,32 @@ def eliminate(lin: Linearised, scale: float, board: float) -> Eliminated | None:
     quad = float(np.einsum("na,na->", g_i, x_b)) + float(y_g @ y_g)
     c = lin.c_obs * ib + lin.c_fix + w * float(np.sum(lin.b_rob ** 2))
     base = -lin.rows_obs * math.log(board) - 6 * n * math.log(scale)
-    return Eliminated(w, X_g, x_b, Y, L_g, y_g, -0.5 * (c - quad) - 0.5 * logdet + base)
+    return Eliminated(w, X_g, x_b, Y, L_g, y_g, -0.5 * (c - quad) - 0.5 * logdet + base, c - quad)
+
+
+def observation_floor(lin: Linearised) -> float:
+    """A lower bound of the whitened residual sum of squares of the observation rows (board sigmas 1), whatever
+    the robot rows and the field: the sum over captures of each capture's observation rows' own least squares
+    minimum over X, Z[, K] and its robot pose (each capture free to take its own globals: the minimum of a
+    sum is at least the sum of the minima), the gauge directions of one capture's rows (its robot pose and
+    the globals move its chain alike) left out by the pseudo-inverse.
+
+    Where ``e`` is a scale's :func:`eliminate` at board scale ``board``, no field of any amplitude or basis has
+    a log evidence above ``e.independent + (e.residual - floor / board^2) / 2``: the field's fit term is the
+    decrease of the least squares' minimum it allows, which cannot go below the observations' own, and its
+    log determinant term is negative (:func:`field_evidences`)."""
+    n, p = lin.n, lin.p
+    H = np.zeros((n, p + 6, p + 6))
+    H[:, :p, :p] = lin.N_gg_i
+    H[:, :p, p:] = lin.N_gi
+    H[:, p:, :p] = np.swapaxes(lin.N_gi, 1, 2)
+    H[:, p:, p:] = lin.N_ii
+    g = np.concatenate([lin.g_g_i, lin.g_i], axis=1)
+    lam, U = np.linalg.eigh(0.5 * (H + np.swapaxes(H, 1, 2)))
+    Ug = np.einsum("nab,na->nb", U, g)
+    keep = lam > 1e-13 * np.max(lam, axis=1, keepdims=True)    # the rounding's null directions left out
+    quad = np.sum(np.where(keep, Ug ** 2 / np.where(keep, lam, 1.0), 0.0), axis=1)
+    return float(np.sum(np.clip(lin.c_i - quad, 0.0, None)))
 
 
 @dataclass(frozen=True)
@@ -278,4 +304,5 @@ def log_evidence(lin: Linearised, scale: float, board: float, phi: np.ndarray | 
 
 
 __all__ = ["Choice", "Eliminated", "FieldFeatures", "Linearised", "ScaleTerms", "ShiftedTerms", "eliminate",
-           "field_evidences", "field_features", "linearise", "log_evidence", "log_evidences", "scale_terms"]
+           "field_evidences", "field_features", "linearise", "log_evidence", "log_evidences", "observation_floor",
+           "scale_terms"]

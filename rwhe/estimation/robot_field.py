@@ -70,6 +70,7 @@ from rwhe.estimation.field_evidence import (  # noqa: F401 - Linearised, lineari
     linearise,
     log_evidence,
     log_evidences,
+    observation_floor,
     scale_terms,
 )
 from rwhe.estimation.noise import pnp_pixel_sigma  # noqa: F401 - re-exported, and patched by the tests
@@ -113,7 +114,9 @@ def evidence_grid(lin: Linearised, tool_poses, *, boards=(1.0,), window: float |
     ``window``: the field models more than ``window`` log-units below the best are left out of the list,
     and those an upper bound shows to be (:func:`field_evidences`' ``above``) are not factored at all: the
     scales are taken best independent evidence first, so that the best found so far rises early.  The
-    best model and every model within ``window`` of it are those of the full grid, with the same numbers."""
+    best model and every model within ``window`` of it are those of the full grid, with the same numbers.
+    A scale whose bound (:func:`rwhe.estimation.field_evidence.observation_floor`) keeps every field below
+    the window is not set up for any basis."""
     ws = workspace(tool_poses)
     _, _, radius, angle = ws
     bases = {}
@@ -126,8 +129,16 @@ def evidence_grid(lin: Linearised, tool_poses, *, boards=(1.0,), window: float |
     evs = {}
     best = -math.inf
     order = range(len(scales)) if window is None else sorted(range(len(scales)), key=lambda j: -ind[j].log_evidence)
+    floor = None if window is None else observation_floor(lin)
     for j in order:
         bd, s, e = scales[j]
+        if floor is not None and e is not None:
+            # no field of this scale can reach the window (observation_floor's bound): its rows not set up
+            bound = e.independent + 0.5 * max(0.0, e.residual - floor / bd ** 2)
+            if bound < best - window - max(1.0, 1e-6 * abs(best)):   # a margin for the rounding of both sides
+                for key in bases:
+                    evs[(j, key)] = [None] * len(GRID_AMPLITUDE)
+                continue
         terms = None if e is None else scale_terms(lin, e)
         for key, f in bases.items():
             got = ([-math.inf] * len(GRID_AMPLITUDE) if e is None else
