@@ -20,6 +20,7 @@ import numpy as np
 
 #: GTSAM key character of the field's weights (one Vector variable, ``w0``)
 WEIGHTS_CHAR = "w"
+_EYE6 = np.eye(6)
 
 
 def field_weights_key() -> int:
@@ -29,8 +30,9 @@ def field_weights_key() -> int:
 
 
 def field_matrix(phi: np.ndarray) -> np.ndarray:
-    """``Phi = kron(phi^T, I6)``, (6, 6M), from the M basis values ``phi``."""
-    return np.kron(np.asarray(phi, dtype=float)[None, :], np.eye(6))
+    """``Phi = kron(phi^T, I6)``, (6, 6M), from the M basis values ``phi`` (the same products as ``np.kron``,
+    by broadcasting: a fifth of its time, and it is made per capture)."""
+    return (np.asarray(phi, dtype=float)[None, :, None] * _EYE6[:, None, :]).reshape(6, -1)
 
 
 def field_residual(T: np.ndarray, reading: np.ndarray, W: np.ndarray, phi: np.ndarray, sigmas: np.ndarray,
