@@ -53,7 +53,7 @@ def workspace(tool_poses) -> tuple[np.ndarray, np.ndarray, float, float]:
     U, _, Vt = np.linalg.svd(B[:, :3, :3].sum(axis=0))
     R = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
     radius = float(np.sqrt(np.mean(np.sum((B[:, :3, 3] - c) ** 2, axis=1))))
-    angle = float(np.sqrt(np.mean([np.sum(so3_log(R.T @ Ri) ** 2) for Ri in B[:, :3, :3]])))
+    angle = float(np.sqrt(np.mean(np.sum(so3_log(R.T @ B[:, :3, :3]) ** 2, axis=-1))))   # all at once: 1.5 ms -> 0.06
     return c, R, max(radius, 1e-3), max(angle, 1e-3)
 
 
