@@ -58,9 +58,52 @@ def field_residual(T: np.ndarray, reading: np.ndarray, W: np.ndarray, phi: np.nd
     return r, (w[:, None] * gtsam.Pose3.LogmapDerivative(P), -(w[:, None] * Phi) if J_W is None else J_W)
 
 
+class FieldBatch:
+    """The field factors of one graph, evaluated together (as :class:`rwhe.factors.reprojection.ReprojectionBatch`
+    does the corner factors): a Levenberg-Marquardt step evaluates every capture's factor at the same values,
+    and one pass makes every capture's ``inv(B_i) T_i`` and field offset ``Phi_i W`` (``phi @ W`` as an (n, 6)
+    product) with the residual's Jacobian on T_i, which the error needs no extra work for; each factor then
+    takes its own from its memo.  The numbers are those of :func:`field_residual` up to the rounding of the
+    sum ``Phi_i W`` (about 1e-16 relative).  Members share the weights' key and size."""
+
+    def __init__(self):
+        self._members: list = []        # (pose key, reading, phi, 1/sigmas, memo)
+        self._stacked = None
+
+    def add(self, pose_key: int, reading: np.ndarray, phi: np.ndarray, sigmas: np.ndarray, memo: list) -> None:
+        if self._members and len(phi) != len(self._members[0][2]):
+            raise ValueError("a field batch holds factors of one basis only")
+        self._members.append((pose_key, reading, phi, 1.0 / sigmas, memo))
+        self._stacked = None
+
+    def evaluate(self, values, weights_key: int) -> None:
+        """Evaluate every member at ``values``; each memo receives ``[key, (residual, dr/dT)]``."""
+        import gtsam
+
+        if self._stacked is None:
+            B = np.stack([m[1] for m in self._members])
+            self._stacked = (np.swapaxes(B[:, :3, :3], 1, 2), B[:, :3, 3], np.stack([m[2] for m in self._members]),
+                             np.stack([m[3] for m in self._members]))
+        inv_R, t_B, phi, w = self._stacked
+        mats = [values.atPose3(m[0]).matrix() for m in self._members]
+        W = values.atVector(weights_key)
+        T = np.stack(mats)
+        D = np.zeros_like(T)
+        D[:, :3, :3] = inv_R @ T[:, :3, :3]
+        D[:, :3, 3] = np.einsum("nab,nb->na", inv_R, T[:, :3, 3] - t_B)
+        D[:, 3, 3] = 1.0
+        offset = phi @ W.reshape(-1, 6)                  # Phi_i W = sum_m phi_im W[6m:6m+6]
+        wb = W.tobytes()
+        for j, (_, _, _, wj, memo) in enumerate(self._members):
+            P = gtsam.Pose3(D[j])
+            memo[0] = mats[j].tobytes() + wb
+            memo[1] = (wj * (gtsam.Pose3.Logmap(P) - offset[j]), wj[:, None] * gtsam.Pose3.LogmapDerivative(P))
+
+
 def field_factor(pose_key: int, weights_key: int, reading: np.ndarray, phi: np.ndarray, sigmas: np.ndarray,
-                 *, robust: float | None = None):
-    """GTSAM factor on (``T_base_tool_i``, W); see the module docstring."""
+                 *, robust: float | None = None, batch: FieldBatch | None = None):
+    """GTSAM factor on (``T_base_tool_i``, W); see the module docstring.  ``batch``: a :class:`FieldBatch` of
+    the graph's field factors, evaluated together (joined where it accepts this factor)."""
     import gtsam
 
     reading = np.asarray(reading, dtype=float)
@@ -71,18 +114,32 @@ def field_factor(pose_key: int, weights_key: int, reading: np.ndarray, phi: np.n
     model = gtsam.noiseModel.Unit.Create(6)
     if robust is not None:
         model = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Cauchy.Create(robust), model)
+    memo: list = [None, None]                        # the inputs of the last evaluation and its (r, dr/dT)
+    if batch is not None:
+        try:
+            batch.add(pose_key, reading, phi, sigmas, memo)
+        except ValueError:
+            batch = None
 
     def error_func(this, values, H):
         T = values.atPose3(pose_key).matrix()
         W = values.atVector(weights_key)
-        if H is None:
-            return field_residual(T, reading, W, phi, sigmas, Phi=Phi)
-        r, (J_T, _) = field_residual(T, reading, W, phi, sigmas, jacobians=True, Phi=Phi, J_W=J_W)
-        H[0] = J_T
-        H[1] = J_W
-        return r
+        key = T.tobytes() + W.tobytes()
+        # error and Jacobian in one pass, as the corner factors: LM linearises where it evaluated the error
+        if memo[0] != key and batch is not None:
+            try:
+                batch.evaluate(values, weights_key)
+            except (RuntimeError, IndexError):        # values without another member's pose: alone
+                pass
+        if memo[0] != key:
+            r, (J_T, _) = field_residual(T, reading, W, phi, sigmas, jacobians=True, Phi=Phi, J_W=J_W)
+            memo[0], memo[1] = key, (r, J_T)
+        if H is not None:
+            H[0] = memo[1][1]
+            H[1] = J_W
+        return memo[1][0]
 
     return gtsam.CustomFactor(model, [pose_key, weights_key], error_func)
 
 
-__all__ = ["WEIGHTS_CHAR", "field_factor", "field_matrix", "field_residual", "field_weights_key"]
+__all__ = ["WEIGHTS_CHAR", "FieldBatch", "field_factor", "field_matrix", "field_residual", "field_weights_key"]

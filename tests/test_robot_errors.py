@@ -13,7 +13,7 @@ from rwhe.datasets.synthetic import simulate, with_error_field
 from rwhe.errors import InputError
 from rwhe.estimation import robot_field
 from rwhe.estimation.batch import SolveOptions, solve
-from rwhe.factors.field import field_factor, field_matrix, field_residual
+from rwhe.factors.field import FieldBatch, field_factor, field_matrix, field_residual
 from rwhe.poses import se3_exp
 
 TOL = 1e-6
@@ -51,6 +51,42 @@ def test_field_factor_jacobians_match_numerical(seed):
     A, b = f.linearize(v).jacobian()
     assert np.allclose(-b, r, atol=1e-12)
     assert np.allclose(A, np.hstack([J_T, J_W]), atol=1e-9 * np.max(np.abs(A)))
+
+
+def test_field_batch_gives_each_factor_its_own_residual_and_jacobians():
+    """Field factors in a FieldBatch, at two sets of values in turn (the memo must follow the values):
+    the residuals and Jacobians of field_residual alone; a factor of another basis size is refused and
+    evaluated alone; values without the other members' poses are evaluated alone."""
+    import gtsam
+
+    rng = np.random.default_rng(11)
+    M, n = 3, 4
+    sig = np.r_[np.full(3, 1e-3), np.full(3, 5e-4)]
+    readings = [se3_exp(rng.normal(size=6)) for _ in range(n)]
+    phis = [rng.normal(size=M) for _ in range(n)] + [rng.normal(size=M + 1)]
+    batch = FieldBatch()
+    kw = gtsam.symbol("w", 0)
+    fs = [field_factor(gtsam.symbol("b", i), kw, readings[i % n], phis[i], sig, batch=batch) for i in range(n + 1)]
+    for _ in range(2):
+        Ts = [B @ se3_exp(0.01 * rng.normal(size=6)) for B in readings]
+        v = gtsam.Values()
+        for i in range(n + 1):
+            v.insert(gtsam.symbol("b", i), gtsam.Pose3(Ts[i % n]))
+        W = 1e-3 * rng.normal(size=6 * M)
+        v.insert(kw, W)
+        for i, f in enumerate(fs):
+            w_i = W if i < n else np.r_[W, np.zeros(6)][:6 * (M + 1)]
+            if i == n:
+                v.update(kw, w_i)
+            r, (J_T, J_W) = field_residual(Ts[i % n], readings[i % n], w_i, phis[i], sig, jacobians=True)
+            A, b = f.linearize(v).jacobian()
+            assert np.max(np.abs(-b - r)) < 1e-12 * np.max(np.abs(r)), i
+            assert np.max(np.abs(A - np.hstack([J_T, J_W]))) < 1e-12 * np.max(np.abs(A)), i
+            assert f.error(v) == pytest.approx(0.5 * float(r @ r), rel=1e-12)
+    alone = gtsam.Values()
+    alone.insert(gtsam.symbol("b", 1), gtsam.Pose3(readings[1]))
+    alone.insert(kw, np.zeros(6 * M))
+    assert np.allclose(fs[1].linearize(alone).jacobian()[1], 0.0, atol=1e-12)
 
 
 def test_field_factor_is_zero_at_the_reading_and_a_prior_without_field():

@@ -261,7 +261,7 @@ def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorM
     import gtsam
 
     from rwhe.estimation.model import capture_factors
-    from rwhe.factors.field import field_factor
+    from rwhe.factors.field import FieldBatch, field_factor
     from rwhe.factors.reprojection import ReprojectionBatch
 
     ds, options = pb.dataset, pb.options
@@ -311,10 +311,11 @@ def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorM
     kw = weights_key()
     g2 = gtsam.NonlinearFactorGraph()
     batch = ReprojectionBatch()                 # the corner factors evaluated together, as the stochastic graph's
+    fbatch = FieldBatch()                       # and the field factors
     for i, cap in enumerate(ds.captures):
         obs = capture_factors(ds.setup, i, cap, ds.board, new_noise, sig, intr, robust=options.robust,
                               robust_threshold=options.robust_threshold, batch=batch)[1][0]
-        g2.add(field_factor(gtsam.symbol("b", i), kw, cap.tool_pose, phi[i], sig))
+        g2.add(field_factor(gtsam.symbol("b", i), kw, cap.tool_pose, phi[i], sig, batch=fbatch))
         g2.add(obs)
     for j in range(2 * n, graph.size()):
         g2.add(graph.at(j))
