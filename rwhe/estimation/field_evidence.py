@@ -65,31 +65,38 @@ def linearise(graph, values, n: int, global_keys: list[int], dims: list[int]) ->
     c_fix = 0.0
     rows_obs = 0
     A_rob, b_rob = np.zeros((n, 6, 6)), np.zeros((n, 6))
+    layouts: dict = {}              # a factor's key pattern -> its columns: the same for every capture's observation
     for j in range(graph.size()):
         A, b = graph.at(j).linearize(values).jacobian()
-        keys = list(graph.at(j).keys())
+        keys = graph.at(j).keys()
         if j < 2 * n and j % 2 == 0:
             A_rob[j // 2], b_rob[j // 2] = A, b
             continue
         i = j // 2
-        gcols, gpos, lpos = [], [], []
-        c0 = 0
-        for k in keys:
-            d = 6 if k == gtsam.symbol("b", i) and j < 2 * n else len(col[k])
-            if j < 2 * n and k == gtsam.symbol("b", i):
-                lpos = list(range(c0, c0 + 6))
-            else:
-                gcols += list(col[k])
-                gpos += list(range(c0, c0 + d))
-            c0 += d
+        bi = gtsam.symbol("b", i) if j < 2 * n else None
+        pattern = tuple(None if k == bi else k for k in keys)
+        lay = layouts.get(pattern)
+        if lay is None:
+            gcols, gpos, lpos = [], [], []
+            c0 = 0
+            for k in pattern:
+                d = 6 if k is None else len(col[k])
+                if k is None:
+                    lpos = list(range(c0, c0 + 6))
+                else:
+                    gcols += list(col[k])
+                    gpos += list(range(c0, c0 + d))
+                c0 += d
+            lay = layouts[pattern] = (gcols, gpos, lpos, np.ix_(gcols, gcols))
+        gcols, gpos, lpos, gg = lay
         Ag = A[:, gpos]
         if j >= 2 * n:
-            N_fix[np.ix_(gcols, gcols)] += Ag.T @ Ag
+            N_fix[gg] += Ag.T @ Ag
             g_fix[gcols] += Ag.T @ b
             c_fix += float(b @ b)
             continue
         Al = A[:, lpos]
-        N_gg_i[i][np.ix_(gcols, gcols)] += Ag.T @ Ag
+        N_gg_i[i][gg] += Ag.T @ Ag
         g_g_i[i][gcols] += Ag.T @ b
         N_gi[i][gcols] += Ag.T @ Al
         N_ii[i] += Al.T @ Al
