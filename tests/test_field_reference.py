@@ -1,7 +1,8 @@
 """The correlated solve made cheaper (issue 14, "Cost"), its results unchanged: the field's choice and
 X, Z, W against a run of the code before (tests/data/robot_field_reference.json, written by the solve of
-main at 89778de on the cases below), and the pieces that replaced GTSAM's solve of the field's graph
-against it."""
+main at 89778de on the cases below, and written again, the choices unchanged, when pnp_pixel_sigma's degrees
+of freedom were mended: 2N - 6 per capture, not N - 6, so the PnP pixel sigma was 1.44x the corners' noise),
+and the pieces that replaced GTSAM's solve of the field's graph against it."""
 
 from __future__ import annotations
 

@@ -317,7 +317,7 @@ def test_estimate_noise_with_the_field_judges_outliers_as_without_it(monkeypatch
     the field: ``estimate_noise`` then leaves the solve and its outlier test as they are without it (the
     same capture dropped, the same readings kept as systematic, the same estimate).  Judged instead by the
     field's noise (its small independent part, the PnP pixel sigma), the independent robust fit of the
-    outlier test fails other captures: the old behaviour, forced here, names different readings."""
+    outlier test can fail other captures (on Koide's sets it did; docs/benchmarks.md)."""
     from rwhe.estimation import outliers
 
     ds, truth = simulate(seed=5, n_captures=40)
@@ -342,4 +342,18 @@ def test_estimate_noise_with_the_field_judges_outliers_as_without_it(monkeypatch
     assert [o.name for o in noise.outliers if o.dropped] == [bad.name]
     assert kept(noise) == kept(plain) and len(kept(plain)) == 1
     assert np.allclose(noise.X, plain.X, atol=1e-12) and np.allclose(noise.covariance, plain.covariance, atol=1e-15)
-    assert kept(old) != kept(plain)
+    # Forced, the old behaviour named other readings here while pnp_pixel_sigma overstated the corners' noise
+    # 1.44x (its degrees of freedom: N - 6 for 2N residuals); with the pixel sigma per axis it keeps the same
+    # ones on these data, so the test now holds the rule (the solve as without estimate_noise), not its harm.
+    assert [o.name for o in old.outliers if o.dropped] == [bad.name]
+
+
+@pytest.mark.parametrize("pixel_px", [0.1, 0.3, 1.0])
+def test_pnp_pixel_sigma_recovers_the_corner_noise_per_axis(pixel_px):
+    # 30 captures x 88 corners x 2 axes: the estimate's own spread is about 1 / sqrt(2 * 5100) = 1 %;
+    # dividing the 2N residuals by N - 6 instead of 2N - 6 (the defect this guards) gives 1.41x
+    from rwhe.estimation.noise import pnp_pixel_sigma
+    from rwhe.problem import Noise
+
+    ds, _ = simulate("eye_in_hand", n_captures=30, seed=1, noise=Noise(pixel_px=pixel_px))
+    assert pnp_pixel_sigma(ds) == pytest.approx(pixel_px, rel=0.04)

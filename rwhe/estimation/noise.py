@@ -173,5 +173,5 @@ def pnp_pixel_sigma(dataset, poses=None) -> float | None:
     # every capture's residuals in one vectorised pass (one by one: 2.5 ms at 30 x 88 corners, together 1.2 ms)
     res = corner_residuals_px_many(chains, [1], points, uv, k)
     ss = sum(float(np.sum(r ** 2)) for r in res)
-    dof = sum(len(r) - 6 for r in res)
+    dof = sum(r.size - 6 for r in res)                 # r is (N, 2): 2N residuals less the pose's 6
     return math.sqrt(ss / dof) if dof > 0 else None
