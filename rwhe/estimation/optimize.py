@@ -106,6 +106,26 @@ def levenberg_marquardt(graph, values, options, *, linear_solver=None, model_sto
     return values, tuple(float(e) for e in history)
 
 
+def _ordering(keys):
+    import gtsam
+
+    ordering = gtsam.Ordering()
+    for k in keys:
+        ordering.push_back(k)
+    return ordering
+
+
+def _local_blocks(lin, ordering, nb: int):
+    """``(H, eta, H_bb (nb, 6, 6), H_bg)`` of the dense information of ``lin`` in ``ordering`` (the ``nb``
+    6-dof locals first, then the globals), or None where two locals are tied to each other."""
+    m = 6 * nb
+    H, eta = lin.hessian(ordering)
+    if np.any(H[:m, :m][~np.kron(np.eye(nb, dtype=bool), np.ones((6, 6), dtype=bool))]):
+        return None
+    idx = np.arange(nb)
+    return H, eta, H[:m, :m].reshape(nb, 6, nb, 6)[idx, :, idx, :], H[:m, m:]
+
+
 def local_schur_solver(values, local_keys):
     """A ``linear_solver`` for :func:`levenberg_marquardt`: the damped step ``(H + lam I) d = eta`` of a
     graph whose ``local_keys`` (6-dof variables, the robot poses) are each tied to the other variables
@@ -125,20 +145,16 @@ def local_schur_solver(values, local_keys):
     gdims = [zero.at(k).size for k in global_keys]
     if any(zero.at(k).size != 6 for k in local_keys):
         raise ValueError("local_schur_solver: every local variable must have 6 dofs")
-    ordering = gtsam.Ordering()
-    for k in local_keys + global_keys:
-        ordering.push_back(k)
+    ordering = _ordering(local_keys + global_keys)
     nb, m = len(local_keys), 6 * len(local_keys)
-    idx, six = np.arange(nb), np.arange(6)
-    block = np.kron(np.eye(nb, dtype=bool), np.ones((6, 6), dtype=bool))
+    six = np.arange(6)
 
     def factory(lin):
-        H, eta = lin.hessian(ordering)
-        if np.any(H[:m, :m][~block]):              # two locals tied: not this structure
+        blocks = _local_blocks(lin, ordering, nb)
+        if blocks is None:                         # two locals tied: not this structure
             return None
+        H, eta, Hbb0, Hbg = blocks
         p = H.shape[0] - m
-        Hbb0 = H[:m, :m].reshape(nb, 6, nb, 6)[idx, :, idx, :]
-        Hbg = H[:m, m:]
         rhs = np.concatenate([Hbg, eta[:m, None]], axis=1).reshape(nb, 6, p + 1)
         gd = np.arange(p)
 
@@ -179,23 +195,16 @@ def local_schur_information(lin, values, global_keys) -> np.ndarray | None:
     variable of ``values`` eliminated, from the dense information (:func:`local_schur_solver`'s
     structure: each other variable 6 dofs, tied to the globals only); None where it is not that
     structure (:func:`rwhe.estimation.degeneracy.reduced_information` then)."""
-    import gtsam
-
     zero = values.zeroVectors()
     is_global = set(global_keys)
     local_keys = [k for k in values.keys() if k not in is_global]
     if any(zero.at(k).size != 6 for k in local_keys):
         return None
-    ordering = gtsam.Ordering()
-    for k in local_keys + list(global_keys):
-        ordering.push_back(k)
     nb, m = len(local_keys), 6 * len(local_keys)
-    H, _ = lin.hessian(ordering)
-    if np.any(H[:m, :m][~np.kron(np.eye(nb, dtype=bool), np.ones((6, 6), dtype=bool))]):
+    blocks = _local_blocks(lin, _ordering(local_keys + list(global_keys)), nb)
+    if blocks is None:
         return None
-    idx = np.arange(nb)
-    Hbb = H[:m, :m].reshape(nb, 6, nb, 6)[idx, :, idx, :]
-    Hbg = H[:m, m:]
+    H, _, Hbb, Hbg = blocks
     try:
         sol = (np.linalg.inv(Hbb) @ Hbg.reshape(nb, 6, -1)).reshape(m, -1)
     except np.linalg.LinAlgError:
