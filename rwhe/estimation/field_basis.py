@@ -63,8 +63,7 @@ def kernel_inputs(tool_poses, center_m: np.ndarray, R_mean: np.ndarray, lever_m:
 
     B = np.asarray(tool_poses, dtype=float).reshape(-1, 4, 4)
     p = B[:, :3, 3] - center_m
-    r = (np.stack([so3_log(R_mean.T @ R) for R in B[:, :3, :3]]) if lever_m
-         else np.zeros_like(p))                  # position only: the orientation does not enter
+    r = so3_log(R_mean.T @ B[:, :3, :3]) if lever_m else np.zeros_like(p)   # lever 0: position only
     return np.hstack([p, lever_m * r])
 
 
@@ -86,21 +85,23 @@ class KernelBasis:
     U: np.ndarray                   # (N, M) eigenvectors of the training kernel kept
     lam: np.ndarray                 # (M,) their eigenvalues
 
-    def _k(self, tool_poses) -> np.ndarray:
-        u = kernel_inputs(tool_poses, self.center_m, self.R_mean, self.lever_m)
-        return se_kernel(u, self.inputs_m, self.length_m)
+    def _inputs(self, tool_poses) -> np.ndarray:
+        return kernel_inputs(tool_poses, self.center_m, self.R_mean, self.lever_m)
+
+    def _phi(self, u: np.ndarray) -> np.ndarray:
+        return se_kernel(u, self.inputs_m, self.length_m) @ (self.U / np.sqrt(self.lam))
 
     def features(self, tool_poses) -> np.ndarray:
         """(n, M) basis values ``k(x, X) U_r diag(lam_r)^-1/2`` at readings ``tool_poses`` (n, 4, 4)."""
-        return self._k(tool_poses) @ (self.U / np.sqrt(self.lam))
+        return self._phi(self._inputs(tool_poses))
 
     def remainder(self, tool_poses) -> np.ndarray:
         """(n, n) covariance of the unit-variance process at readings ``tool_poses`` that the weights do
         not carry: ``k(x_i, x_j) - phi(x_i) phi(x_j)^T`` (the process's covariance given its values at the
         training readings, up to the truncation), its eigenvalues' rounding clipped at 0: 0 at the
         training readings, ``k(x, x) = 1`` far from them."""
-        u = kernel_inputs(tool_poses, self.center_m, self.R_mean, self.lever_m)
-        phi = se_kernel(u, self.inputs_m, self.length_m) @ (self.U / np.sqrt(self.lam))
+        u = self._inputs(tool_poses)
+        phi = self._phi(u)
         R = se_kernel(u, u, self.length_m) - phi @ phi.T
         R = 0.5 * (R + R.T)
         s, V = np.linalg.eigh(R)
