@@ -159,9 +159,44 @@ def test_spawn_and_view_without_a_display(tmp_path, data, capsys, monkeypatch, n
 # -- item 11: Ctrl-C -----------------------------------------------------------------------------------
 
 
+@pytest.mark.skipif(os.name != "posix", reason="a FIFO and SIGALRM")
+def test_interrupted_recording_worker_leaves_the_old_one(tmp_path, data, capsys, monkeypatch):
+    """The batch recording's worker process (rwhe.viz.background), interrupted while it writes: it
+    blocks reading a capture's image, a FIFO nobody writes, when Ctrl-C (here SIGALRM) comes."""
+    from dataclasses import replace
+
+    from rwhe.viz.background import RecordingWorker
+    fifo = tmp_path / "image.png"
+    os.mkfifo(fifo)
+    real = RecordingWorker.write
+
+    def write(self, result, dataset, path):
+        dataset = dataset.replace(captures=tuple(replace(c, image=str(fifo)) for c in dataset.captures))
+        signal.setitimer(signal.ITIMER_REAL, 1.0)
+        return real(self, result, dataset, path)
+
+    def interrupt(*_):
+        raise KeyboardInterrupt
+    monkeypatch.setattr(RecordingWorker, "write", write)
+    old = signal.signal(signal.SIGALRM, interrupt)
+    rrd = tmp_path / "run.rrd"
+    rrd.write_text("OLD")
+    try:
+        assert main(["calibrate", str(data), "--rrd", str(rrd)]) == 130
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, old)
+    assert _err(capsys) == f"rwhe: interrupted while recording {rrd}\n"
+    assert rrd.read_text() == "OLD"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["data.yaml", "image.png", "run.rrd"]
+
+
 @pytest.mark.parametrize("incremental", [False, True])
 def test_interrupted_recording_leaves_the_old_one(tmp_path, data, capsys, monkeypatch, incremental):
+    """In this process: the session's recording, and the batch's where no worker can be started."""
+    import rwhe.viz.background
     from rwhe.viz.recording import Recorder
+    monkeypatch.setattr(rwhe.viz.background, "start_recording", lambda: None)
     calls = []
     real = Recorder.log_capture_frame          # called once a capture, by the batch and the session
 
@@ -416,7 +451,7 @@ def test_demo_points_at_rwhe_view(tmp_path, capsys, monkeypatch):
     real = SOLVE.solve
     monkeypatch.setattr(rwhe.datasets, "load", lambda path, **kw: ds)   # the demo passes log=print
     monkeypatch.setattr(SOLVE, "solve", lambda d, *a, **k: real(d))
-    monkeypatch.setattr(rwhe.viz, "record_result", lambda r, d, p: Path(p).write_text("rrd"))
+    monkeypatch.setattr(rwhe.viz, "record_result", lambda r, d, p, worker=None: Path(p).write_text("rrd"))
     monkeypatch.chdir(tmp_path)
     assert main(["demo"]) == 0
     assert "wrote demo.rrd (open it with: rwhe view demo.rrd, or rwhe view demo.rrd --web)\n" \

@@ -3,13 +3,27 @@
 :func:`record_result` writes a batch result; :class:`rwhe.Session` records
 itself (``SessionOptions.rrd`` / ``spawn``); ``rwhe view FILE`` opens a
 recording (:mod:`rwhe.cli.view`).  The layout is described
-in :mod:`rwhe.viz.recording`.
+in :mod:`rwhe.viz.recording`; :func:`start_recording` starts the process
+that writes a command's recording while it solves (:mod:`rwhe.viz.background`).
 """
 
 from __future__ import annotations
 
 
-def record_result(result, dataset, path=None, *, spawn: bool = False):
-    """Write a Rerun recording of a batch result to ``path`` (.rrd) and/or open a viewer (``spawn``)."""
+def record_result(result, dataset, path=None, *, spawn: bool = False, worker=None):
+    """Write a Rerun recording of a batch result to ``path`` (.rrd) and/or open a viewer (``spawn``).
+    ``worker``: a :class:`rwhe.viz.background.RecordingWorker` from :func:`start_recording`, which
+    writes the file (not a viewer) in its process; where it cannot, this process does."""
+    if worker is not None:
+        if path is not None and not spawn and worker.write(result, dataset, path):
+            return None
+        worker.cancel()
     from rwhe.viz.recording import record_result as _record
     return _record(result, dataset, path, spawn=spawn)
+
+
+def start_recording():
+    """A worker process that imports Rerun now and writes one batch recording later
+    (:func:`rwhe.viz.background.start_recording`), or None where none can be started."""
+    from rwhe.viz.background import start_recording as _start
+    return _start()

@@ -41,6 +41,19 @@ def check_calibrate(args) -> None:
 
 
 def cmd_calibrate(args) -> int:
+    # a batch recording to a file: its writer imports Rerun while this process loads and solves
+    worker = None
+    if args.rrd and not args.incremental and not args.spawn:
+        from rwhe.viz import start_recording
+        worker = start_recording()
+    try:
+        return _calibrate(args, worker)
+    finally:
+        if worker is not None:      # not written (an error, a refusal, an interruption): stopped, no file
+            worker.cancel()
+
+
+def _calibrate(args, worker) -> int:
     from rwhe import progress
     from rwhe.cli.report import format_result, write_result
     from rwhe.datasets.format import read_dataset_document
@@ -92,7 +105,7 @@ def cmd_calibrate(args) -> int:
     if not args.incremental and (args.rrd or args.spawn):
         from rwhe.viz import record_result
         progress.stage(f"recording {args.rrd}" if args.rrd else "streaming to the viewer")
-        record_result(result, dataset, args.rrd, spawn=args.spawn)
+        record_result(result, dataset, args.rrd, spawn=args.spawn, worker=worker)
     if args.rrd:
         print(f"wrote {args.rrd}")
     if result.degenerate:

@@ -15,6 +15,18 @@ def register(subparsers) -> None:
 
 
 def cmd_demo(args) -> int:
+    worker = None
+    if not args.no_rrd:             # the recording's writer imports Rerun while this process solves
+        from rwhe.viz import start_recording
+        worker = start_recording()
+    try:
+        return _demo(args, worker)
+    finally:
+        if worker is not None:      # not written (an error, an interruption): stopped, no file
+            worker.cancel()
+
+
+def _demo(args, worker) -> int:
     from rwhe import progress
     from rwhe.cli.report import format_result
     from rwhe.datasets import load
@@ -36,6 +48,6 @@ def cmd_demo(args) -> int:
     if not args.no_rrd:
         from rwhe.viz import record_result
         progress.stage(f"recording {args.rrd}")
-        record_result(result, dataset, args.rrd)
+        record_result(result, dataset, args.rrd, worker=worker)
         print(f"wrote {args.rrd} (open it with: rwhe view {args.rrd}, or rwhe view {args.rrd} --web)")
     return 0

@@ -1,0 +1,118 @@
+"""The recording worker (rwhe.viz.background): the same recording as in this process, and no file
+where it is cancelled, interrupted or fails."""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+from dataclasses import replace
+
+import pytest
+
+import rwhe
+from rwhe.datasets.synthetic import simulate
+from rwhe.viz import record_result, start_recording
+from rwhe.viz.background import _package_folders
+
+pytest.importorskip("rerun")
+from test_viz import read_steps  # noqa: E402  (rerun's reader, as tests/test_viz.py reads recordings)
+
+
+@pytest.fixture(scope="module")
+def solved():
+    ds, _ = simulate("eye_to_hand", n_captures=5, seed=2)
+    return ds, rwhe.solve(ds)
+
+
+def _content(path) -> dict:
+    """:func:`read_steps` without what differs between any two runs (row ids, the start time)."""
+    skip = {"rerun.controls.RowId", "RecordingInfo:start_time"}
+    return {ent: {step: [{c: v for c, v in row.items() if c not in skip} for row in rows]
+                  for step, rows in steps.items()} for ent, steps in read_steps(path).items()}
+
+
+def test_the_worker_writes_the_recording_this_process_would(tmp_path, solved):
+    ds, res = solved
+    record_result(res, ds, tmp_path / "here.rrd")
+    worker = start_recording()
+    record_result(res, ds, tmp_path / "there.rrd", worker=worker)
+    assert worker._proc.returncode == 0
+    here, there = _content(tmp_path / "here.rrd"), _content(tmp_path / "there.rrd")
+    assert set(here) == set(there) and len(here) > 20
+    for ent in here:
+        assert here[ent] == there[ent], ent
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["here.rrd", "there.rrd"]
+
+
+def test_a_cancelled_worker_writes_nothing(tmp_path):
+    worker = start_recording()
+    worker.cancel()
+    assert worker._proc.returncode == 0
+    worker.cancel()                         # once done, a no-op
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_failing_worker_raises_its_own_message(tmp_path, solved):
+    ds, _ = solved
+    worker = start_recording()
+    with pytest.raises(RuntimeError) as e:
+        worker.write(None, ds, tmp_path / "x.rrd")
+    assert str(e.value) == ("the recording worker failed: AttributeError: 'NoneType' object has no attribute "
+                            "'captures'")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_result_that_does_not_pickle_is_recorded_here(tmp_path, solved):
+    ds, res = solved
+    odd = replace(res, extra={**res.extra, "callback": lambda: None})
+    worker = start_recording()
+    assert worker.write(odd, ds, tmp_path / "x.rrd") is False      # the worker stopped, nothing written
+    assert worker._proc.returncode == 0 and not (tmp_path / "x.rrd").exists()
+    worker = start_recording()
+    record_result(odd, ds, tmp_path / "x.rrd", worker=worker)      # falls back to this process
+    assert (tmp_path / "x.rrd").read_bytes()[:3] == b"RRF"
+
+
+@pytest.mark.skipif(os.name != "posix", reason="a FIFO and SIGALRM")
+def test_an_interrupted_worker_leaves_the_old_recording(tmp_path, solved):
+    """Interrupted while the worker writes (it blocks reading a capture's image, a FIFO nobody writes):
+    the worker is stopped, removes its unfinished file, and the earlier recording stays."""
+    ds, res = solved
+    fifo = tmp_path / "image.png"
+    os.mkfifo(fifo)
+    ds = ds.replace(captures=tuple(replace(c, image=str(fifo)) for c in ds.captures))
+    rrd = tmp_path / "run.rrd"
+    rrd.write_text("OLD")
+
+    def interrupt(*_):
+        raise KeyboardInterrupt
+    old = signal.signal(signal.SIGALRM, interrupt)
+    worker = start_recording()
+    try:
+        signal.setitimer(signal.ITIMER_REAL, 1.0)
+        with pytest.raises(KeyboardInterrupt):
+            worker.write(res, ds, rrd)
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, old)
+    assert worker._proc.returncode not in (None, 0)
+    assert rrd.read_text() == "OLD"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["image.png", "run.rrd"]
+
+
+def test_the_worker_imports_this_process_packages():
+    """Each of rwhe's packages that lives outside its parent package's folder (pyproject's package-dir)
+    is named with the folder this process imported it from."""
+    import rwhe.viz.recording  # noqa: F401
+
+    folders = dict(a.split("=", 1) for a in _package_folders())
+    assert folders["rwhe"] == list(sys.modules["rwhe"].__path__)[0]
+    assert folders["rwhe.viz"] == list(sys.modules["rwhe.viz"].__path__)[0]
+    assert "rwhe.estimation" not in folders             # a plain subfolder of rwhe: found from there
+
+
+def test_no_worker_on_one_core(monkeypatch):
+    import rwhe.viz.background as bg
+    monkeypatch.setattr(bg, "_cores", lambda: 1)
+    assert start_recording() is None
