@@ -108,7 +108,8 @@ def test_the_worker_imports_this_process_packages():
 
     folders = dict(a.split("=", 1) for a in _package_folders())
     assert folders["rwhe"] == list(sys.modules["rwhe"].__path__)[0]
-    assert folders["rwhe.viz"] == list(sys.modules["rwhe.viz"].__path__)[0]
+    for name in ("rwhe.viz", "rwhe.factors", "rwhe.datasets"):
+        assert folders[name] == list(sys.modules[name].__path__)[0], name
     assert "rwhe.estimation" not in folders             # a plain subfolder of rwhe: found from there
 
 

@@ -49,7 +49,10 @@ sys.exit(serve())
 
 def _package_folders() -> list[str]:
     """``name=folder`` of each imported package of rwhe whose folder is not its parent's subfolder
-    (the package-dir mapping of pyproject.toml, as this process found it)."""
+    (the package-dir mapping of pyproject.toml, as this process found it).  ``rwhe.datasets``, which
+    the worker reads the dataset's classes from, is imported first (the commands import it next)."""
+    import rwhe.datasets  # noqa: F401
+
     out = []
     for name, mod in sorted(sys.modules.items()):
         if not (name == "rwhe" or name.startswith("rwhe.")) or not getattr(mod, "__path__", None):
