@@ -329,6 +329,7 @@ def summary(results: list[dict]) -> str:
 
 
 def main():
+    global SPLIT_MODELS
     ap = argparse.ArgumentParser()
     ap.add_argument("--summary", nargs="*", default=None, help="print the summary table of these JSON-lines files")
     ap.add_argument("--shared", default=str(ROOT.parent / "shared" / "datasets"))
@@ -348,12 +349,21 @@ def main():
     ap.add_argument("--basis", choices=("exact", "rff"), default=None,
                     help="the field's basis (rwhe.estimation.field_basis.BASIS; default rwhe's): the exact kernel "
                     "at the training readings or the 40 random Fourier features")
+    ap.add_argument("--selection", choices=("evidence", "cv", "tiebreak"), default=None,
+                    help="how the field's hyperparameters are chosen (rwhe.estimation.robot_field.SELECTION; default "
+                    "rwhe's): the evidence's mode, the blocked CV predictive log density (rwhe.estimation."
+                    "field_select), or that density among the models within TIE_WINDOW of the evidence's mode")
+    ap.add_argument("--split-models", nargs="*", default=None,
+                    help="with --split-only: only these of " + ", ".join(SPLIT_MODELS))
     ap.add_argument("--board-grid", default=None,
                     help="comma-separated board-sigma scales the evidence tries on pose-only data "
                     "(rwhe.estimation.robot_field.GRID_BOARD; default rwhe's 0.3,1,3)")
     args = ap.parse_args()
     from rwhe.estimation import field_basis, robot_field
     field_basis.BASIS = args.basis or field_basis.BASIS
+    robot_field.SELECTION = args.selection or robot_field.SELECTION
+    if args.split_models:
+        SPLIT_MODELS = tuple(m for m in SPLIT_MODELS if m in args.split_models)
     if args.board_grid:
         robot_field.GRID_BOARD = tuple(float(x) for x in args.board_grid.split(","))
     if args.summary:
@@ -367,14 +377,15 @@ def main():
         for s in range(args.seeds):
             ds, _, err = ur5e_dataset(s)
             if args.split_only:
-                r = {**split_only(f"UR5e DH errors seed {s}", ds), "basis": field_basis.BASIS}
+                r = {**split_only(f"UR5e DH errors seed {s}", ds), "basis": field_basis.BASIS,
+                     "selection": robot_field.SELECTION}
                 print(split_table([r]), f"({r['seconds']:.0f} s)", flush=True)
                 if args.out:
                     with open(args.out, "a") as f:
                         f.write(json.dumps(r) + "\n")
                 continue
             r = {**run(f"UR5e DH errors seed {s} (tool error {err[0]:.2f} mm / {err[1]:.3f} deg)", ds, args.opencv),
-                 "basis": field_basis.BASIS}
+                 "basis": field_basis.BASIS, "selection": robot_field.SELECTION}
             results.append(r)
             print(table(r) + "\n", flush=True)
     elif args.synthetic == "independent":
@@ -401,7 +412,7 @@ def main():
             old = [json.loads(x) for x in Path(args.reuse).read_text().splitlines()]
             old = next((o for o in old if o["label"] == label), None)
         if args.split_only:
-            r = {**split_only(label, ds), "basis": field_basis.BASIS}
+            r = {**split_only(label, ds), "basis": field_basis.BASIS, "selection": robot_field.SELECTION}
             results.append(r)
             print(split_table([r]), f"({r['seconds']:.0f} s)", flush=True)
             if args.out:
@@ -409,7 +420,7 @@ def main():
                     f.write(json.dumps(r) + "\n")
             continue
         r = {**run(label, ds, args.opencv, reuse=old, split=args.split_check, field_free=args.field_free,
-                   solve_all=args.solve_all), "basis": field_basis.BASIS}
+                   solve_all=args.solve_all), "basis": field_basis.BASIS, "selection": robot_field.SELECTION}
         results.append(r)
         print(table(r) + "\n", flush=True)
     if args.out and not args.split_only:

@@ -52,12 +52,15 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--basis", choices=("exact", "rff"), default=None, help="the field's basis (default rwhe's)")
+    ap.add_argument("--selection", choices=("evidence", "cv", "tiebreak"), default=None,
+                    help="how the field's hyperparameters are chosen (rwhe.estimation.robot_field.SELECTION)")
     args = ap.parse_args()
-    from rwhe.estimation import field_basis
+    from rwhe.estimation import field_basis, robot_field
     field_basis.BASIS = args.basis or field_basis.BASIS
+    robot_field.SELECTION = args.selection or robot_field.SELECTION
     r = measure(args.repeats)
-    print(f"{r['captures']} captures, {r['corners']} corners, field basis {field_basis.BASIS}; medians of the "
-          "interleaved repeats")
+    print(f"{r['captures']} captures, {r['corners']} corners, field basis {field_basis.BASIS}, selection "
+          f"{robot_field.SELECTION}; medians of the interleaved repeats")
     print("| model | model used | wall (s) | wall / independent | CPU (s) | CPU / independent |")
     print("|---|---|---|---|---|---|")
     for m in MODELS:

@@ -28,10 +28,11 @@ ROW = re.compile(r"\| (\w+) \| \w+ \| [\d.]+ \| [\d.]+x \| ([\d.]+) \| ([\d.]+)x
 MODELS = ("independent", "correlated", "auto")
 
 
-def run(root: str, repeats: int) -> dict:
+def run(root: str, repeats: int, extra: tuple = ()) -> dict:
     bench = root + "/bench/robot_errors_cost.py"
+    argv = ["robot_errors_cost.py", "--repeats", str(repeats), *extra]
     code = FINDER.format(root=root, mapping=FOLDERS) + (
-        f"import runpy, sys; sys.argv = ['robot_errors_cost.py', '--repeats', '{repeats}']; "
+        f"import runpy, sys; sys.argv = {argv!r}; "
         f"runpy.run_path({bench!r}, run_name='__main__')")
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=root,
@@ -44,7 +45,10 @@ def main():
     ap.add_argument("--ref", default="main")
     ap.add_argument("--rounds", type=int, default=8)
     ap.add_argument("--repeats", type=int, default=9)
+    ap.add_argument("--selection", default=None, help="this tree's robot_errors_cost.py --selection (the ref "
+                    "runs with its own default)")
     args = ap.parse_args()
+    extra = {"this tree": () if args.selection is None else ("--selection", args.selection)}
     with tempfile.TemporaryDirectory() as tmp:
         archive = subprocess.run(["git", "archive", args.ref], cwd=ROOT, capture_output=True, check=True).stdout
         subprocess.run(["tar", "-x", "-C", tmp], input=archive, check=True)
@@ -52,7 +56,7 @@ def main():
         got = {t: [] for t in trees}
         for r in range(args.rounds):
             for t in (list(trees) if r % 2 == 0 else list(trees)[::-1]):
-                got[t].append(run(trees[t], args.repeats))
+                got[t].append(run(trees[t], args.repeats, extra.get(t, ())))
                 print(r, t, got[t][-1], flush=True)
     print("| tree | model | CPU (s), median (range) | CPU / independent, median (range) |")
     print("|---|---|---|---|")

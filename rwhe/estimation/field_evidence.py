@@ -49,6 +49,7 @@ class Linearised:
     N_gg_i: np.ndarray | None = None        # (n, p, p) each capture's share of N_gg
     g_g_i: np.ndarray | None = None         # (n, p) each capture's share of g_g
     c_i: np.ndarray | None = None           # (n,) each capture's share of c_obs
+    rows_i: np.ndarray | None = None        # (n,) each capture's observation rows
 
 
 def linearise(graph, values, n: int, global_keys: list[int], dims: list[int]) -> Linearised:
@@ -62,6 +63,7 @@ def linearise(graph, values, n: int, global_keys: list[int], dims: list[int]) ->
     N_fix, g_fix = np.zeros((p, p)), np.zeros(p)
     N_gi, N_ii, g_i = np.zeros((n, p, 6)), np.zeros((n, 6, 6)), np.zeros((n, 6))
     N_gg_i, g_g_i, c_i = np.zeros((n, p, p)), np.zeros((n, p)), np.zeros(n)
+    rows_i = np.zeros(n, dtype=int)
     c_fix = 0.0
     rows_obs = 0
     A_rob, b_rob = np.zeros((n, 6, 6)), np.zeros((n, 6))
@@ -102,9 +104,21 @@ def linearise(graph, values, n: int, global_keys: list[int], dims: list[int]) ->
         N_ii[i] += Al.T @ Al
         g_i[i] += Al.T @ b
         c_i[i] += float(b @ b)
+        rows_i[i] += len(b)
         rows_obs += len(b)
     return Linearised(p, n, N_gg_i.sum(axis=0), N_gi, N_ii, g_g_i.sum(axis=0), g_i, float(c_i.sum()), rows_obs,
-                      N_fix, g_fix, c_fix, A_rob, b_rob, N_gg_i, g_g_i, c_i)
+                      N_fix, g_fix, c_fix, A_rob, b_rob, N_gg_i, g_g_i, c_i, rows_i)
+
+
+def restrict(lin: Linearised, keep) -> Linearised:
+    """The linearised graph of the captures ``keep`` alone (indices; the held components ``N_fix``, ``g_fix``,
+    ``c_fix`` kept whole): what :func:`linearise` gives of the graph without the other captures' factors, at the
+    same linearisation point."""
+    keep = np.asarray(keep)
+    return Linearised(lin.p, len(keep), lin.N_gg_i[keep].sum(axis=0), lin.N_gi[keep], lin.N_ii[keep],
+                      lin.g_g_i[keep].sum(axis=0), lin.g_i[keep], float(lin.c_i[keep].sum()),
+                      int(lin.rows_i[keep].sum()), lin.N_fix, lin.g_fix, lin.c_fix, lin.A_rob[keep], lin.b_rob[keep],
+                      lin.N_gg_i[keep], lin.g_g_i[keep], lin.c_i[keep], lin.rows_i[keep])
 
 
 def log_evidences(lin: Linearised, scale: float, board: float, phi: np.ndarray | None, amplitudes=()) -> list[float]:
@@ -312,4 +326,4 @@ def log_evidence(lin: Linearised, scale: float, board: float, phi: np.ndarray | 
 
 __all__ = ["Choice", "Eliminated", "FieldFeatures", "Linearised", "ScaleTerms", "ShiftedTerms", "eliminate",
            "field_evidences", "field_features", "linearise", "log_evidence", "log_evidences", "observation_floor",
-           "scale_terms"]
+           "restrict", "scale_terms"]

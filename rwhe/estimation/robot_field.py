@@ -73,6 +73,7 @@ from rwhe.estimation.field_evidence import (  # noqa: F401 - Linearised, lineari
     observation_floor,
     scale_terms,
 )
+from rwhe.estimation.field_select import SELECTIONS, TIE_WINDOW, select  # noqa: F401 - SELECTIONS re-exported
 from rwhe.estimation.noise import pnp_pixel_sigma  # noqa: F401 - re-exported, and patched by the tests
 
 #: the independent noise's scale on the given robot sigmas
@@ -93,6 +94,10 @@ AUTO_LOG_BF = 3.0
 #: the log-units below the best field model within which :func:`separable` asks whether the data separate
 #: field and noise (the solve's grid evaluates exactly the models that may lie within it)
 SEPARABLE_WINDOW = 2.0
+#: how the field's hyperparameters are chosen among the grid's models (rwhe.estimation.field_select.SELECTIONS):
+#: "evidence" (the mode of the marginal likelihood), "cv" (the blocked cross-validated predictive log density),
+#: "tiebreak" (that density among the models within TIE_WINDOW log-units of the evidence's mode)
+SELECTION = "evidence"
 #: how rwhe.estimation.degeneracy.systematic_robot_errors' warning starts
 SYSTEMATIC_WARNING = "the errors look systematic"
 
@@ -185,6 +190,7 @@ class RobotErrorModel:
     warnings: list = dc_field(default_factory=list)
     best_field: Choice | None = None             # the best field model, also where auto refused it
     check: PredictiveCheck | None = None         # auto's blocked predictive check (rwhe.estimation.field_check)
+    cv_log_density: float | None = None          # the chosen model's blocked CV score (field_select), if selected so
 
     @property
     def refused(self) -> bool:
@@ -224,6 +230,10 @@ class RobotErrorModel:
                        length_radius=c.length, lever=c.lever, board_scale=c.board)
         if self.pixel_estimated is not None:
             out["pixel_px_pnp"] = self.pixel_estimated
+        if self.cv_log_density is not None:
+            out["selection"] = SELECTION
+            out["cv_log_density"] = self.cv_log_density
+            out["log_evidence_field_mode"] = self.best_field.log_evidence
         if self.check is not None:
             out["predictive_check"] = self.check.to_dict()
         if self.model == "correlated":
@@ -279,16 +289,24 @@ def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorM
         boards = (pixel / noise.pixel_px,)
     else:
         boards = GRID_BOARD
-    ind, fld = evidence_grid(lin, B, boards=boards, window=SEPARABLE_WINDOW)   # what separable() reads
+    # what separable() reads, and the models the selection may take (field_select: "cv" all of them)
+    window = None if SELECTION == "cv" else max(SEPARABLE_WINDOW, TIE_WINDOW if SELECTION == "tiebreak" else 0.0)
+    ind, fld = evidence_grid(lin, B, boards=boards, window=window)
     unchanged = RobotErrorModel("independent", graph, values, noise, robot_sigmas, None, ind[0],
                                 pixel_estimated=pixel, best_field=fld[0])
-    c = fld[0]
+    if options.robot_errors == "auto" and not fld[0].log_evidence > ind[0].log_evidence + AUTO_LOG_BF:
+        return unchanged
     ws = workspace(B)
+    cv = None
+    if SELECTION == "evidence":
+        c = fld[0]
+    else:
+        feats = {(ln, lv): make_basis(B, ln * ws[2], lv * ws[2] / ws[3], ws=ws).features(B)
+                 for ln in GRID_LENGTH for lv in GRID_LEVER}
+        c, cv = select(fld, lin, B, feats, SELECTION)
     basis = make_basis(B, c.length * ws[2], c.lever * ws[2] / ws[3], ws=ws)
     phi = basis.features(B)
     if options.robot_errors == "auto":
-        if not c.log_evidence > ind[0].log_evidence + AUTO_LOG_BF:
-            return unchanged
         # the check compares the field with what auto returns otherwise: the given sigmas (scale 1, board 1)
         unchanged.check = predictive_check(lin, B, Choice(1.0, 0.0, 0.0, 0.0, 1.0, math.nan), c, phi)
         if not accepts_field(unchanged.check):
@@ -322,8 +340,8 @@ def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorM
     M = phi.shape[1]
     g2.add(gtsam.PriorFactorVector(kw, np.zeros(6 * M), gtsam.noiseModel.Diagonal.Sigmas(np.tile(field_sig, M))))
     v2 = _linear_start(lin, values, keys, dims, c, phi, robot_sigmas)
-    return RobotErrorModel("correlated", g2, v2, new_noise, sig, c, ind[0], basis, field_sig, pixel, warnings, c,
-                           unchanged.check)
+    return RobotErrorModel("correlated", g2, v2, new_noise, sig, c, ind[0], basis, field_sig, pixel, warnings,
+                           fld[0], unchanged.check, cv_log_density=cv)
 
 
 def _linear_start(lin, values, keys, dims, c: Choice, phi: np.ndarray, robot_sigmas: np.ndarray):
