@@ -1,6 +1,7 @@
 """Per half of the split check: the robot-error model each half chose and how it predicts the other half.
 
     OPENBLAS_NUM_THREADS=1 nice -n 10 python bench/split_halves.py kuka_1 [--model auto] [--basis rff --features 40]
+        [--selection evidence|cv|tiebreak]
 
 For the base x and base y splits of a public set (label substring of bench/holdout.py's cases), each half
 solved with ``robot_errors=MODEL`` (outlier test off, as the split check solves its halves): the model it
@@ -9,7 +10,8 @@ workspace radius), the robot sigmas it predicts with (on the given ones), and th
 predictions of the other half ("other") and of its own captures ("own";
 rwhe.checks.split_prediction.cross_prediction).  ``--basis``: the field's basis (rwhe.estimation.field_basis;
 rwhe's default: exact); ``--features``: the "rff" basis's random features (a patched default of
-rwhe.estimation.field_basis.make_basis; 40 in rwhe).
+rwhe.estimation.field_basis.make_basis; 40 in rwhe); ``--selection``: how the field's hyperparameters are chosen
+(rwhe.estimation.robot_field.SELECTION; rwhe's default: the evidence's mode).
 """
 
 from __future__ import annotations
@@ -39,9 +41,13 @@ def main():
     ap.add_argument("--model", default="auto", choices=("auto", "correlated", "independent"))
     ap.add_argument("--basis", choices=("exact", "rff"), default=field_basis.BASIS)
     ap.add_argument("--features", type=int, default=field_basis.FEATURES)
+    ap.add_argument("--selection", choices=("evidence", "cv", "tiebreak"), default=None,
+                    help="how the field's hyperparameters are chosen (rwhe.estimation.robot_field.SELECTION)")
     ap.add_argument("--shared", default=str(ROOT.parent / "shared" / "datasets"))
     args = ap.parse_args()
     field_basis.BASIS = args.basis
+    from rwhe.estimation import robot_field
+    robot_field.SELECTION = args.selection or robot_field.SELECTION
     field_basis.make_basis.__defaults__ = (args.features,) + field_basis.make_basis.__defaults__[1:]
     from holdout import cases, load
     shared = Path(args.shared)
