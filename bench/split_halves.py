@@ -1,7 +1,7 @@
 """Per half of the split check: the robot-error model each half chose and how it predicts the other half.
 
     OPENBLAS_NUM_THREADS=1 nice -n 10 python bench/split_halves.py kuka_1 [--model auto] [--basis rff --features 40]
-        [--selection evidence|cv|tiebreak]
+        [--selection evidence|cv|tiebreak [--scores]]
 
 For the base x and base y splits of a public set (label substring of bench/holdout.py's cases), each half
 solved with ``robot_errors=MODEL`` (outlier test off, as the split check solves its halves): the model it
@@ -35,6 +35,28 @@ ROOT = Path(__file__).resolve().parents[1]
 KEYS = ("scale", "amplitude", "length_radius", "board_scale", "pixel_px_pnp")
 
 
+def _print_scores():
+    """Wrap rwhe.estimation.field_select.cv_log_density (what select() calls) to print, per independent-noise
+    scale, its best CV score and that model's evidence, both relative to the best (log-units)."""
+    from rwhe.estimation import field_select
+    inner = field_select.cv_log_density
+
+    def wrapped(lin, tool_poses, choices, features, k=5):
+        cv = inner(lin, tool_poses, choices, features, k)
+        if cv is None:
+            return cv
+        best = {}
+        for c, v in zip(choices, cv):
+            if c.scale not in best or v > best[c.scale][0]:
+                best[c.scale] = (v, c)
+        top, mode = max(cv), max(c.log_evidence for c in choices)
+        print("    scale: CV - best, evidence - mode (amplitude, length) of its best CV model: " + "; ".join(
+            f"{sc:g}: {v - top:.1f}, {c.log_evidence - mode:.1f} ({c.amplitude:g}, {c.length:g})"
+            for sc, (v, c) in sorted(best.items())))
+        return cv
+    field_select.cv_log_density = wrapped
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("set", help="label substring of bench/holdout.py's cases")
@@ -43,11 +65,15 @@ def main():
     ap.add_argument("--features", type=int, default=field_basis.FEATURES)
     ap.add_argument("--selection", choices=("evidence", "cv", "tiebreak"), default=None,
                     help="how the field's hyperparameters are chosen (rwhe.estimation.robot_field.SELECTION)")
+    ap.add_argument("--scores", action="store_true", help="with --selection cv|tiebreak: per half, the best CV score "
+                    "and evidence of each independent-noise scale among the models the selection scored")
     ap.add_argument("--shared", default=str(ROOT.parent / "shared" / "datasets"))
     args = ap.parse_args()
     field_basis.BASIS = args.basis
     from rwhe.estimation import robot_field
     robot_field.SELECTION = args.selection or robot_field.SELECTION
+    if args.scores:
+        _print_scores()
     field_basis.make_basis.__defaults__ = (args.features,) + field_basis.make_basis.__defaults__[1:]
     from holdout import cases, load
     shared = Path(args.shared)
