@@ -122,28 +122,26 @@ def test_fold_log_densities_equal_the_gaussian_predictive_density_of_a_dense_ref
         assert np.allclose(mine[:, f] - mine[0, f], np.subtract(ref, ref[0]), atol=1e-6)
 
 
+def _drawn(seed=5, n=30, M=3):
+    """(lin, phi, tool poses) of data drawn with independent robot noise 1, board sigmas 1, a field of amplitude 2."""
+    rng = np.random.default_rng(seed)
+    A_o, A_r, phi = _model(rng, n, M)
+    b_o, b_r = _draw(rng, A_o, A_r, phi, 1.0, 1.0, 2.0)
+    return _lin(A_o, b_o, A_r, b_r), phi, _poses(n, rng)
+
+
 def test_an_overconfident_noise_scale_predicts_worse_by_the_cv_density_and_the_truth_best():
     """Data drawn with independent robot noise 1 and a field of amplitude 2: the scales below the truth score
     lower, each the more the smaller (overconfident predictions), and so do those above it; the true one best."""
-    rng = np.random.default_rng(5)
-    n, M = 30, 3
-    A_o, A_r, phi = _model(rng, n, M)
-    b_o, b_r = _draw(rng, A_o, A_r, phi, 1.0, 1.0, 2.0)
-    lin = _lin(A_o, b_o, A_r, b_r)
+    lin, phi, B = _drawn()
     scales = (0.1, 0.3, 1.0, 3.0, 10.0)
-    cv = field_select.cv_log_density(lin, _poses(n, rng), _choices(lin, phi, [(s, 2.0, 1.0) for s in scales]),
-                                     {(1.0, 0.0): phi})
+    cv = field_select.cv_log_density(lin, B, _choices(lin, phi, [(s, 2.0, 1.0) for s in scales]), {(1.0, 0.0): phi})
     assert int(np.argmax(cv)) == 2
     assert cv[0] < cv[1] < cv[2] and cv[2] > cv[3] > cv[4]
 
 
 def test_select_keeps_the_evidence_mode_or_takes_the_best_cv_within_the_window():
-    rng = np.random.default_rng(5)
-    n, M = 30, 3
-    A_o, A_r, phi = _model(rng, n, M)
-    b_o, b_r = _draw(rng, A_o, A_r, phi, 1.0, 1.0, 2.0)
-    lin = _lin(A_o, b_o, A_r, b_r)
-    B = _poses(n, rng)
+    lin, phi, B = _drawn()
     models = sorted(_choices(lin, phi, [(s, a, 1.0) for s in (0.3, 1.0, 3.0) for a in (0.3, 1.0, 2.0, 10.0)]),
                     key=lambda c: -c.log_evidence)
     feats = {(1.0, 0.0): phi}
