@@ -29,10 +29,12 @@ a chi-square law with ``6 m`` degrees of freedom (m the captures with an
 observation); a calibration whose sigmas are too small (an error field the model
 lacks, a noise too tight) gives more.
 
-A result with calibrated kinematics predicts through its chain
-(:func:`rwhe.estimation.kinematic_predict.predict_kinematic`), which gives each
-capture's covariance alone: there ``P`` is block-diagonal (an approximation that
-counts a common error once per capture, so it errs towards disagreement).
+A result with calibrated kinematics predicts through its chain at the captures'
+joint readings (:func:`rwhe.estimation.kinematic_predict.kinematic_prediction_parts`):
+there ``G_j`` is the Jacobian on [X, Z, p] (p the free kinematic parameters), ``C``
+their joint covariance (``Result.kinematics.covariance_xzp``) and ``D`` each
+reading's joint noise carried through the chain, so the predictions share the
+errors of the calibrated kinematics as they share those of X and Z.
 """
 
 from __future__ import annotations
@@ -96,7 +98,7 @@ def cross_prediction(result, dataset, indices) -> CrossPrediction | None:
     from scipy.linalg import block_diag
 
     from rwhe.estimation.observations import observed_board_poses
-    from rwhe.estimation.validation import predict, robot_sigmas
+    from rwhe.estimation.validation import robot_sigmas
 
     caps = [dataset.captures[int(i)] for i in indices]
     noise = getattr(result, "noise", None) or dataset.noise
@@ -114,9 +116,13 @@ def cross_prediction(result, dataset, indices) -> CrossPrediction | None:
     caps = [caps[j] for j in keep]
     setup = Setup.parse(result.setup)
     if getattr(result, "kinematics", None) is not None:
-        p = predict(result, None, dataset.camera, joints=np.stack([c.joints for c in caps]))
-        Ts, G, C = p.T_camera_board, None, None
-        D = block_diag(*p.covariance)
+        from rwhe.estimation.kinematic_predict import kinematic_prediction_parts
+
+        Ts, G, C, D = kinematic_prediction_parts(result.kinematics, setup, result.X, result.Z,
+                                                 np.stack([c.joints for c in caps]))
+        if C is None:
+            return None
+        D = block_diag(*D)
     else:
         B = np.stack([c.tool_pose for c in caps])
         parts = _jacobians(result, setup, B, robot_sigmas(result, noise))
