@@ -2,6 +2,7 @@
 
     OPENBLAS_NUM_THREADS=1 nice -n 10 python bench/kinematic_holdout.py [--sets fr3 positioner ur5e] [--out X.jsonl]
         [--kinematic-tolerance 1mm,0.1deg,1deg] [--only-kinematics] [--modes geometric]
+        [--auto] [--split-check] [--split-models LABEL ...] [--split-only]
 
 The two public sets with joint angles (``../shared/datasets``): franka_fr3_philnad (FR3 eye-in-hand, 114
 captures, board poses from the camera) and positioner_industrial_calibration (two-axis positioner, static
@@ -20,7 +21,13 @@ spatial split check (``rwhe.checks.consistency.split_check``) of the nominal and
 
 Models: the nominal chain (the tool poses are its forward kinematics: today's default solve), the same
 with ``estimate_noise``, the best in hindsight of OpenCV's five closed forms (rwhe's linear method), and
-``calibrate_kinematics`` ``offsets`` / ``geometric`` without and with ``estimate_noise``.
+``calibrate_kinematics`` ``offsets`` / ``geometric`` without and with ``estimate_noise``.  ``--auto``: also
+``robot_errors="auto"`` (the field over the tool pose) on the nominal chain and on each kinematic mode, each
+without and with ``estimate_noise`` (a combination rwhe refuses is a row that says so).  ``--split-models``:
+the models whose split check ``--split-check`` runs (default the nominal and the geometric);
+``--split-only``: the split check alone, without the held-out folds.  ``--auto-after-kinematics``: auto's
+choice (evidence, blocked check) on the tool poses the geometric calibration of all captures gives (the
+calibrated chain's forward kinematics of the readings): does a field remain once the kinematics are fitted?
 """
 
 from __future__ import annotations
@@ -47,18 +54,51 @@ SETS = {"fr3": ("franka_fr3_philnad", "load_franka_fr3"),
         "ur5e": (None, 0), "ur5e-seed1": (None, 1)}
 
 
-def models(tolerance=None, only_kinematics=False, modes=("offsets", "geometric")):
+def models(tolerance=None, only_kinematics=False, modes=("offsets", "geometric"), auto=False):
     out = []
     if not only_kinematics:
         out += [("nominal (today's default)", SolveOptions()),
                 ("nominal, estimate_noise", SolveOptions(estimate_noise=True))]
+        if auto:
+            out += [("nominal, auto", SolveOptions(robot_errors="auto")),
+                    ("nominal, auto, estimate_noise", SolveOptions(robot_errors="auto", estimate_noise=True))]
         out += [(f"opencv {m}", SolveOptions(method="linear", init=m, outliers=None, covariance=False))
                 for m in CLOSED_FORMS]
     for mode in modes:
         kw = dict(calibrate_kinematics=mode, kinematic_tolerance=tolerance)
         out += [(f"kinematics {mode}", SolveOptions(**kw)),
                 (f"kinematics {mode}, estimate_noise", SolveOptions(**kw, estimate_noise=True))]
+        if auto:
+            out += [(f"kinematics {mode}, auto", SolveOptions(**kw, robot_errors="auto")),
+                    (f"kinematics {mode}, auto, estimate_noise",
+                     SolveOptions(**kw, robot_errors="auto", estimate_noise=True))]
     return out
+
+
+#: the models ``--split-check`` runs unless ``--split-models`` names others
+SPLIT_DEFAULT = ("nominal (today's default)", "kinematics geometric")
+
+
+def auto_after_kinematics(ds, tolerance=None) -> dict:
+    """Auto's choice on the tool poses of the geometric calibration of all of ``ds`` (the calibrated
+    chain's forward kinematics of each reading), the readings' noise as the robot noise: the model
+    record (evidence of field and independent, the blocked predictive check), or the error."""
+    from dataclasses import replace
+
+    full = solve(ds, options=SolveOptions(calibrate_kinematics="geometric", kinematic_tolerance=tolerance))
+    k = full.kinematics
+    Q = np.stack([c.joints for c in ds.captures])
+    F = k.nominal.forward(Q, k.params)
+    caps = tuple(replace(c, tool_pose=T, joints=None) for c, T in zip(ds.captures, F))
+    cal = ds.replace(captures=caps, kinematics=None)
+    try:
+        rec = solve(cal, robot_errors="auto").extra.get("robot_errors", {})
+    except Exception as e:            # noqa: BLE001  a solve that fails is an answer that says so
+        return {"error": str(e)}
+    nom = solve(ds, robot_errors="auto").extra.get("robot_errors", {})
+    keep = lambda r: {key: r.get(key) for key in ("model", "log_evidence_field", "log_evidence_independent",
+                                                   "predictive_check", "reason") if key in r}
+    return {"calibrated chain": keep(rec), "nominal chain": keep(nom)}
 
 
 def load(name: str, shared: Path):
@@ -73,13 +113,14 @@ def load(name: str, shared: Path):
 
 
 def run(name: str, shared: Path, tolerance=None, only_kinematics=False, modes=("offsets", "geometric"),
-        split: bool = False) -> dict:
+        split: bool = False, auto: bool = False, split_models=SPLIT_DEFAULT, split_only: bool = False,
+        after: bool = False) -> dict:
     ds = load(name, shared)
     t0 = time.perf_counter()
     rows, notes = {}, {}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        for label, opt in models(tolerance, only_kinematics, modes):
+        for label, opt in models(tolerance, only_kinematics, modes, auto) if not split_only else ():
             t = time.perf_counter()
             try:
                 full = solve(ds, options=opt)
@@ -104,14 +145,49 @@ def run(name: str, shared: Path, tolerance=None, only_kinematics=False, modes=("
             best = min(ok, key=lambda m: rows[f"opencv {m}"][kind]["mm"])
             rows.setdefault("opencv best in hindsight", {})[kind] = dict(rows[f"opencv {best}"][kind], method=best)
     out = {"set": name, "n": len(ds), "seconds": time.perf_counter() - t0, "rows": rows, "kinematics": notes}
-    if split:
+    if split or split_only:
         from robot_errors import split_passes
 
+        out["split"] = {}
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            out["split"] = {label: split_passes(ds, opt) for label, opt in models(tolerance, False, ("geometric",))
-                            if label in ("nominal (today's default)", "kinematics geometric")}
+            for label, opt in models(tolerance, False, ("offsets", "geometric"), True):
+                if label not in split_models:
+                    continue
+                t = time.perf_counter()
+                try:
+                    sp = split_passes(ds, opt)
+                except Exception as e:         # noqa: BLE001  a refused combination is a row that says so
+                    sp = {"error": str(e)}
+                if not sp.get("splits", True) and sp["skipped"] and all("cannot be solved" in x for x in sp["skipped"]):
+                    sp["error"] = sp["skipped"][0].split("cannot be solved (", 1)[-1].rstrip(")")
+                out["split"][label] = sp
+                out["split"][label]["seconds"] = time.perf_counter() - t
+    if after:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            out["auto_after_kinematics"] = auto_after_kinematics(ds, tolerance)
+    out["seconds"] = time.perf_counter() - t0
     return out
+
+
+def split_table(results: list[dict]) -> str:
+    """One row per set and model: each spatial split's chi2 / limit (NEES/dof), the control, pass or not."""
+    out = ["| set | model | base x | base y | base z | interleaved (control) | passes |",
+           "|---|---|---|---|---|---|---|"]
+    for r in results:
+        for label, sp in r.get("split", {}).items():
+            if "error" in sp:
+                out.append(f"| {r['set']} ({r['n']}) | {label} | refused: {sp['error'][:90]} ||||  |")
+                continue
+            cells = {nm: f"{c:.0f} / {lim:.0f} ({nd:.2f})" for nm, c, lim, nd
+                     in zip(sp["splits"], sp["chi2"], sp["limits"], sp["nees_dof"])}
+            inter = sp.get("interleaved")
+            out.append(f"| {r['set']} ({r['n']}) | {label} | "
+                       + " | ".join(cells.get(f"base {a}", "skipped") for a in "xyz")
+                       + f" | {'-' if inter is None else f'{inter[0]:.0f} / {inter[1]:.0f}'} | "
+                       + f"{'yes' if sp['passes'] else 'no'} |")
+    return "\n".join(out)
 
 
 def table(r: dict) -> str:
@@ -123,7 +199,7 @@ def table(r: dict) -> str:
         if label.startswith("opencv ") and label != "opencv best in hindsight":
             continue
         if "error" in row:
-            lines.append(f"| {label} | failed: {row['error'][:80]} ||||||||")
+            lines.append(f"| {label} | refused: {row['error'][:90]} |||||||||")
             continue
         cells = []
         for kind in ("random", "blocked"):
@@ -151,15 +227,27 @@ def main():
     ap.add_argument("--only-kinematics", action="store_true", help="the kinematic models only")
     ap.add_argument("--modes", nargs="+", default=["offsets", "geometric"], choices=["offsets", "geometric"],
                     help="the calibrate_kinematics modes of the kinematic models")
-    ap.add_argument("--split-check", action="store_true", help="the split check of the nominal and geometric models")
+    ap.add_argument("--split-check", action="store_true", help="the split check of --split-models")
+    ap.add_argument("--split-models", nargs="+", default=list(SPLIT_DEFAULT),
+                    help="labels of the models whose split check runs (as in the tables; default: %(default)s)")
+    ap.add_argument("--split-only", action="store_true", help="the split check alone (no held-out folds)")
+    ap.add_argument("--auto", action="store_true", help="the robot_errors='auto' rows too")
+    ap.add_argument("--auto-after-kinematics", action="store_true",
+                    help="auto's choice on the tool poses of the geometric calibration of all captures")
+    ap.add_argument("--split-summary", nargs="*", default=None, help="print the split table of these JSON lines")
     args = ap.parse_args()
+    if args.split_summary:
+        print(split_table([json.loads(x) for f in args.split_summary for x in Path(f).read_text().splitlines()]))
+        return
     for name in args.sets:
-        r = run(name, args.shared, args.kinematic_tolerance, args.only_kinematics, tuple(args.modes), args.split_check)
-        print(table(r), flush=True)
-        for label, sp in r.get("split", {}).items():
-            print(f"split check, {label}: {'passes' if sp['passes'] else 'fails'}; chi2 {sp['chi2']} against "
-                  f"{sp['limits']} (NEES/dof {sp['nees_dof']}; {', '.join(sp['splits'])}); interleaved "
-                  f"{sp['interleaved']}; skipped {sp['skipped']}")
+        r = run(name, args.shared, args.kinematic_tolerance, args.only_kinematics, tuple(args.modes), args.split_check,
+                args.auto, tuple(args.split_models), args.split_only, args.auto_after_kinematics)
+        if r["rows"]:
+            print(table(r), flush=True)
+        if r.get("split"):
+            print(split_table([r]), flush=True)
+        if "auto_after_kinematics" in r:
+            print("auto after the kinematics:", json.dumps(r["auto_after_kinematics"]), flush=True)
         print()
         if args.out:
             with open(args.out, "a") as f:
