@@ -172,21 +172,14 @@ def run(name: str, shared: Path, tolerance=None, only_kinematics=False, modes=("
 
 
 def split_table(results: list[dict]) -> str:
-    """One row per set and model: each spatial split's chi2 / limit (NEES/dof), the control, pass or not."""
-    out = ["| set | model | base x | base y | base z | interleaved (control) | passes |",
-           "|---|---|---|---|---|---|---|"]
-    for r in results:
-        for label, sp in r.get("split", {}).items():
-            if "error" in sp:
-                out.append(f"| {r['set']} ({r['n']}) | {label} | refused: {sp['error'][:90]} ||||  |")
-                continue
-            cells = {nm: f"{c:.0f} / {lim:.0f} ({nd:.2f})" for nm, c, lim, nd
-                     in zip(sp["splits"], sp["chi2"], sp["limits"], sp["nees_dof"])}
-            inter = sp.get("interleaved")
-            out.append(f"| {r['set']} ({r['n']}) | {label} | "
-                       + " | ".join(cells.get(f"base {a}", "skipped") for a in "xyz")
-                       + f" | {'-' if inter is None else f'{inter[0]:.0f} / {inter[1]:.0f}'} | "
-                       + f"{'yes' if sp['passes'] else 'no'} |")
+    """One row per set and model: each spatial split's chi2 / limit (NEES/dof), the control, pass or not
+    (bench/robot_errors.py's table), then the models rwhe refused."""
+    from robot_errors import split_table as rows
+
+    out = [rows([{"label": r["set"], "n": r["n"],
+                  "split": {k: v for k, v in r.get("split", {}).items() if "error" not in v}} for r in results])]
+    out += [f"| {r['set']} ({r['n']}) | {label} | refused: {sp['error'][:90]} ||||  |"
+            for r in results for label, sp in r.get("split", {}).items() if "error" in sp]
     return "\n".join(out)
 
 
