@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from scipy.stats import multivariate_normal
@@ -154,6 +156,28 @@ def test_select_keeps_the_evidence_mode_or_takes_the_best_cv_within_the_window()
     assert tie == models[max(near, key=lambda j: cv[j])]
     with pytest.raises(ValueError, match="unknown selection 'mean'; expected one of evidence, cv, tiebreak"):
         field_select.select(models, lin, B, feats, "mean")
+
+
+def test_a_model_the_evidence_could_not_score_does_not_turn_the_selection_off(monkeypatch):
+    """A grid model with evidence -inf is left out of the CV scoring; a scale whose fold cannot be eliminated
+    scores -inf on that fold while the others are still scored (both used to make ``select`` keep the
+    evidence's mode, silently)."""
+    lin, phi, B = _drawn()
+    models = sorted(_choices(lin, phi, [(s, a, 1.0) for s in (0.3, 1.0) for a in (1.0, 2.0)]),
+                    key=lambda c: -c.log_evidence)
+    feats = {(1.0, 0.0): phi}
+    ref = field_select.select(models, lin, B, feats, "cv")
+    assert ref[1] is not None
+    bad = Choice(0.5, 1.0, 1.0, 0.0, 1.0, -math.inf)
+    assert field_select.select(models + [bad], lin, B, feats, "cv") == ref
+    real = field_select.eliminate
+    monkeypatch.setattr(field_select, "eliminate", lambda sub, scale, board: None if scale == 0.3 else
+                        real(sub, scale, board))
+    d = field_select.fold_log_densities(lin, B, models, feats)
+    lost = np.array([c.scale == 0.3 for c in models])
+    assert np.all(d[lost] == -math.inf) and np.all(np.isfinite(d[~lost]))
+    best, score = field_select.select(models, lin, B, feats, "cv")
+    assert best.scale == 1.0 and score is not None
 
 
 def test_the_solve_records_the_selection_and_keeps_the_evidence_by_default(monkeypatch):

@@ -36,7 +36,7 @@ def test_the_worker_writes_the_recording_this_process_would(tmp_path, solved):
     ds, res = solved
     record_result(res, ds, tmp_path / "here.rrd")
     worker = start_recording()
-    record_result(res, ds, tmp_path / "there.rrd", worker=worker)
+    assert worker.write(res, ds, tmp_path / "there.rrd") is True
     assert worker._proc.returncode == 0
     here, there = _content(tmp_path / "here.rrd"), _content(tmp_path / "there.rrd")
     assert set(here) == set(there) and len(here) > 20
@@ -45,22 +45,37 @@ def test_the_worker_writes_the_recording_this_process_would(tmp_path, solved):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["here.rrd", "there.rrd"]
 
 
-def test_a_cancelled_worker_writes_nothing(tmp_path):
+def test_a_cancelled_worker_is_gone():
     worker = start_recording()
-    worker.cancel()
-    assert worker._proc.returncode == 0
+    worker.cancel()                         # before it has finished its imports: stopped, not waited for
+    assert worker._proc.returncode is not None
     worker.cancel()                         # once done, a no-op
-    assert list(tmp_path.iterdir()) == []
+    with pytest.raises(RuntimeError, match="already been used"):
+        worker.write(None, None, "x.rrd")
 
 
-def test_a_failing_worker_raises_its_own_message(tmp_path, solved):
-    ds, _ = solved
+def test_a_failing_worker_leaves_nothing_and_this_process_records(tmp_path, solved, monkeypatch):
+    import rwhe.viz.background as bg
+    ds, res = solved
     worker = start_recording()
-    with pytest.raises(RuntimeError) as e:
-        worker.write(None, ds, tmp_path / "x.rrd")
-    assert str(e.value) == ("the recording worker failed: AttributeError: 'NoneType' object has no attribute "
-                            "'captures'")
-    assert list(tmp_path.iterdir()) == []
+    assert worker.write(None, ds, tmp_path / "x.rrd") is False     # the worker's record_result failed
+    assert worker._proc.returncode == 1 and list(tmp_path.iterdir()) == []
+    monkeypatch.setattr(bg, "_BOOT", "import sys; sys.exit(3)")   # a worker that cannot even start its work
+    worker = start_recording()
+    record_result(res, ds, tmp_path / "x.rrd", worker=worker)      # written by this process instead
+    assert worker._proc.returncode == 3
+    assert (tmp_path / "x.rrd").read_bytes()[:3] == b"RRF"
+    assert [p.name for p in tmp_path.iterdir()] == ["x.rrd"]
+
+
+def test_a_module_in_the_current_folder_shadows_nothing_in_the_worker(tmp_path, solved, monkeypatch):
+    """``python -c`` puts the current folder first on the path; the worker takes this process's path."""
+    ds, res = solved
+    (tmp_path / "rerun.py").write_text("raise ImportError('the wrong rerun')\n")
+    monkeypatch.chdir(tmp_path)
+    worker = start_recording()
+    assert worker.write(res, ds, tmp_path / "x.rrd") is True
+    assert (tmp_path / "x.rrd").read_bytes()[:3] == b"RRF"
 
 
 def test_a_result_that_does_not_pickle_is_recorded_here(tmp_path, solved):
@@ -68,7 +83,7 @@ def test_a_result_that_does_not_pickle_is_recorded_here(tmp_path, solved):
     odd = replace(res, extra={**res.extra, "callback": lambda: None})
     worker = start_recording()
     assert worker.write(odd, ds, tmp_path / "x.rrd") is False      # the worker stopped, nothing written
-    assert worker._proc.returncode == 0 and not (tmp_path / "x.rrd").exists()
+    assert worker._proc.returncode is not None and list(tmp_path.iterdir()) == []
     worker = start_recording()
     record_result(odd, ds, tmp_path / "x.rrd", worker=worker)      # falls back to this process
     assert (tmp_path / "x.rrd").read_bytes()[:3] == b"RRF"

@@ -13,7 +13,8 @@ from __future__ import annotations
 def record_result(result, dataset, path=None, *, spawn: bool = False, worker=None):
     """Write a Rerun recording of a batch result to ``path`` (.rrd) and/or open a viewer (``spawn``).
     ``worker``: a :class:`rwhe.viz.background.RecordingWorker` from :func:`start_recording`, which
-    writes the file (not a viewer) in its process; where it cannot, this process does."""
+    writes the file (not a viewer) in its process; where it does not (it failed, or the result does
+    not pickle), this process does."""
     if worker is not None:
         if path is not None and not spawn and worker.write(result, dataset, path):
             return None

@@ -91,7 +91,10 @@ class Recorder:
     spawned viewer (``spawn``)."""
 
     def __init__(self, setup, camera, board, *, path: str | os.PathLike | None = None, spawn: bool = False,
-                 application_id: str = "rwhe"):
+                 application_id: str = "rwhe", atomic: bool = True):
+        """``atomic``: the file is written beside ``path`` and renamed onto it when complete (an interruption
+        leaves an earlier file as it was); False: written at ``path`` itself, a temporary file the caller
+        renames (:mod:`rwhe.viz.background`)."""
         import rerun as rr
 
         self.rr = rr
@@ -103,10 +106,11 @@ class Recorder:
         if spawn:
             self.rec.spawn(connect=False)
             sinks.append(rr.GrpcSink())
-        self.path, self._tmp = (None, None) if path is None else (os.fspath(path), temp_beside(path))
-        if path is not None:     # written beside the target and renamed at close(): never a truncated recording
-            sinks.append(rr.FileSink(self._tmp))
+        self.path, self._tmp = (None, None) if path is None else (os.fspath(path),
+                                                                 temp_beside(path) if atomic else None)
         try:
+            if path is not None:     # written beside the target and renamed at close(): never a truncated recording
+                sinks.append(rr.FileSink(self._tmp or self.path))
             self.rec.set_sinks(*sinks, default_blueprint=bp)
         except BaseException:
             self.abort()
@@ -319,9 +323,9 @@ def _prefix_covariances(result, dataset) -> list:
     return out
 
 
-def record_result(result, dataset, path=None, *, spawn: bool = False) -> None:
+def record_result(result, dataset, path=None, *, spawn: bool = False, atomic: bool = True) -> None:
     """Write a Rerun recording of a batch result to ``path`` (.rrd) and/or
-    stream it to a spawned viewer.
+    stream it to a spawned viewer (``atomic``: see :class:`Recorder`).
 
     Step k shows capture k at the final estimate, and the covariance the
     first k captures give at that estimate (how the uncertainty fell as
@@ -332,7 +336,7 @@ def record_result(result, dataset, path=None, *, spawn: bool = False) -> None:
     kept = {c.name for c in result.captures}
     if len(kept) < len(dataset.captures):
         dataset = dataset.replace(captures=tuple(c for c in dataset.captures if c.name in kept))
-    rec = Recorder(result.setup, dataset.camera, dataset.board, path=path, spawn=spawn)
+    rec = Recorder(result.setup, dataset.camera, dataset.board, path=path, spawn=spawn, atomic=atomic)
     try:
         _record_steps(rec, result, dataset)
     except BaseException:       # Ctrl-C or an error: no partial recording under the name

@@ -65,6 +65,8 @@ def _calibrate(args, worker) -> int:
     rig = sys.modules.get("rwhe.rig")               # a MultiDataset exists only where its module was imported
     if rig is not None and isinstance(dataset, rig.MultiDataset):   # several cameras: one graph (rwhe.cli.multi)
         from rwhe.cli.multi import calibrate_multi
+        if worker is not None:      # the several-camera recording is written here (rwhe.viz.multi)
+            worker.cancel()
         return calibrate_multi(args, dataset, options)
     if not args.no_check:
         from rwhe.checks.conventions import calibrate_warnings

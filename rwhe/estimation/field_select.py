@@ -51,8 +51,10 @@ def fold_log_densities(lin, tool_poses, choices: list[Choice], features: dict, k
     """(len(choices), k) log predictive density of each blocked fold's observations given the other folds
     (module docstring; up to a constant per fold common to every choice) for each of ``choices``, whose
     ``log_evidence`` must be the evidence of all captures of ``lin``.  ``features``: ``(length, lever)`` ->
-    the field's features (n, M) at the readings.  None where a fold leaves fewer than ``min_training``
-    captures or its training captures do not determine the unknowns."""
+    the field's features (n, M) at the readings.  A choice whose noise scale leaves a fold's training
+    captures unable to determine the unknowns scores -inf on that fold (the other choices are still
+    scored); None where a fold leaves fewer than ``min_training`` captures, or no choice can be scored
+    on every fold."""
     n = lin.n
     if n - math.ceil(n / k) < min_training:
         return None
@@ -68,7 +70,9 @@ def fold_log_densities(lin, tool_poses, choices: list[Choice], features: dict, k
         for (board, scale), by_basis in groups.items():
             e = eliminate(sub, scale, board)
             if e is None:
-                return None
+                for rows in by_basis.values():
+                    out[[j for j, _ in rows], f] = -math.inf
+                continue
             for key, rows in by_basis.items():
                 if key is None:
                     vals = [e.independent] * len(rows)
@@ -76,7 +80,7 @@ def fold_log_densities(lin, tool_poses, choices: list[Choice], features: dict, k
                     vals = field_evidences(sub, e, feats[key], [a for _, a in rows])
                 for (j, _), v in zip(rows, vals):
                     out[j, f] = choices[j].log_evidence - v
-    return out if np.all(np.isfinite(out)) else None
+    return out if np.any(np.all(np.isfinite(out), axis=1)) else None
 
 
 def cv_log_density(lin, tool_poses, choices: list[Choice], features: dict, k: int = 5) -> np.ndarray | None:
@@ -97,7 +101,8 @@ def select(field_models: list[Choice], lin, tool_poses, features: dict, selectio
         return best, None
     cands = field_models if selection == "cv" else [c for c in field_models
                                                     if c.log_evidence >= best.log_evidence - TIE_WINDOW]
-    scores = cv_log_density(lin, tool_poses, cands, features, k)
+    cands = [c for c in cands if math.isfinite(c.log_evidence)]     # a model the evidence could not score
+    scores = cv_log_density(lin, tool_poses, cands, features, k) if cands else None
     if scores is None:
         return best, None
     j = int(np.argmax(scores))
