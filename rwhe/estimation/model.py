@@ -27,6 +27,7 @@ from rwhe.factors.chain import Link
 from rwhe.factors.posechain import pose_factor
 from rwhe.factors.priors import COMPONENTS, FIX_SIGMA, component_factor
 from rwhe.factors.reprojection import ReprojectionBatch, reprojection_factor
+from rwhe.factors.robust import BlockLoss
 from rwhe.geometry import adjoint
 from rwhe.problem import Dataset, Noise
 from rwhe.setups import Setup, invert
@@ -34,7 +35,7 @@ from rwhe.setups import Setup, invert
 __all__ = ["COMPONENTS", "FIX_SIGMA", "Keys", "keys", "links_for", "Fixed", "parse_fixed", "fixed_from_names",
            "Problem", "subproblem", "robot_sigmas", "held_component_factors", "chain_jacobians",
            "robot_to_board_jacobian", "capture_factors", "robot_noise_model", "corner_chi2_limit", "capture_kernel",
-           "stochastic_graph", "pose_error_graph", "initial_values"]
+           "ROBUST_SIGMAS", "stochastic_graph", "pose_error_graph", "initial_values"]
 
 
 class Keys(NamedTuple):
@@ -227,7 +228,7 @@ def capture_factors(setup: Setup, i: int, capture, board, noise: Noise, robot_si
                     ("pixel",) * (2 * len(capture.corners))))
     else:
         out.append((pose_factor(links, capture.board_pose, np.diag(noise.board_sigmas() ** 2),
-                                robust=3.0 if robust_capture else None),
+                                robust=ROBUST_SIGMAS if robust_capture else None),
                     ("board_rotation",) * 3 + ("board_translation",) * 3))
     return out
 
@@ -239,8 +240,12 @@ def robot_noise_model(robot_sigmas: np.ndarray, robust_capture: bool = False):
 
     model = gtsam.noiseModel.Diagonal.Sigmas(robot_sigmas)
     if robust_capture:
-        model = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Cauchy.Create(3.0), model)
+        model = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Cauchy.Create(ROBUST_SIGMAS), model)
     return model
+
+
+#: The threshold (whitened units) of ``robust_capture``'s Cauchy loss on each robot prior and board pose.
+ROBUST_SIGMAS = 3.0
 
 
 def corner_chi2_limit(n_rows: int, threshold: float) -> float:
@@ -270,11 +275,15 @@ def capture_kernel(n_rows: int, threshold: float):
     m = gtsam.noiseModel.mEstimator
     return m.Custom(weight, loss, m.Base.ReweightScheme.Block, "capture")
 
-def stochastic_graph(pb: Problem, noise: Noise, robot_sigmas: np.ndarray, *, robust_capture: bool = False):
+def stochastic_graph(pb: Problem, noise: Noise, robot_sigmas: np.ndarray, *, robust_capture: bool = False,
+                     losses: list | None = None):
     """The full graph; returns (graph, groups) with ``groups[i]`` the noise
     group of each whitened row of factor i (see :func:`rwhe.estimation.noise.variance_factors`).
     With ``pb.kinematic`` each capture's robot prior is its kinematic factor (noise group
-    "joints", the joint sigmas of ``noise``) and the parameters' prior comes last."""
+    "joints", the joint sigmas of ``noise``) and the parameters' prior comes last.
+    ``losses`` (a list, if given) receives ``(factor index, rwhe.factors.robust.BlockLoss)`` of each
+    factor that ``robust_capture`` puts under a loss, for
+    :func:`rwhe.estimation.optimize.loss_curvature`."""
     import gtsam
 
     dataset, options = pb.dataset, pb.options
@@ -292,7 +301,12 @@ def stochastic_graph(pb: Problem, noise: Noise, robot_sigmas: np.ndarray, *, rob
                              robust_capture=robust_capture, outlier_threshold=options.outlier_threshold,
                              batch=batch, robot_model=robot_model)
         if kin is not None:                     # the robot prior (first) through the kinematics instead
-            fs[0] = kin.capture_factor(kb(i), i, noise, robust=3.0 if robust_capture else None)
+            fs[0] = kin.capture_factor(kb(i), i, noise, robust=ROBUST_SIGMAS if robust_capture else None)
+        if robust_capture and losses is not None:
+            corner_rows = 2 * len(c.corners) if c.corners is not None else 0
+            losses += [(graph.size(), BlockLoss.cauchy(ROBUST_SIGMAS)),
+                       (graph.size() + 1, BlockLoss("log", corner_chi2_limit(corner_rows, options.outlier_threshold))
+                        if corner_rows else BlockLoss.cauchy(ROBUST_SIGMAS))]
         for f, g in fs:
             graph.add(f)
             groups.append(g)
@@ -305,8 +319,9 @@ def stochastic_graph(pb: Problem, noise: Noise, robot_sigmas: np.ndarray, *, rob
     return graph, groups
 
 
-def pose_error_graph(pb: Problem, *, robust: bool = False):
-    """Pose factors with the robot poses held at their readings."""
+def pose_error_graph(pb: Problem, *, robust: bool = False, losses: list | None = None):
+    """Pose factors with the robot poses held at their readings; ``losses`` as :func:`stochastic_graph`'s
+    (with ``robust``: each pose factor's Cauchy loss)."""
     import gtsam
 
     dataset, init = pb.dataset, pb.init
@@ -317,8 +332,10 @@ def pose_error_graph(pb: Problem, *, robust: bool = False):
     graph = gtsam.NonlinearFactorGraph()
     for i in range(len(B)):
         G = robot_to_board_jacobian(setup, init.X, B[i], init.Z)
+        if robust and losses is not None:
+            losses.append((graph.size(), BlockLoss.cauchy(ROBUST_SIGMAS)))
         graph.add(pose_factor(links_for(setup, kx, B[i], kz), pb.A[i], pb.A_cov[i] + G @ Sigma_B @ G.T,
-                              robust=3.0 if robust else None))
+                              robust=ROBUST_SIGMAS if robust else None))
     for f in held_component_factors(pb.fixed, kx, kz, pb.init.X, pb.init.Z):
         graph.add(f)
     return graph

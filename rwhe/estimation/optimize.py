@@ -17,7 +17,8 @@ from rwhe.estimation.degeneracy import diagnose, reduced_information
 from rwhe.estimation.model import keys
 
 
-def levenberg_marquardt(graph, values, options, *, linear_solver=None, model_stop: bool = False):
+def levenberg_marquardt(graph, values, options, *, linear_solver=None, model_stop: bool = False,
+                        curvature=None):
     """Levenberg-Marquardt, driven from Python; returns ``(values, errors)``.
 
     GTSAM's C++ optimizers keep their Values in C++, and every call of a
@@ -46,6 +47,13 @@ def levenberg_marquardt(graph, values, options, *, linear_solver=None, model_sto
     field's solve, which starts at the linearised model's mean (on the bench data: actual and predicted
     decrease 9.76466e-7 and 9.76485e-7 at an error of 1293, the next step's decrease 4e-12, X and Z
     within 8e-11 of the full run).
+
+    ``curvature``: where given, ``curvature(lin)`` gives linear factors (zero at zero) that the
+    linearisation ``lin`` lacks for a model of the graph's curvature (:func:`loss_curvature`: the
+    second-order term of robust losses, which GTSAM's reweighting leaves out).  Each iteration first
+    tries one step of that model at the current lambda (the graph's own solve); taken where its system
+    is positive definite and the step passes the same fidelity test, else the iteration goes on as
+    without it.  Not with ``linear_solver``.
     """
     import gtsam
 
@@ -71,7 +79,15 @@ def levenberg_marquardt(graph, values, options, *, linear_solver=None, model_sto
         lin = graph.linearize(values)
         lin_err0 = lin.error(zero)
         step = None if linear_solver is None else linear_solver(lin)
-        while True:
+        full = None if curvature is None else _full_step(lin, curvature(lin), damping_factors(lam))
+        if full is not None:
+            delta = full[0]
+            predicted = lin_err0 - full[1].error(delta)
+            new_values = values.retract(delta)
+            new_err = graph.error(new_values)
+            if not (predicted >= 0.0 and err - new_err > min_fidelity * predicted):
+                full = None
+        while full is None:
             if step is not None:
                 delta = step(lam)
             else:
@@ -104,6 +120,40 @@ def levenberg_marquardt(graph, values, options, *, linear_solver=None, model_sto
         if converged:
             break
     return values, tuple(float(e) for e in history)
+
+
+def _full_step(lin, extra, damping):
+    """``(step, model)``: the damped step of ``lin`` with the factors ``extra`` and the undamped model,
+    or None where there are none or the damped system is not positive definite."""
+    if not extra:
+        return None
+    model = lin.clone()
+    for f in extra:
+        model.push_back(f)
+    damped = model.clone()
+    for f in damping:
+        damped.push_back(f)
+    try:
+        return damped.optimize(), model
+    except RuntimeError:            # indefinite: the loss's non-convex part dominates here
+        return None
+
+
+def loss_curvature(values, losses):
+    """A ``curvature`` for :func:`levenberg_marquardt`: for a linearisation of a graph whose factors
+    ``losses`` (``[(factor index, rwhe.factors.robust.BlockLoss)]``) are under block robust losses, the
+    terms their reweighted linearisations lack (:func:`rwhe.factors.robust.curvature_factor`), so that
+    the linearisation with them is the losses' Gauss-Newton model.  ``values``: the graph's variables."""
+    from rwhe.factors.robust import curvature_factor
+
+    zero = values.zeroVectors()
+    dims = {k: zero.at(k).size for k in values.keys()}
+
+    def curvature(lin):
+        terms = (curvature_factor(lin.at(i), loss, dims) for i, loss in losses)
+        return [t for t in terms if t is not None]
+
+    return curvature
 
 
 def _ordering(keys):

@@ -35,7 +35,7 @@ from rwhe.estimation.model import (
     subproblem,
 )
 from rwhe.estimation.model import robot_sigmas as model_robot_sigmas
-from rwhe.estimation.optimize import levenberg_marquardt
+from rwhe.estimation.optimize import levenberg_marquardt, loss_curvature
 from rwhe.factors.chain import evaluate
 from rwhe.geometry import rotation_angle, se3_log
 from rwhe.problem import Noise
@@ -78,11 +78,12 @@ def robust_flags(pb: Problem, shared: list | None = None, start: Result | None =
                           min_error=max(options.min_error, ROBUST_MIN_ERROR))
     rpb = replace(pb, options=robust_opts)
     if options.method == "stochastic":
+        losses: list = []
         graph, _ = stochastic_graph(rpb, dataset.noise, model_robot_sigmas(dataset.setup, dataset.noise),
-                                    robust_capture=True)
+                                    robust_capture=True, losses=losses)
         v0 = (initial_values(rpb) if start is None or options.refine_intrinsics else
               start_values(rpb, start, corrected=corrected))
-        values, _ = levenberg_marquardt(graph, v0, robust_opts)
+        values, _ = levenberg_marquardt(graph, v0, robust_opts, curvature=loss_curvature(v0, losses))
         B_corr = np.stack([values.atPose3(kb(i)).matrix() for i in range(len(dataset.captures))])
         ref = None
         if pb.kinematic is not None:        # the readings through the estimated kinematics (issue 15)
@@ -95,11 +96,12 @@ def robust_flags(pb: Problem, shared: list | None = None, start: Result | None =
             shared.extend((i, why) for i, why in flags if i in common)
         return [(i, why) for i, why in flags if i not in common]
     else:
-        graph = pose_error_graph(rpb, robust=True)
+        losses = []
+        graph = pose_error_graph(rpb, robust=True, losses=losses)
         values = gtsam.Values()
         values.insert(kx, gtsam.Pose3(pb.init.X))
         values.insert(kz, gtsam.Pose3(pb.init.Z))
-        values, _ = levenberg_marquardt(graph, values, robust_opts)
+        values, _ = levenberg_marquardt(graph, values, robust_opts, curvature=loss_curvature(values, losses))
         B_corr = dataset.tool_poses
     return flag_outliers(rpb, values.atPose3(kx).matrix(), values.atPose3(kz).matrix(), B_corr)
 
