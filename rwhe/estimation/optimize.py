@@ -53,7 +53,8 @@ def levenberg_marquardt(graph, values, options, *, linear_solver=None, model_sto
     second-order term of robust losses, which GTSAM's reweighting leaves out).  Each iteration first
     tries one step of that model at the current lambda (the graph's own solve); taken where its system
     is positive definite and the step passes the same fidelity test, else the iteration goes on as
-    without it.  Not with ``linear_solver``.
+    without it.  Where such a step meets the tolerance, one more iteration is made (the model converges
+    quadratically: that step leaves the fit at the minimum to the rounding).  Not with ``linear_solver``.
     """
     import gtsam
 
@@ -66,6 +67,7 @@ def levenberg_marquardt(graph, values, options, *, linear_solver=None, model_sto
     eyes = {d: np.eye(d) for _, d in dims}
     zeros = {d: np.zeros(d) for _, d in dims}
     damping: dict[float, list] = {}        # lambda -> its sqrt(lambda) I factors, built once per lambda
+    polished = False                       # a last step of the curvature's model taken (see below)
 
     def damping_factors(lam):
         if lam not in damping:
@@ -113,6 +115,11 @@ def levenberg_marquardt(graph, values, options, *, linear_solver=None, model_sto
                 return values, tuple(float(e) for e in history)
         lam /= lam_factor
         converged = err - new_err < options.min_error * err
+        if converged and full is not None and not polished:
+            # the loss's full model converges quadratically: one more of its steps costs one iteration and
+            # leaves the fit at its minimum to the rounding, where the tolerance alone leaves it up to
+            # sqrt(min_error) off along a flat direction (a refined principal point: 3e-4 px)
+            polished, converged = True, False
         if model_stop and abs((err - new_err) - predicted) < options.min_error * err:
             converged = True
         values, err = new_values, new_err

@@ -53,11 +53,13 @@ REASONS = ("robot_pose", "board_detection", "board_pose", "pose_chain")
 
 
 #: The robust fit stops when an iteration lowers its error by less than this fraction (or
-#: ``SolveOptions.min_error``, if larger).  Under the Cauchy losses it converges linearly
-#: (about 0.7 a step), so HALCON's 1e-10 took 36-40 iterations on the demo against 25-26 here;
-#: the captures it names, their reasons and every result stay the same (tests/test_regression.py,
-#: and the demo with 3 option sets and 14 simulated cases compared field by field: docs/benchmarks.md,
-#: "Whole commands after the speed work").  At 1e-6 a reason's millimetres changed in the last digit.
+#: ``SolveOptions.min_error``, if larger).  Reweighted alone (GTSAM's IRLS) it converges linearly under
+#: the Cauchy losses (about 0.7 a step: 24-25 iterations on the demo, HALCON's 1e-10 took 36-40); with the
+#: losses' curvature (:func:`rwhe.estimation.optimize.loss_curvature`) it converges quadratically near the
+#: minimum and ends nearer it (6-7 iterations on the demo, robot poses within 0.002 mm of the minimum
+#: against 0.09 mm).  The captures named, their reasons and every result stay the same
+#: (tests/test_regression.py; bench/robust_fit.py and docs/benchmarks.md, "The robust fit with the
+#: losses' curvature").  At 1e-6 a reason's millimetres changed in the last digit.
 ROBUST_MIN_ERROR = 1e-8
 
 
