@@ -53,8 +53,9 @@ def levenberg_marquardt(graph, values, options, *, linear_solver=None, model_sto
     second-order term of robust losses, which GTSAM's reweighting leaves out).  Each iteration first
     tries one step of that model at the current lambda (the graph's own solve); taken where its system
     is positive definite and the step passes the same fidelity test, else the iteration goes on as
-    without it.  Where such a step meets the tolerance, one more iteration is made (the model converges
-    quadratically: that step leaves the fit at the minimum to the rounding).  Not with ``linear_solver``.
+    without it; after a failed trial it pauses 1, 2, 4, ... iterations (the model is mostly indefinite
+    far from the minimum).  Where a step meets the tolerance, one more iteration tries it (it converges
+    quadratically: its step leaves the fit at the minimum to the rounding).  Not with ``linear_solver``.
     """
     import gtsam
 
@@ -68,6 +69,7 @@ def levenberg_marquardt(graph, values, options, *, linear_solver=None, model_sto
     zeros = {d: np.zeros(d) for _, d in dims}
     damping: dict[float, list] = {}        # lambda -> its sqrt(lambda) I factors, built once per lambda
     polished = False                       # a last step of the curvature's model taken (see below)
+    skip_full, backoff = 0, 1              # iterations without the curvature's model, and the next such pause
 
     def damping_factors(lam):
         if lam not in damping:
@@ -81,7 +83,14 @@ def levenberg_marquardt(graph, values, options, *, linear_solver=None, model_sto
         lin = graph.linearize(values)
         lin_err0 = lin.error(zero)
         step = None if linear_solver is None else linear_solver(lin)
-        full = None if curvature is None else _full_step(lin, curvature(lin), damping_factors(lam))
+        # the full model, except for 1, 2, 4, ... iterations after each failed trial in a row: away from the
+        # minimum it is mostly indefinite (a far outlier's negative curvature), and a trial costs a solve
+        full = None
+        tried = curvature is not None and skip_full == 0
+        if tried:
+            full = _full_step(lin, curvature(lin), damping_factors(lam))
+        elif curvature is not None:
+            skip_full -= 1
         if full is not None:
             delta = full[0]
             predicted = lin_err0 - full[1].error(delta)
@@ -89,6 +98,8 @@ def levenberg_marquardt(graph, values, options, *, linear_solver=None, model_sto
             new_err = graph.error(new_values)
             if not (predicted >= 0.0 and err - new_err > min_fidelity * predicted):
                 full = None
+        if tried:
+            skip_full, backoff = (0, 1) if full is not None else (backoff, 2 * backoff)
         while full is None:
             if step is not None:
                 delta = step(lam)
@@ -115,11 +126,11 @@ def levenberg_marquardt(graph, values, options, *, linear_solver=None, model_sto
                 return values, tuple(float(e) for e in history)
         lam /= lam_factor
         converged = err - new_err < options.min_error * err
-        if converged and full is not None and not polished:
-            # the loss's full model converges quadratically: one more of its steps costs one iteration and
-            # leaves the fit at its minimum to the rounding, where the tolerance alone leaves it up to
-            # sqrt(min_error) off along a flat direction (a refined principal point: 3e-4 px)
-            polished, converged = True, False
+        if converged and curvature is not None and not polished:
+            # one more iteration, trying the full model whatever the pause: it converges quadratically, so
+            # its step leaves the fit at the minimum to the rounding, where the tolerance alone leaves it up
+            # to sqrt(min_error) off along a flat direction (a refined principal point: 3e-4 px)
+            polished, converged, skip_full = True, False, 0
         if model_stop and abs((err - new_err) - predicted) < options.min_error * err:
             converged = True
         values, err = new_values, new_err
