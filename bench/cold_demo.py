@@ -67,6 +67,18 @@ def _timed(argv, env, cwd) -> tuple[float, float, float]:
     return wall, user, system
 
 
+def other_tree(args, tmp: Path) -> tuple[Path, str]:
+    """``(folder, name)`` of the tree to compare with: ``args.other`` as it is, else ``args.ref`` of this
+    repository extracted by ``git archive`` into ``tmp/other``."""
+    if args.other:
+        return Path(args.other).resolve(), str(args.other)
+    other = tmp / "other"
+    other.mkdir()
+    tar = subprocess.run(["git", "-C", str(ROOT), "archive", args.ref], check=True, stdout=subprocess.PIPE)
+    subprocess.run(["tar", "-x", "-C", str(other)], input=tar.stdout, check=True)
+    return other, args.ref
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=5)
@@ -81,13 +93,7 @@ def main():
     py = sys.executable
     with tempfile.TemporaryDirectory(prefix="rwhe-cold-demo-") as tmp:
         tmp = Path(tmp)
-        if args.other:
-            other, other_name = Path(args.other).resolve(), str(args.other)
-        else:
-            other, other_name = tmp / "other", args.ref
-            other.mkdir()
-            tar = subprocess.run(["git", "-C", str(ROOT), "archive", args.ref], check=True, stdout=subprocess.PIPE)
-            subprocess.run(["tar", "-x", "-C", str(other)], input=tar.stdout, check=True)
+        other, other_name = other_tree(args, tmp)
         launcher = tmp / "launch_tree.py"
         launcher.write_text(LAUNCHER)
         trees = {"this tree": ROOT, other_name: other}

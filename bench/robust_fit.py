@@ -34,7 +34,7 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
 
-from cold_demo import LAUNCHER  # noqa: E402  (the tree's own finder)
+from cold_demo import LAUNCHER, other_tree  # noqa: E402  (the tree's own finder, the tree to compare with)
 
 _RUN_CLI = 'sys.argv[0] = "rwhe"\nrunpy.run_module("rwhe.cli", run_name="__main__", alter_sys=True)\n'
 assert LAUNCHER.endswith(_RUN_CLI)
@@ -111,13 +111,7 @@ def main():
     py = sys.executable
     with tempfile.TemporaryDirectory(prefix="rwhe-robust-fit-") as tmp:
         tmp = Path(tmp)
-        if args.other:
-            other, other_name = Path(args.other).resolve(), str(args.other)
-        else:
-            other, other_name = tmp / "other", args.ref
-            other.mkdir()
-            tar = subprocess.run(["git", "-C", str(ROOT), "archive", args.ref], check=True, stdout=subprocess.PIPE)
-            subprocess.run(["tar", "-x", "-C", str(other)], input=tar.stdout, check=True)
+        other, other_name = other_tree(args, tmp)
         (tmp / "run.py").write_text(RUN_SCRIPT)
         (tmp / "worker.py").write_text(WORKER)
         trees = {"this tree": ROOT, other_name: other}
