@@ -17,7 +17,8 @@ from rwhe.estimation.degeneracy import diagnose, reduced_information
 from rwhe.estimation.model import keys
 
 
-def levenberg_marquardt(graph, values, options, *, linear_solver=None, model_stop: bool = False):
+def levenberg_marquardt(graph, values, options, *, linear_solver=None, model_stop: bool = False,
+                        curvature=None):
     """Levenberg-Marquardt, driven from Python; returns ``(values, errors)``.
 
     GTSAM's C++ optimizers keep their Values in C++, and every call of a
@@ -46,6 +47,15 @@ def levenberg_marquardt(graph, values, options, *, linear_solver=None, model_sto
     field's solve, which starts at the linearised model's mean (on the bench data: actual and predicted
     decrease 9.76466e-7 and 9.76485e-7 at an error of 1293, the next step's decrease 4e-12, X and Z
     within 8e-11 of the full run).
+
+    ``curvature``: where given, ``curvature(lin)`` gives linear factors (zero at zero) that the
+    linearisation ``lin`` lacks for a model of the graph's curvature (:func:`loss_curvature`: the
+    second-order term of robust losses, which GTSAM's reweighting leaves out).  Each iteration first
+    tries one step of that model at the current lambda (the graph's own solve); taken where its system
+    is positive definite and the step passes the same fidelity test, else the iteration goes on as
+    without it; after a failed trial it pauses 1, 2, 4, ... iterations (the model is mostly indefinite
+    far from the minimum).  Where a step meets the tolerance, one more iteration tries it (it converges
+    quadratically: its step leaves the fit at the minimum to the rounding).  Not with ``linear_solver``.
     """
     import gtsam
 
@@ -58,6 +68,8 @@ def levenberg_marquardt(graph, values, options, *, linear_solver=None, model_sto
     eyes = {d: np.eye(d) for _, d in dims}
     zeros = {d: np.zeros(d) for _, d in dims}
     damping: dict[float, list] = {}        # lambda -> its sqrt(lambda) I factors, built once per lambda
+    polished = False                       # a last step of the curvature's model taken (see below)
+    skip_full, backoff = 0, 1              # iterations without the curvature's model, and the next such pause
 
     def damping_factors(lam):
         if lam not in damping:
@@ -71,7 +83,24 @@ def levenberg_marquardt(graph, values, options, *, linear_solver=None, model_sto
         lin = graph.linearize(values)
         lin_err0 = lin.error(zero)
         step = None if linear_solver is None else linear_solver(lin)
-        while True:
+        # the full model, except for 1, 2, 4, ... iterations after each failed trial in a row: away from the
+        # minimum it is mostly indefinite (a far outlier's negative curvature), and a trial costs a solve
+        full = None
+        tried = curvature is not None and skip_full == 0
+        if tried:
+            full = _full_step(lin, curvature(lin), damping_factors(lam))
+        elif curvature is not None:
+            skip_full -= 1
+        if full is not None:
+            delta = full[0]
+            predicted = lin_err0 - full[1].error(delta)
+            new_values = values.retract(delta)
+            new_err = graph.error(new_values)
+            if not (predicted >= 0.0 and err - new_err > min_fidelity * predicted):
+                full = None
+        if tried:
+            skip_full, backoff = (0, 1) if full is not None else (backoff, 2 * backoff)
+        while full is None:
             if step is not None:
                 delta = step(lam)
             else:
@@ -97,6 +126,11 @@ def levenberg_marquardt(graph, values, options, *, linear_solver=None, model_sto
                 return values, tuple(float(e) for e in history)
         lam /= lam_factor
         converged = err - new_err < options.min_error * err
+        if converged and curvature is not None and not polished:
+            # one more iteration, trying the full model whatever the pause: it converges quadratically, so
+            # its step leaves the fit at the minimum to the rounding, where the tolerance alone leaves it up
+            # to sqrt(min_error) off along a flat direction (a refined principal point: 3e-4 px)
+            polished, converged, skip_full = True, False, 0
         if model_stop and abs((err - new_err) - predicted) < options.min_error * err:
             converged = True
         values, err = new_values, new_err
@@ -104,6 +138,40 @@ def levenberg_marquardt(graph, values, options, *, linear_solver=None, model_sto
         if converged:
             break
     return values, tuple(float(e) for e in history)
+
+
+def _full_step(lin, extra, damping):
+    """``(step, model)``: the damped step of ``lin`` with the factors ``extra`` and the undamped model,
+    or None where there are none or the damped system is not positive definite."""
+    if not extra:
+        return None
+    model = lin.clone()
+    for f in extra:
+        model.push_back(f)
+    damped = model.clone()
+    for f in damping:
+        damped.push_back(f)
+    try:
+        return damped.optimize(), model
+    except RuntimeError:            # indefinite: the loss's non-convex part dominates here
+        return None
+
+
+def loss_curvature(values, losses):
+    """A ``curvature`` for :func:`levenberg_marquardt`: for a linearisation of a graph whose factors
+    ``losses`` (``[(factor index, rwhe.factors.robust.BlockLoss)]``) are under block robust losses, the
+    terms their reweighted linearisations lack (:func:`rwhe.factors.robust.curvature_factor`), so that
+    the linearisation with them is the losses' Gauss-Newton model.  ``values``: the graph's variables."""
+    from rwhe.factors.robust import curvature_factor
+
+    zero = values.zeroVectors()
+    dims = {k: zero.at(k).size for k in values.keys()}
+
+    def curvature(lin):
+        terms = (curvature_factor(lin.at(i), loss, dims) for i, loss in losses)
+        return [t for t in terms if t is not None]
+
+    return curvature
 
 
 def _ordering(keys):

@@ -35,7 +35,7 @@ from rwhe.estimation.model import (
     subproblem,
 )
 from rwhe.estimation.model import robot_sigmas as model_robot_sigmas
-from rwhe.estimation.optimize import levenberg_marquardt
+from rwhe.estimation.optimize import levenberg_marquardt, loss_curvature
 from rwhe.factors.chain import evaluate
 from rwhe.geometry import rotation_angle, se3_log
 from rwhe.problem import Noise
@@ -53,11 +53,13 @@ REASONS = ("robot_pose", "board_detection", "board_pose", "pose_chain")
 
 
 #: The robust fit stops when an iteration lowers its error by less than this fraction (or
-#: ``SolveOptions.min_error``, if larger).  Under the Cauchy losses it converges linearly
-#: (about 0.7 a step), so HALCON's 1e-10 took 36-40 iterations on the demo against 25-26 here;
-#: the captures it names, their reasons and every result stay the same (tests/test_regression.py,
-#: and the demo with 3 option sets and 14 simulated cases compared field by field: docs/benchmarks.md,
-#: "Whole commands after the speed work").  At 1e-6 a reason's millimetres changed in the last digit.
+#: ``SolveOptions.min_error``, if larger).  Reweighted alone (GTSAM's IRLS) it converges linearly under
+#: the Cauchy losses (about 0.7 a step: 24-25 iterations on the demo, HALCON's 1e-10 took 36-40); with the
+#: losses' curvature (:func:`rwhe.estimation.optimize.loss_curvature`) it converges quadratically near the
+#: minimum and ends nearer it (6-7 iterations on the demo, robot poses within 0.002 mm of the minimum
+#: against 0.09 mm).  The captures named, their reasons and every result stay the same
+#: (tests/test_regression.py; bench/robust_fit.py and docs/benchmarks.md, "The robust fit with the
+#: losses' curvature").  At 1e-6 a reason's millimetres changed in the last digit.
 ROBUST_MIN_ERROR = 1e-8
 
 
@@ -78,11 +80,12 @@ def robust_flags(pb: Problem, shared: list | None = None, start: Result | None =
                           min_error=max(options.min_error, ROBUST_MIN_ERROR))
     rpb = replace(pb, options=robust_opts)
     if options.method == "stochastic":
+        losses: list = []
         graph, _ = stochastic_graph(rpb, dataset.noise, model_robot_sigmas(dataset.setup, dataset.noise),
-                                    robust_capture=True)
+                                    robust_capture=True, losses=losses)
         v0 = (initial_values(rpb) if start is None or options.refine_intrinsics else
               start_values(rpb, start, corrected=corrected))
-        values, _ = levenberg_marquardt(graph, v0, robust_opts)
+        values, _ = levenberg_marquardt(graph, v0, robust_opts, curvature=loss_curvature(v0, losses))
         B_corr = np.stack([values.atPose3(kb(i)).matrix() for i in range(len(dataset.captures))])
         ref = None
         if pb.kinematic is not None:        # the readings through the estimated kinematics (issue 15)
@@ -95,11 +98,12 @@ def robust_flags(pb: Problem, shared: list | None = None, start: Result | None =
             shared.extend((i, why) for i, why in flags if i in common)
         return [(i, why) for i, why in flags if i not in common]
     else:
-        graph = pose_error_graph(rpb, robust=True)
+        losses = []
+        graph = pose_error_graph(rpb, robust=True, losses=losses)
         values = gtsam.Values()
         values.insert(kx, gtsam.Pose3(pb.init.X))
         values.insert(kz, gtsam.Pose3(pb.init.Z))
-        values, _ = levenberg_marquardt(graph, values, robust_opts)
+        values, _ = levenberg_marquardt(graph, values, robust_opts, curvature=loss_curvature(values, losses))
         B_corr = dataset.tool_poses
     return flag_outliers(rpb, values.atPose3(kx).matrix(), values.atPose3(kz).matrix(), B_corr)
 
