@@ -104,29 +104,37 @@ def test_the_deletion_score_is_the_fit_without_the_capture(monkeypatch):
 
 
 @pytest.mark.parametrize("robot_errors", ["independent", "correlated"])
-def test_the_screen_reuses_only_the_independent_graphs_linearisation(monkeypatch, robot_errors):
-    """The screen reads normal-equation factor 2i as capture i's robot prior and 2i+1 as its observation:
-    it is given the plain fit's linearisation only where that is the independent graph's; with the field
-    taken it linearises its own, even where the covariance took the field graph's factor by factor (the
-    dense path, forced here)."""
+def test_the_screen_reads_the_independent_graphs_linearisation(monkeypatch, robot_errors):
+    """The screen reads normal-equation factor 2i as capture i's robot prior and 2i+1 as its observation of the
+    independent graph: it is given the plain fit's linearisation, and with the field taken the independent
+    graph's at the field's estimate, made from the field graph's observation rows (their sigma the PnP one)
+    and the readings' priors: the same normal equations as its own linearisation (deletion.linearised),
+    even where the covariance took the field graph's factor by factor (the dense path, forced here)."""
     import rwhe.estimation.optimize as opt
+    from rwhe.estimation.deletion import linearised
 
     monkeypatch.setattr(opt, "local_schur_information", lambda *a, **k: None)
     given = []
     orig = O.robust_fit_needed
 
     def spy(pb, start, normal=None):
-        given.append(normal)
+        given.append((pb, start, normal))
         return orig(pb, start, normal)
     monkeypatch.setattr(O, "robust_fit_needed", spy)
     ds, _ = simulate(seed=4, n_captures=12)
     res = solve(ds, robot_errors=robot_errors)
     assert res.extra.get("robot_errors", {"model": "independent"})["model"] == robot_errors
     assert len(given) == 1
-    if robot_errors == "correlated":
-        assert given[0] is None
-    else:
-        assert len(given[0]) == 2 * len(ds.captures)
+    pb, start, normal = given[0]
+    assert len(normal) == 2 * len(ds.captures)
+    own = linearised(pb, start)
+    for (k1, AtA1, Atb1, bb1, r1), (k2, AtA2, Atb2, bb2, r2) in zip(normal, own):
+        assert list(k1) == list(k2) and r1 == r2
+        np.testing.assert_allclose(AtA1, AtA2, rtol=1e-9, atol=1e-9 * np.max(np.abs(AtA2)))
+        np.testing.assert_allclose(Atb1, Atb2, rtol=1e-9, atol=1e-9 * np.max(np.abs(AtA2)))
+        assert bb1 == pytest.approx(bb2, rel=1e-9)
+    if robot_errors == "correlated":         # the field graph's pixel sigma differs from the given one
+        assert res.extra["robot_errors"]["pixel_px_pnp"] != pytest.approx(ds.noise.pixel_px, rel=1e-3)
 
 
 def test_estimate_noise_is_not_screened(monkeypatch):

@@ -170,6 +170,7 @@ def solve_stochastic(pb: Problem, *, normal: list | None = None) -> Result:
     rounds = 0
     graph, groups = stochastic_graph(pb, noise, sigmas)
     values, history = levenberg_marquardt(graph, values, options)
+    plain = graph
     field = None
     if options.robot_errors != "independent" and not dataset.setup.scara:
         from rwhe.estimation.robot_field import add_robot_error_model
@@ -196,9 +197,13 @@ def solve_stochastic(pb: Problem, *, normal: list | None = None) -> Result:
     full = None
     if options.covariance:
         # the deletion screen reads factor 2i as capture i's robot prior and 2i+1 as its observation: the
-        # independent graph's layout, not the field's (its robot factors carry W): it linearises its own
+        # independent graph's layout, not the field's (its robot factors carry W): with the field, its normal
+        # equations are made from the field graph's linearisation, which the covariance reads too
+        linear = graph.linearize(values) if correlated else None
         full, diag = covariance_and_diagnosis(graph, values, pb, options.refine_intrinsics,
-                                              normal=None if correlated else normal)
+                                              normal=None if correlated else normal, linear=linear)
+        if correlated and normal is not None:
+            normal[:] = field.plain_normal(plain, linear, values)
         if full is not None:
             cov = full[:12, :12]
             if options.refine_intrinsics:

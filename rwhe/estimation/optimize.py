@@ -281,12 +281,14 @@ def local_schur_information(lin, values, global_keys) -> np.ndarray | None:
     return 0.5 * (Lam + Lam.T)
 
 
-def covariance_and_diagnosis(graph, values, pb, with_intrinsics: bool, *, normal: list | None = None):
+def covariance_and_diagnosis(graph, values, pb, with_intrinsics: bool, *, normal: list | None = None,
+                             linear=None):
     """Joint covariance of (X, Z[, K]) from the reduced information, and the diagnosis,
     for the problem ``pb`` (:class:`rwhe.estimation.model.Problem`: its held components and
-    advice name what is undetermined); the covariance is None where the information is singular.
-    ``normal`` (a list, if given) receives each factor's normal equations at ``values``
-    (:func:`rwhe.estimation.degeneracy.linear_system`)."""
+    advice name what is undetermined); the covariance is None where the information is singular
+    (:func:`singular`).  ``normal`` (a list, if given) receives each factor's normal equations at ``values``
+    (:func:`rwhe.estimation.degeneracy.linear_system`).  ``linear``: ``graph.linearize(values)`` where the
+    caller has it (the robot-error field's graph: its dense information is read from it)."""
     kx, kz, _, kk = keys()
     unknowns, dims = [kx, kz], [6, 6]
     if with_intrinsics:
@@ -304,7 +306,7 @@ def covariance_and_diagnosis(graph, values, pb, with_intrinsics: bool, *, normal
     Lam = None
     if values.exists(kw):                          # the wide weights: the dense information's Schur complement
         # (``normal`` is then left empty: the deletion screen's normal equations are the independent graph's)
-        Lam = local_schur_information(graph.linearize(values), values, unknowns)
+        Lam = local_schur_information(graph.linearize(values) if linear is None else linear, values, unknowns)
     if Lam is None:
         Lam = reduced_information(graph, values, unknowns, dims, normal=normal)
     L12 = Lam[:12, :12]
@@ -312,8 +314,33 @@ def covariance_and_diagnosis(graph, values, pb, with_intrinsics: bool, *, normal
         L12 = L12 - Lam[:12, 12:] @ np.linalg.solve(Lam[12:, 12:], Lam[12:, :12])
     diag = diagnose(L12, pb.dataset.setup.unknown_names, fixed=tuple(f.name for f in pb.fixed),
                     advice=pb.advice)
-    w = np.linalg.eigvalsh(Lam)
-    if w[0] <= 1e-13 * w[-1]:             # singular: no covariance can be given
-        return None, diag
-    return np.linalg.inv(Lam), diag
+    return inverse_information(Lam), diag
 
+
+#: :func:`inverse_information`'s limit on the smallest eigenvalue of an information over its largest
+SINGULAR_RATIO = 1e-13
+
+
+def inverse_information(Lam: np.ndarray) -> np.ndarray | None:
+    """The covariance ``Lam^-1`` of the symmetric information ``Lam``, None where it is singular: its smallest
+    eigenvalue at most :data:`SINGULAR_RATIO` times its largest.  Decided without an eigendecomposition where
+    a Cholesky factor exists and the inverse's norm settles it (then the same answer as ``eigvalsh``): the factor
+    shows ``Lam`` positive definite, up to the rounding, and ``|Lam|_inf |Lam^-1|_inf`` bounds the
+    condition number ``lambda_max / lambda_min`` from above (each norm bounds its matrix's largest eigenvalue),
+    so where it is below ``1e-2 / SINGULAR_RATIO`` (a factor 100 kept for the rounding of the inverse, whose
+    relative error is about the condition number times 1e-16) the information is regular.  The eigenvalues
+    otherwise.  (The field's 192 x 192: ``eigvalsh`` 1.2 ms, the factor and the bound 0.25 ms.)"""
+    inv = None
+    try:
+        np.linalg.cholesky(Lam)                    # positive definite (else the eigenvalues decide)
+        with np.errstate(all="ignore"):
+            inv = np.linalg.inv(Lam)
+        bound = float(np.max(np.sum(np.abs(Lam), axis=1)) * np.max(np.sum(np.abs(inv), axis=1)))
+        if math.isfinite(bound) and bound < 1e-2 / SINGULAR_RATIO:
+            return inv
+    except np.linalg.LinAlgError:
+        inv = None
+    w = np.linalg.eigvalsh(Lam)
+    if w[0] <= SINGULAR_RATIO * w[-1]:             # singular: no covariance can be given
+        return None
+    return np.linalg.inv(Lam) if inv is None else inv

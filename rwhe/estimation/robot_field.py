@@ -191,6 +191,8 @@ class RobotErrorModel:
     best_field: Choice | None = None             # the best field model, also where auto refused it
     check: PredictiveCheck | None = None         # auto's blocked predictive check (rwhe.estimation.field_check)
     cv_log_density: float | None = None          # the chosen model's blocked CV score (field_select), if selected so
+    observation_scales: np.ndarray | None = None  # (n,) each observation's sigma in the field graph over the given one
+    options_robust: bool = False                 # the observations under a robust loss
 
     @property
     def refused(self) -> bool:
@@ -205,6 +207,27 @@ class RobotErrorModel:
                 f"predict beyond the training poses (blocked check t = {self.check.t:+.1f}); the noise is not "
                 "re-estimated: variance-component estimation would inflate the independent robot noise to cover "
                 "the correlated error")
+
+    def plain_normal(self, plain, linear, values) -> list:
+        """The normal equations per factor of the independent graph ``plain`` (2 a capture: its robot prior, its
+        observation) at ``values`` (the list :func:`rwhe.estimation.degeneracy.linear_system` fills as
+        ``normal``, which the deletion screen reads), from ``linear``, the field graph's linearisation there:
+        an observation's factor is the independent graph's with its sigma times :attr:`observation_scales`
+        (each whitened row divided by it), so only the robot priors are linearised again.  [] where the
+        observations are under a robust loss (no screen then) or the graph holds more than these factors."""
+        n = len(self.observation_scales)
+        if self.model != "correlated" or self.options_robust or plain.size() != 2 * n:
+            return []
+        out = []
+        for i, r in enumerate(self.observation_scales):
+            f = plain.at(2 * i).linearize(values)
+            A, b = f.jacobian()
+            out.append((list(f.keys()), A.T @ A, A.T @ b, float(b @ b), len(b)))
+            f = linear.at(2 * i + 1)
+            A, b = f.jacobian()
+            A, b = A * r, b * r
+            out.append((list(f.keys()), A.T @ A, A.T @ b, float(b @ b), len(b)))
+        return out
 
     def linear_solver(self):
         """The ``linear_solver`` of the field's :func:`rwhe.estimation.optimize.levenberg_marquardt`: the
@@ -340,8 +363,11 @@ def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorM
     M = phi.shape[1]
     g2.add(gtsam.PriorFactorVector(kw, np.zeros(6 * M), gtsam.noiseModel.Diagonal.Sigmas(np.tile(field_sig, M))))
     v2 = _linear_start(lin, values, keys, dims, c, phi, robot_sigmas)
+    scales = np.array([pixel / noise.pixel_px if cap.corners is not None else 1.0 if pixel is not None else c.board
+                       for cap in ds.captures])
     return RobotErrorModel("correlated", g2, v2, new_noise, sig, c, ind[0], basis, field_sig, pixel, warnings,
-                           fld[0], unchanged.check, cv_log_density=cv)
+                           fld[0], unchanged.check, cv_log_density=cv, observation_scales=scales,
+                           options_robust=options.robust is not None)
 
 
 def _linear_start(lin, values, keys, dims, c: Choice, phi: np.ndarray, robot_sigmas: np.ndarray):
