@@ -68,8 +68,8 @@ def test_the_field_chooses_and_estimates_as_before(name):
     assert _rel(res.covariance, ref["covariance"]) < 1e-7
 
 
-def _field_graph():
-    """The field's graph and start values of the bench data (what the correlated solve optimises)."""
+def _field_graph(name="bench", **options):
+    """The field's graph and start values of case ``name`` (what the correlated solve optimises)."""
     import rwhe.estimation.robot_field as rf
 
     got = {}
@@ -83,8 +83,43 @@ def _field_graph():
         mp.setattr(rf, "add_robot_error_model", keep)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            solve(_case("bench"), robot_errors="correlated", outliers=None)
+            solve(_case(name), **{"robot_errors": "correlated", "outliers": None, **options})
     return got["m"]
+
+
+@pytest.mark.parametrize("name", ["bench_correlated", "field_correlated_robust", "eth_field_correlated",
+                                  "poses_field_correlated", "intrinsics_field_correlated"])
+def test_the_field_information_is_gtsams_hessian(name):
+    """rwhe.estimation.field_information (the weights' block made once, the field factors batched, the rest
+    scattered by key) equals GTSAM's dense hessian of the field graph's linearisation, in two orderings, at
+    the start and at a moved point; the observations' normal equations it keeps are their own Jacobians'."""
+    import gtsam
+
+    from rwhe.estimation.optimize import _ordering
+
+    m = _field_graph(name, **{k: v for k, v in REFERENCE[name]["options"].items() if k != "robot_errors"})
+    values = gtsam.Values(m.values)
+    rng = np.random.default_rng(1)
+    delta = gtsam.VectorValues()
+    for k in m.values.keys():
+        delta.insert(k, 1e-4 * rng.standard_normal(m.values.zeroVectors().at(k).size))
+    moved = m.values.retract(delta)
+    zero = m.values.zeroVectors()
+    loc = [k for k in m.values.keys() if gtsam.Symbol(k).chr() == ord("b")]
+    glob = [k for k in m.values.keys() if k not in set(loc)]
+    for vals in (values, moved):
+        lin = m.graph.linearize(vals)
+        for keys in (loc + glob, loc + glob[::-1]):
+            dims = [zero.at(k).size for k in keys]
+            H, eta = m.information(lin, keys, dims)
+            H0, eta0 = lin.hessian(_ordering(keys))
+            assert np.max(np.abs(H - H0)) < 1e-12 * np.max(np.abs(H0))
+            assert np.max(np.abs(eta - np.ravel(eta0))) < 1e-10 * np.max(np.abs(eta0))
+        for i, (keys, AtA, Atb, bb, rows) in enumerate(m.information.normal):
+            A, b = lin.at(2 * i + 1).jacobian()
+            assert keys == list(lin.at(2 * i + 1).keys()) and rows == len(b) and bb == float(b @ b)
+            np.testing.assert_array_equal(AtA, A.T @ A)
+            np.testing.assert_array_equal(Atb, A.T @ b)
 
 
 def test_the_local_schur_step_is_the_damped_graphs_own_solve():

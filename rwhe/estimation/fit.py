@@ -201,7 +201,8 @@ def solve_stochastic(pb: Problem, *, normal: list | None = None) -> Result:
         # equations are made from the field graph's linearisation, which the covariance reads too
         linear = graph.linearize(values) if correlated else None
         full, diag = covariance_and_diagnosis(graph, values, pb, options.refine_intrinsics,
-                                              normal=None if correlated else normal, linear=linear)
+                                              normal=None if correlated else normal, linear=linear,
+                                              information=field.information if correlated else None)
         if correlated and normal is not None:
             normal[:] = field.plain_normal(plain, linear, values)
         if full is not None:

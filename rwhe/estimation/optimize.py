@@ -183,18 +183,19 @@ def _ordering(keys):
     return ordering
 
 
-def _local_blocks(lin, ordering, nb: int):
-    """``(H, eta, H_bb (nb, 6, 6), H_bg)`` of the dense information of ``lin`` in ``ordering`` (the ``nb``
-    6-dof locals first, then the globals), or None where two locals are tied to each other."""
+def _local_blocks(lin, keys, dims, nb: int, information=None):
+    """``(H, eta, H_bb (nb, 6, 6), H_bg)`` of the dense information of ``lin`` in the order of ``keys`` (their
+    ``dims``; the ``nb`` 6-dof locals first, then the globals), or None where two locals are tied to each
+    other.  ``information``: ``(lin, keys, dims) -> (H, eta)`` in place of GTSAM's ``hessian``."""
     m = 6 * nb
-    H, eta = lin.hessian(ordering)
+    H, eta = lin.hessian(_ordering(keys)) if information is None else information(lin, keys, dims)
     if np.any(H[:m, :m][~np.kron(np.eye(nb, dtype=bool), np.ones((6, 6), dtype=bool))]):
         return None
     idx = np.arange(nb)
     return H, eta, H[:m, :m].reshape(nb, 6, nb, 6)[idx, :, idx, :], H[:m, m:]
 
 
-def local_schur_solver(values, local_keys):
+def local_schur_solver(values, local_keys, information=None):
     """A ``linear_solver`` for :func:`levenberg_marquardt`: the damped step ``(H + lam I) d = eta`` of a
     graph whose ``local_keys`` (6-dof variables, the robot poses) are each tied to the other variables
     (the globals) only, never to each other, solved as the graph's own elimination would but densely:
@@ -203,7 +204,7 @@ def local_schur_solver(values, local_keys):
     tied to every robot pose: GTSAM's multifrontal QR then carries the weights' columns through every
     capture's elimination and a root of 30 x 6 rows per capture (9-13 ms a solve at 30 x 88, against
     about 1 ms here from the dense information).  A linearisation whose locals are tied to each other
-    takes the graph's own solve (the factory returns None)."""
+    takes the graph's own solve (the factory returns None).  ``information``: :func:`_local_blocks`'."""
     import gtsam
 
     local_keys = list(local_keys)
@@ -213,12 +214,12 @@ def local_schur_solver(values, local_keys):
     gdims = [zero.at(k).size for k in global_keys]
     if any(zero.at(k).size != 6 for k in local_keys):
         raise ValueError("local_schur_solver: every local variable must have 6 dofs")
-    ordering = _ordering(local_keys + global_keys)
+    order, order_dims = local_keys + global_keys, [6] * len(local_keys) + gdims
     nb, m = len(local_keys), 6 * len(local_keys)
     six = np.arange(6)
 
     def factory(lin):
-        blocks = _local_blocks(lin, ordering, nb)
+        blocks = _local_blocks(lin, order, order_dims, nb, information)
         if blocks is None:                         # two locals tied: not this structure
             return None
         H, eta, Hbb0, Hbg = blocks
@@ -258,7 +259,7 @@ def local_schur_solver(values, local_keys):
     return factory
 
 
-def local_schur_information(lin, values, global_keys) -> np.ndarray | None:
+def local_schur_information(lin, values, global_keys, information=None) -> np.ndarray | None:
     """The information of ``global_keys`` (in that order) of the linearised graph ``lin`` with every other
     variable of ``values`` eliminated, from the dense information (:func:`local_schur_solver`'s
     structure: each other variable 6 dofs, tied to the globals only); None where it is not that
@@ -269,7 +270,8 @@ def local_schur_information(lin, values, global_keys) -> np.ndarray | None:
     if any(zero.at(k).size != 6 for k in local_keys):
         return None
     nb, m = len(local_keys), 6 * len(local_keys)
-    blocks = _local_blocks(lin, _ordering(local_keys + list(global_keys)), nb)
+    order = local_keys + list(global_keys)
+    blocks = _local_blocks(lin, order, [zero.at(k).size for k in order], nb, information)
     if blocks is None:
         return None
     H, _, Hbb, Hbg = blocks
@@ -282,13 +284,14 @@ def local_schur_information(lin, values, global_keys) -> np.ndarray | None:
 
 
 def covariance_and_diagnosis(graph, values, pb, with_intrinsics: bool, *, normal: list | None = None,
-                             linear=None):
+                             linear=None, information=None):
     """Joint covariance of (X, Z[, K]) from the reduced information, and the diagnosis,
     for the problem ``pb`` (:class:`rwhe.estimation.model.Problem`: its held components and
     advice name what is undetermined); the covariance is None where the information is singular
     (:func:`singular`).  ``normal`` (a list, if given) receives each factor's normal equations at ``values``
     (:func:`rwhe.estimation.degeneracy.linear_system`).  ``linear``: ``graph.linearize(values)`` where the
-    caller has it (the robot-error field's graph: its dense information is read from it)."""
+    caller has it (the robot-error field's graph: its dense information is read from it), ``information``: how
+    (:func:`local_schur_information`)."""
     kx, kz, _, kk = keys()
     unknowns, dims = [kx, kz], [6, 6]
     if with_intrinsics:
@@ -306,7 +309,8 @@ def covariance_and_diagnosis(graph, values, pb, with_intrinsics: bool, *, normal
     Lam = None
     if values.exists(kw):                          # the wide weights: the dense information's Schur complement
         # (``normal`` is then left empty: the deletion screen's normal equations are the independent graph's)
-        Lam = local_schur_information(graph.linearize(values) if linear is None else linear, values, unknowns)
+        Lam = local_schur_information(graph.linearize(values) if linear is None else linear, values, unknowns,
+                                      information)
     if Lam is None:
         Lam = reduced_information(graph, values, unknowns, dims, normal=normal)
     L12 = Lam[:12, :12]

@@ -193,6 +193,7 @@ class RobotErrorModel:
     cv_log_density: float | None = None          # the chosen model's blocked CV score (field_select), if selected so
     observation_scales: np.ndarray | None = None  # (n,) each observation's sigma in the field graph over the given one
     options_robust: bool = False                 # the observations under a robust loss
+    information: object = None                   # the field graph's dense information (field_information)
 
     @property
     def refused(self) -> bool:
@@ -219,14 +220,19 @@ class RobotErrorModel:
         if self.model != "correlated" or self.options_robust or plain.size() != 2 * n:
             return []
         out = []
+        read = self.information is not None and self.information.last is linear
         for i, r in enumerate(self.observation_scales):
             f = plain.at(2 * i).linearize(values)
             A, b = f.jacobian()
             out.append((list(f.keys()), A.T @ A, A.T @ b, float(b @ b), len(b)))
-            f = linear.at(2 * i + 1)
-            A, b = f.jacobian()
-            A, b = A * r, b * r
-            out.append((list(f.keys()), A.T @ A, A.T @ b, float(b @ b), len(b)))
+            if read:                                 # the information made them already
+                keys, AtA, Atb, bb, rows = self.information.normal[i]
+            else:
+                f = linear.at(2 * i + 1)
+                A, b = f.jacobian()
+                keys, AtA, Atb, bb, rows = list(f.keys()), A.T @ A, A.T @ b, float(b @ b), len(b)
+            r2 = r * r
+            out.append((keys, AtA * r2, Atb * r2, bb * r2, rows))
         return out
 
     def linear_solver(self):
@@ -236,7 +242,8 @@ class RobotErrorModel:
         import gtsam
 
         from rwhe.estimation.optimize import local_schur_solver
-        return local_schur_solver(self.values, [k for k in self.values.keys() if gtsam.Symbol(k).chr() == ord("b")])
+        return local_schur_solver(self.values, [k for k in self.values.keys() if gtsam.Symbol(k).chr() == ord("b")],
+                                  self.information)
 
     def record(self, values=None, joint_cov: np.ndarray | None = None) -> dict:
         """The result's ``extra["robot_errors"]`` entry: model, hyperparameters, evidence, and for
@@ -293,6 +300,7 @@ def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorM
 
     import gtsam
 
+    from rwhe.estimation.field_information import FieldInformation
     from rwhe.estimation.model import capture_factors
     from rwhe.factors.field import FieldBatch, field_factor
     from rwhe.factors.reprojection import ReprojectionBatch
@@ -367,7 +375,8 @@ def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorM
                        for cap in ds.captures])
     return RobotErrorModel("correlated", g2, v2, new_noise, sig, c, ind[0], basis, field_sig, pixel, warnings,
                            fld[0], unchanged.check, cv_log_density=cv, observation_scales=scales,
-                           options_robust=options.robust is not None)
+                           options_robust=options.robust is not None,
+                           information=FieldInformation(n, phi, sig, field_sig, kw))
 
 
 def _linear_start(lin, values, keys, dims, c: Choice, phi: np.ndarray, robot_sigmas: np.ndarray):
