@@ -246,20 +246,12 @@ def field_evidences(lin: Linearised, e: Eliminated, phi, amplitudes, *, terms: S
     factored and come back None.  The largest amplitude ``a_max`` (``t_min = 1/a_max^2``) is factored first;
     for ``a < a_max``, with ``K`` PSD, ``g^T (K + tI)^-1 g`` is at most ``|g|^2 / t`` and at most its value at
     ``t_min``, and ``log det(I + K/t) >= (t_min/t) log det(I + K/t_min)`` (``log(1 + x)`` is concave and 0 at
-    0), so the log evidence is at most ``independent + min(a^2 |g|^2, q_max)/2 - (a/a_max)^2 L_max/2``."""
+    0), so the log evidence is at most ``independent + min(a^2 |g|^2, q_max)/2 - (a/a_max)^2 L_max/2``; the
+    amplitudes are taken largest first, and the same holds with any factored amplitude above ``a`` in place of
+    ``a_max``: the smallest of them, the last factored, gives the tightest bound."""
     f = phi if isinstance(phi, FieldFeatures) else field_features(phi)
-    t = terms if terms is not None else scale_terms(lin, e)
-    p, w = lin.p, e.w
     M = f.phi.shape[1]
-    # V = W / sigma (per component); V's whitened columns in capture i's robot rows: -kron(phi_i^T, I6),
-    # so H_iv = -w kron(phi_i^T, A_i^T), index (m, c) -> 6m + c
-    S = (f.PP.T @ t.Q).reshape(M, M, 6, 6).transpose(0, 2, 1, 3).reshape(6 * M, 6 * M)
-    H_gv = w * (f.phi.T @ t.P).reshape(M, p, 6).transpose(1, 0, 2).reshape(p, 6 * M)
-    g_v = w * (f.phi.T @ t.r).reshape(-1)
-    Z = np.linalg.solve(e.L_g, H_gv)                                # eliminate X, Z[, K] from the field's block
-    K = w * f.G6 - (w * w) * S - Z.T @ Z
-    g_v = g_v - Z.T @ e.y_g
-    K = 0.5 * (K + K.T)
+    K, g_v, _ = field_block(lin, e, f, terms)
     shifted = ShiftedTerms(K, g_v)
 
     def evidence(a):
@@ -271,21 +263,66 @@ def field_evidences(lin: Linearised, e: Eliminated, phi, amplitudes, *, terms: S
     out: list[float | None] = [None] * len(amplitudes)
     top = int(np.argmax(amplitudes))
     a_max = amplitudes[top]
-    out[top], q_max, logdet_max = evidence(a_max)
-    L_max = logdet_max + 6 * M * math.log(a_max ** 2)               # log det(I + a_max^2 K)
+    out[top], q_ref, logdet_ref = evidence(a_max)
+    a_ref, L_ref = a_max, logdet_ref + 6 * M * math.log(a_max ** 2)   # log det(I + a_ref^2 K)
     g2 = float(g_v @ g_v)
     best = out[top]
     for j in sorted(range(len(amplitudes)), key=lambda j: -amplitudes[j]):
         a = amplitudes[j]
         if j == top:
             continue
-        bound = e.independent + 0.5 * min(a * a * g2, q_max) - 0.5 * (a / a_max) ** 2 * L_max
+        # the bound from the smallest amplitude factored so far (all of them are above a): the tightest
+        bound = e.independent + 0.5 * min(a * a * g2, q_ref) - 0.5 * (a / a_ref) ** 2 * L_ref
         floor = max(above, best - window)
         if bound < floor - 1e-6 * max(1.0, abs(floor)):             # a margin for the rounding of both sides
             continue
-        out[j] = evidence(a)[0]
+        out[j], q_ref, logdet_ref = evidence(a)
+        a_ref, L_ref = a, logdet_ref + 6 * M * math.log(a * a)
         best = max(best, out[j])
     return out
+
+
+def field_block(lin: Linearised, e: Eliminated, f: FieldFeatures, terms: ScaleTerms | None = None
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(K, g_v, Z)``: the field's information ``K`` (6M, 6M; without the prior's ``1/a^2``) and vector ``g_v``
+    over ``V = W / sigma`` with the robot poses, then X, Z[, K] eliminated (``e``), and ``Z = L_g^-1 H_gv``,
+    the globals' coupling to ``V`` after the robot poses' elimination, whitened by their factor."""
+    t = terms if terms is not None else scale_terms(lin, e)
+    p, w = lin.p, e.w
+    M = f.phi.shape[1]
+    # V = W / sigma (per component); V's whitened columns in capture i's robot rows: -kron(phi_i^T, I6),
+    # so H_iv = -w kron(phi_i^T, A_i^T), index (m, c) -> 6m + c
+    S = (f.PP.T @ t.Q).reshape(M, M, 6, 6).transpose(0, 2, 1, 3).reshape(6 * M, 6 * M)
+    H_gv = w * (f.phi.T @ t.P).reshape(M, p, 6).transpose(1, 0, 2).reshape(p, 6 * M)
+    g_v = w * (f.phi.T @ t.r).reshape(-1)
+    Z = np.linalg.solve(e.L_g, H_gv)                                # eliminate X, Z[, K] from the field's block
+    K = w * f.G6 - (w * w) * S - Z.T @ Z
+    g_v = g_v - Z.T @ e.y_g
+    return 0.5 * (K + K.T), g_v, Z
+
+
+def field_mean(lin: Linearised, e: Eliminated, phi: np.ndarray, amplitude: float
+               ) -> tuple[np.ndarray, np.ndarray] | None:
+    """The linearised model's mean with the field of features ``phi`` (n, M) and ``amplitude`` over every
+    capture, from ``e`` (its scale's :func:`eliminate`, which the evidence made): :func:`rwhe.estimation.field_check.
+    posterior_mean`'s ``(x, db)`` (``x`` the globals' step, then ``V = W / sigma``; ``db`` (n, 6) the robot poses'
+    steps) by back substitution through the evidence's elimination (the field's block factored once, then the
+    globals through ``L_g``, then each robot pose) instead of a dense solve of the globals and the weights
+    together.  None where the field's block is not positive definite."""
+    from scipy.linalg import cho_factor, cho_solve, solve_triangular
+
+    f = field_features(phi)
+    K, g_v, Z = field_block(lin, e, f)
+    K[np.diag_indices_from(K)] += 1.0 / amplitude ** 2
+    try:
+        V = cho_solve(cho_factor(K, lower=True, check_finite=False), g_v, check_finite=False)
+    except np.linalg.LinAlgError:
+        return None
+    x_g = solve_triangular(e.L_g, e.y_g - Z @ V, trans="T", lower=True, check_finite=False)
+    # each robot pose: H_ii^-1 (g_i - H_ig x_g - H_iv V), H_ii^-1 H_iv V = -w Y_i (Phi_i V)
+    fv = f.phi @ V.reshape(-1, 6)                                   # (n, 6): Phi_i V
+    db = e.x_b - e.X_g @ x_g + e.w * np.einsum("nab,nb->na", e.Y, fv)
+    return np.concatenate([x_g, V]), db
 
 
 class ShiftedTerms:
@@ -325,5 +362,5 @@ def log_evidence(lin: Linearised, scale: float, board: float, phi: np.ndarray | 
 
 
 __all__ = ["Choice", "Eliminated", "FieldFeatures", "Linearised", "ScaleTerms", "ShiftedTerms", "eliminate",
-           "field_evidences", "field_features", "linearise", "log_evidence", "log_evidences", "observation_floor",
-           "restrict", "scale_terms"]
+           "field_block", "field_evidences", "field_features", "field_mean", "linearise", "log_evidence",
+           "log_evidences", "observation_floor", "restrict", "scale_terms"]

@@ -67,6 +67,7 @@ from rwhe.estimation.field_evidence import (  # noqa: F401 - Linearised, lineari
     eliminate,
     field_evidences,
     field_features,
+    field_mean,
     linearise,
     log_evidence,
     log_evidences,
@@ -110,8 +111,8 @@ def weights_key() -> int:
 
 # --------------------------------------------------------------------------- evidence
 
-def evidence_grid(lin: Linearised, tool_poses, *, boards=(1.0,), window: float | None = None
-                  ) -> tuple[list[Choice], list[Choice]]:
+def evidence_grid(lin: Linearised, tool_poses, *, boards=(1.0,), window: float | None = None,
+                  eliminated: dict | None = None) -> tuple[list[Choice], list[Choice]]:
     """(independent models, field models) with their log evidence, each sorted best first.  Each basis's
     features (:func:`rwhe.estimation.field_evidence.field_features`) are made once and shared by every
     scale, each scale's elimination (:func:`eliminate`, :func:`scale_terms`) once and shared by every basis.
@@ -121,7 +122,8 @@ def evidence_grid(lin: Linearised, tool_poses, *, boards=(1.0,), window: float |
     scales are taken best independent evidence first, so that the best found so far rises early.  The
     best model and every model within ``window`` of it are those of the full grid, with the same numbers.
     A scale whose bound (:func:`rwhe.estimation.field_evidence.observation_floor`) keeps every field below
-    the window is not set up for any basis."""
+    the window is not set up for any basis.  ``eliminated`` (a dict, if given) receives each (board, scale)'s
+    :func:`eliminate` (None where singular), which the field's start reuses."""
     ws = workspace(tool_poses)
     _, _, radius, angle = ws
     bases = {}
@@ -130,6 +132,8 @@ def evidence_grid(lin: Linearised, tool_poses, *, boards=(1.0,), window: float |
             basis = make_basis(tool_poses, length * radius, lever * radius / angle, ws=ws)
             bases[(length, lever)] = field_features(basis.features(tool_poses))
     scales = [(bd, s, eliminate(lin, s, bd)) for bd in boards for s in GRID_SCALE]   # shared by every field
+    if eliminated is not None:
+        eliminated.update(((bd, s), e) for bd, s, e in scales)
     ind = [Choice(s, 0.0, 0.0, 0.0, bd, -math.inf if e is None else e.independent) for bd, s, e in scales]
     evs = {}
     best = -math.inf
@@ -322,7 +326,8 @@ def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorM
         boards = GRID_BOARD
     # what separable() reads, and the models the selection may take (field_select: "cv" all of them)
     window = None if SELECTION == "cv" else max(SEPARABLE_WINDOW, TIE_WINDOW if SELECTION == "tiebreak" else 0.0)
-    ind, fld = evidence_grid(lin, B, boards=boards, window=window)
+    elim: dict = {}
+    ind, fld = evidence_grid(lin, B, boards=boards, window=window, eliminated=elim)
     unchanged = RobotErrorModel("independent", graph, values, noise, robot_sigmas, None, ind[0],
                                 pixel_estimated=pixel, best_field=fld[0])
     if options.robot_errors == "auto" and not fld[0].log_evidence > ind[0].log_evidence + AUTO_LOG_BF:
@@ -370,7 +375,7 @@ def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorM
         g2.add(graph.at(j))
     M = phi.shape[1]
     g2.add(gtsam.PriorFactorVector(kw, np.zeros(6 * M), gtsam.noiseModel.Diagonal.Sigmas(np.tile(field_sig, M))))
-    v2 = _linear_start(lin, values, keys, dims, c, phi, robot_sigmas)
+    v2 = _linear_start(lin, values, keys, dims, c, phi, robot_sigmas, elim.get((c.board, c.scale)))
     scales = np.array([pixel / noise.pixel_px if cap.corners is not None else 1.0 if pixel is not None else c.board
                        for cap in ds.captures])
     return RobotErrorModel("correlated", g2, v2, new_noise, sig, c, ind[0], basis, field_sig, pixel, warnings,
@@ -379,16 +384,19 @@ def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorM
                            information=FieldInformation(n, phi, sig, field_sig, kw))
 
 
-def _linear_start(lin, values, keys, dims, c: Choice, phi: np.ndarray, robot_sigmas: np.ndarray):
+def _linear_start(lin, values, keys, dims, c: Choice, phi: np.ndarray, robot_sigmas: np.ndarray, e=None):
     """Start values of the field's solve: the independent optimum ``values`` moved by the linearised
     field model's mean (:func:`rwhe.estimation.field_check.posterior_mean`, the Gauss-Newton step a
     first iteration would take from there, without a solve of the whole system), the weights
-    ``W = sigma V``; zero weights from the optimum where the linear model is singular."""
+    ``W = sigma V``; zero weights from the optimum where the linear model is singular.  ``e``: the chosen
+    scale's elimination, which the evidence made: the mean is then its back substitution
+    (:func:`rwhe.estimation.field_evidence.field_mean`, the same numbers to the rounding: 1.0 ms against 2.3)."""
     import gtsam
 
     out = gtsam.Values(values)
     M = phi.shape[1]
-    mean = posterior_mean(lin, np.arange(lin.n), c.scale, c.board, phi, c.amplitude)
+    mean = (posterior_mean(lin, np.arange(lin.n), c.scale, c.board, phi, c.amplitude) if e is None
+            else field_mean(lin, e, phi, c.amplitude))
     if mean is None:
         out.insert(weights_key(), np.zeros(6 * M))
         return out
