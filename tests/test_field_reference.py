@@ -92,7 +92,8 @@ def _field_graph(name="bench", **options):
 def test_the_field_information_is_gtsams_hessian(name):
     """rwhe.estimation.field_information (the weights' block made once, the field factors batched, the rest
     scattered by key) equals GTSAM's dense hessian of the field graph's linearisation, in two orderings, at
-    the start and at a moved point; the observations' normal equations it keeps are their own Jacobians'."""
+    the start and at a moved point, and so does its product of the robot poses' coupling; the observations'
+    normal equations it keeps are their own Jacobians'."""
     import gtsam
 
     from rwhe.estimation.optimize import _ordering
@@ -115,6 +116,11 @@ def test_the_field_information_is_gtsams_hessian(name):
             H0, eta0 = lin.hessian(_ordering(keys))
             assert np.max(np.abs(H - H0)) < 1e-12 * np.max(np.abs(H0))
             assert np.max(np.abs(eta - np.ravel(eta0))) < 1e-10 * np.max(np.abs(eta0))
+            # the Schur complement's product by the coupling's structure: the dense product's
+            m6 = 6 * len(loc)
+            sol = rng.standard_normal((m6, 7))
+            dense = H[:m6, m6:].T @ sol
+            assert np.max(np.abs(m.information.schur_product(H[:m6, m6:], sol) - dense)) < 1e-12 * np.max(np.abs(dense))
         for i, (keys, AtA, Atb, bb, rows) in enumerate(m.information.normal):
             A, b = lin.at(2 * i + 1).jacobian()
             assert keys == list(lin.at(2 * i + 1).keys()) and rows == len(b) and bb == float(b @ b)
@@ -165,6 +171,8 @@ def test_the_reduced_information_from_the_dense_one_equals_the_factor_by_factor_
     dims = [6, 6, m.values.atVector(keys[2]).size]
     ref = reduced_information(m.graph, m.values, keys, dims)
     mine = local_schur_information(m.graph.linearize(m.values), m.values, keys)
+    assert np.max(np.abs(mine - ref)) < 1e-10 * np.max(np.abs(ref))
+    mine = local_schur_information(m.graph.linearize(m.values), m.values, keys, m.information)   # the solve's way
     assert np.max(np.abs(mine - ref)) < 1e-10 * np.max(np.abs(ref))
 
 

@@ -40,6 +40,7 @@ class FieldInformation:
                      + np.diag(np.tile(1.0 / np.asarray(field_sigmas, dtype=float) ** 2, M)))
         self.normal: list = []
         self.last = None
+        self._coupling = None
 
     def __call__(self, lin, keys, dims) -> tuple[np.ndarray, np.ndarray]:
         n, phi, w, kw = self.n, self.phi, self.w, self.kw
@@ -92,7 +93,30 @@ class FieldInformation:
         H[o:o + d, o:o + d] += self.H_WW
         eta[o:o + d] -= (phi.T @ (r * w[None, :])).reshape(-1)
         self.normal, self.last = normal, lin
+        # schur_product's structure: the robot poses first, in capture order, then the globals
+        self._coupling = None
+        if np.array_equal(pose_at, 6 * np.arange(n)):
+            g = np.arange(6 * n, size)
+            wcols = (g >= o) & (g < o + d)
+            self._coupling = (RT * w[None, None, :], np.flatnonzero(~wcols), np.flatnonzero(wcols))
         return H, eta
+
+    def schur_product(self, H_bg: np.ndarray, sol: np.ndarray) -> np.ndarray:
+        """``H_bg^T sol`` (p, k) for the robot poses' coupling ``H_bg`` (6n, p) to the globals of the last
+        information made (the robot poses first, then the globals) and ``sol`` (6n, k): what the Schur
+        complement of the robot poses needs (:func:`rwhe.estimation.optimize.local_schur_solver`).  The weights'
+        columns of capture i's rows are ``-D_i kron(phi_i^T, I6)`` (``D_i = R_i^T S^-1``), so their product is
+        ``-sum_i phi_i (D_i^T sol_i)``: 1.6 Mflop instead of the dense product's 13 at 30 x 88.  The dense
+        product where the last information was not in that order."""
+        if self._coupling is None:
+            return H_bg.T @ sol
+        D, narrow, wide = self._coupling
+        n, k = self.n, sol.shape[1]
+        out = np.empty((H_bg.shape[1], k))
+        out[narrow] = H_bg[:, narrow].T @ sol
+        E = np.swapaxes(D, 1, 2) @ sol.reshape(n, 6, k)             # (n, 6, k): D_i^T sol_i
+        out[wide] = -(self.phi.T @ E.reshape(n, 6 * k)).reshape(-1, k)
+        return out
 
 
 def _scatter_group(H, eta, at, pattern, members) -> None:

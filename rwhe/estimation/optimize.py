@@ -234,7 +234,7 @@ def local_schur_solver(values, local_keys, information=None):
             Hbb[:, six, six] += lam
             try:
                 sol = (np.linalg.inv(Hbb) @ rhs).reshape(m, p + 1)        # H_bb^-1 [H_bg, eta_b]
-                T = Hbg.T @ sol
+                T = _schur_product(Hbg, sol, information)
                 S = H[m:, m:] - T[:, :p]
                 S[gd, gd] += lam
                 if not np.all(np.diag(S) > 0):
@@ -279,8 +279,15 @@ def local_schur_information(lin, values, global_keys, information=None) -> np.nd
         sol = (np.linalg.inv(Hbb) @ Hbg.reshape(nb, 6, -1)).reshape(m, -1)
     except np.linalg.LinAlgError:
         return None
-    Lam = H[m:, m:] - Hbg.T @ sol
+    Lam = H[m:, m:] - _schur_product(Hbg, sol, information)
     return 0.5 * (Lam + Lam.T)
+
+
+def _schur_product(Hbg, sol, information):
+    """``Hbg^T sol``, by ``information.schur_product`` where the information knows the coupling's structure
+    (:class:`rwhe.estimation.field_information.FieldInformation`)."""
+    product = getattr(information, "schur_product", None)
+    return Hbg.T @ sol if product is None else product(Hbg, sol)
 
 
 def covariance_and_diagnosis(graph, values, pb, with_intrinsics: bool, *, normal: list | None = None,
