@@ -89,20 +89,21 @@ def linearise(graph, values, n: int, global_keys: list[int], dims: list[int]) ->
                     gcols += list(col[k])
                     gpos += list(range(c0, c0 + d))
                 c0 += d
-            lay = layouts[pattern] = (gcols, gpos, lpos, np.ix_(gcols, gcols))
-        gcols, gpos, lpos, gg = lay
-        Ag = A[:, gpos]
+            lay = layouts[pattern] = (gcols, gpos, lpos, np.ix_(gcols, gcols), np.ix_(gpos, gpos),
+                                      np.ix_(gpos, lpos), np.ix_(lpos, lpos))
+        gcols, gpos, lpos, gg, src_gg, src_gl, src_ll = lay
+        # the factor's own normal equations once, its blocks read from them (one product, not five)
+        AtA, Atb = A.T @ A, A.T @ b
         if j >= 2 * n:
-            N_fix[gg] += Ag.T @ Ag
-            g_fix[gcols] += Ag.T @ b
+            N_fix[gg] += AtA[src_gg]
+            g_fix[gcols] += Atb[gpos]
             c_fix += float(b @ b)
             continue
-        Al = A[:, lpos]
-        N_gg_i[i][gg] += Ag.T @ Ag
-        g_g_i[i][gcols] += Ag.T @ b
-        N_gi[i][gcols] += Ag.T @ Al
-        N_ii[i] += Al.T @ Al
-        g_i[i] += Al.T @ b
+        N_gg_i[i][gg] += AtA[src_gg]
+        g_g_i[i][gcols] += Atb[gpos]
+        N_gi[i][gcols] += AtA[src_gl]
+        N_ii[i] += AtA[src_ll]
+        g_i[i] += Atb[lpos]
         c_i[i] += float(b @ b)
         rows_i[i] += len(b)
         rows_obs += len(b)

@@ -305,7 +305,7 @@ def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorM
     import gtsam
 
     from rwhe.estimation.field_information import FieldInformation
-    from rwhe.estimation.model import capture_factors
+    from rwhe.estimation.model import capture_factors, robot_noise_model
     from rwhe.factors.field import FieldBatch, field_factor
     from rwhe.factors.reprojection import ReprojectionBatch
 
@@ -366,9 +366,10 @@ def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorM
     g2 = gtsam.NonlinearFactorGraph()
     batch = ReprojectionBatch()                 # the corner factors evaluated together, as the stochastic graph's
     fbatch = FieldBatch()                       # and the field factors
+    robot_model = robot_noise_model(sig)        # capture_factors' robot prior, not used here: made once
     for i, cap in enumerate(ds.captures):
         obs = capture_factors(ds.setup, i, cap, ds.board, new_noise, sig, intr, robust=options.robust,
-                              robust_threshold=options.robust_threshold, batch=batch)[1][0]
+                              robust_threshold=options.robust_threshold, batch=batch, robot_model=robot_model)[1][0]
         g2.add(field_factor(gtsam.symbol("b", i), kw, cap.tool_pose, phi[i], sig, batch=fbatch))
         g2.add(obs)
     for j in range(2 * n, graph.size()):
