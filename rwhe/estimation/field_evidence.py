@@ -215,7 +215,9 @@ class FieldFeatures:
 def field_features(phi: np.ndarray) -> FieldFeatures:
     phi = np.asarray(phi, dtype=float)
     n, M = phi.shape
-    return FieldFeatures(phi, (phi[:, :, None] * phi[:, None, :]).reshape(n, M * M), np.kron(phi.T @ phi, np.eye(6)))
+    # kron(phi^T phi, I6) by broadcasting: the same products as np.kron's (by 1 and 0), a fraction of its time
+    G6 = ((phi.T @ phi)[:, None, :, None] * np.eye(6)[None, :, None, :]).reshape(6 * M, 6 * M)
+    return FieldFeatures(phi, (phi[:, :, None] * phi[:, None, :]).reshape(n, M * M), G6)
 
 
 @dataclass(frozen=True)
@@ -302,9 +304,9 @@ def field_block(lin: Linearised, e: Eliminated, f: FieldFeatures, terms: ScaleTe
     return 0.5 * (K + K.T), g_v, Z
 
 
-def field_mean(lin: Linearised, e: Eliminated, phi: np.ndarray, amplitude: float
-               ) -> tuple[np.ndarray, np.ndarray] | None:
-    """The linearised model's mean with the field of features ``phi`` (n, M) and ``amplitude`` over every
+def field_mean(lin: Linearised, e: Eliminated, phi, amplitude: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """The linearised model's mean with the field of features ``phi`` (n, M; or its :func:`field_features`) and
+    ``amplitude`` over every
     capture, from ``e`` (its scale's :func:`eliminate`, which the evidence made): :func:`rwhe.estimation.field_check.
     posterior_mean`'s ``(x, db)`` (``x`` the globals' step, then ``V = W / sigma``; ``db`` (n, 6) the robot poses'
     steps) by back substitution through the evidence's elimination (the field's block factored once, then the
@@ -312,7 +314,7 @@ def field_mean(lin: Linearised, e: Eliminated, phi: np.ndarray, amplitude: float
     together.  None where the field's block is not positive definite."""
     from scipy.linalg import cho_factor, cho_solve, solve_triangular
 
-    f = field_features(phi)
+    f = phi if isinstance(phi, FieldFeatures) else field_features(phi)
     K, g_v, Z = field_block(lin, e, f)
     K[np.diag_indices_from(K)] += 1.0 / amplitude ** 2
     try:

@@ -36,8 +36,9 @@ class FieldInformation:
         self.phi = np.asarray(phi, dtype=float)
         self.w = 1.0 / np.asarray(sigmas, dtype=float)
         M = self.phi.shape[1]
-        self.H_WW = (np.kron(self.phi.T @ self.phi, np.diag(self.w ** 2))
-                     + np.diag(np.tile(1.0 / np.asarray(field_sigmas, dtype=float) ** 2, M)))
+        # kron(phi^T phi, S^-2) by broadcasting (np.kron's products), plus the prior's diagonal
+        self.H_WW = ((self.phi.T @ self.phi)[:, None, :, None] * np.diag(self.w ** 2)[None, :, None, :]).reshape(
+            6 * M, 6 * M) + np.diag(np.tile(1.0 / np.asarray(field_sigmas, dtype=float) ** 2, M))
         self.normal: list = []
         self.last = None
         self._coupling = None
@@ -87,15 +88,17 @@ class FieldInformation:
         o, d = at[kw]
         rows = pose_at[:, None] + np.arange(6)[None, :]                 # (n, 6) each robot pose's columns
         H[rows[:, :, None], rows[:, None, :]] += RT @ R
-        H[rows.reshape(-1), o:o + d] += H_bW.reshape(6 * n, d)
-        H[o:o + d, rows.reshape(-1)] += H_bW.reshape(6 * n, d).T
+        first = np.array_equal(pose_at, 6 * np.arange(n))               # the robot poses first: slices, no gather
+        lo = slice(0, 6 * n) if first else rows.reshape(-1)
+        H[lo, o:o + d] += H_bW.reshape(6 * n, d)
+        H[o:o + d, lo] += H_bW.reshape(6 * n, d).T
         eta[rows] += np.einsum("nab,nb->na", RT, r)
         H[o:o + d, o:o + d] += self.H_WW
         eta[o:o + d] -= (phi.T @ (r * w[None, :])).reshape(-1)
         self.normal, self.last = normal, lin
         # schur_product's structure: the robot poses first, in capture order, then the globals
         self._coupling = None
-        if np.array_equal(pose_at, 6 * np.arange(n)):
+        if first:
             g = np.arange(6 * n, size)
             wcols = (g >= o) & (g < o + d)
             self._coupling = (RT * w[None, None, :], np.flatnonzero(~wcols), np.flatnonzero(wcols))

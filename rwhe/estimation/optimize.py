@@ -9,6 +9,7 @@ the diagnosis of what the data leave undetermined.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -183,13 +184,21 @@ def _ordering(keys):
     return ordering
 
 
+@functools.lru_cache(maxsize=8)
+def _off_block_diagonal(nb: int) -> np.ndarray:
+    """The mask of the entries off the 6 x 6 diagonal blocks of a (6 nb, 6 nb) matrix (made once per size)."""
+    mask = ~np.kron(np.eye(nb, dtype=bool), np.ones((6, 6), dtype=bool))
+    mask.setflags(write=False)
+    return mask
+
+
 def _local_blocks(lin, keys, dims, nb: int, information=None):
     """``(H, eta, H_bb (nb, 6, 6), H_bg)`` of the dense information of ``lin`` in the order of ``keys`` (their
     ``dims``; the ``nb`` 6-dof locals first, then the globals), or None where two locals are tied to each
     other.  ``information``: ``(lin, keys, dims) -> (H, eta)`` in place of GTSAM's ``hessian``."""
     m = 6 * nb
     H, eta = lin.hessian(_ordering(keys)) if information is None else information(lin, keys, dims)
-    if np.any(H[:m, :m][~np.kron(np.eye(nb, dtype=bool), np.ones((6, 6), dtype=bool))]):
+    if np.any(H[:m, :m][_off_block_diagonal(nb)]):
         return None
     idx = np.arange(nb)
     return H, eta, H[:m, :m].reshape(nb, 6, nb, 6)[idx, :, idx, :], H[:m, m:]

@@ -112,7 +112,7 @@ def weights_key() -> int:
 # --------------------------------------------------------------------------- evidence
 
 def evidence_grid(lin: Linearised, tool_poses, *, boards=(1.0,), window: float | None = None,
-                  eliminated: dict | None = None) -> tuple[list[Choice], list[Choice]]:
+                  eliminated: dict | None = None, features: dict | None = None) -> tuple[list[Choice], list[Choice]]:
     """(independent models, field models) with their log evidence, each sorted best first.  Each basis's
     features (:func:`rwhe.estimation.field_evidence.field_features`) are made once and shared by every
     scale, each scale's elimination (:func:`eliminate`, :func:`scale_terms`) once and shared by every basis.
@@ -123,7 +123,8 @@ def evidence_grid(lin: Linearised, tool_poses, *, boards=(1.0,), window: float |
     best model and every model within ``window`` of it are those of the full grid, with the same numbers.
     A scale whose bound (:func:`rwhe.estimation.field_evidence.observation_floor`) keeps every field below
     the window is not set up for any basis.  ``eliminated`` (a dict, if given) receives each (board, scale)'s
-    :func:`eliminate` (None where singular), which the field's start reuses."""
+    :func:`eliminate` (None where singular), which the field's start reuses; ``features`` likewise each
+    (length, lever)'s ``(basis, field_features)``."""
     ws = workspace(tool_poses)
     _, _, radius, angle = ws
     bases = {}
@@ -131,6 +132,8 @@ def evidence_grid(lin: Linearised, tool_poses, *, boards=(1.0,), window: float |
         for lever in GRID_LEVER:
             basis = make_basis(tool_poses, length * radius, lever * radius / angle, ws=ws)
             bases[(length, lever)] = field_features(basis.features(tool_poses))
+            if features is not None:
+                features[(length, lever)] = (basis, bases[(length, lever)])
     scales = [(bd, s, eliminate(lin, s, bd)) for bd in boards for s in GRID_SCALE]   # shared by every field
     if eliminated is not None:
         eliminated.update(((bd, s), e) for bd, s, e in scales)
@@ -214,12 +217,11 @@ class RobotErrorModel:
                 "the correlated error")
 
     def plain_normal(self, plain, linear, values) -> list:
-        """The normal equations per factor of the independent graph ``plain`` (2 a capture: its robot prior, its
-        observation) at ``values`` (the list :func:`rwhe.estimation.degeneracy.linear_system` fills as
-        ``normal``, which the deletion screen reads), from ``linear``, the field graph's linearisation there:
-        an observation's factor is the independent graph's with its sigma times :attr:`observation_scales`
-        (each whitened row divided by it), so only the robot priors are linearised again.  [] where the
-        observations are under a robust loss (no screen then) or the graph holds more than these factors."""
+        """The normal equations per factor of the independent graph ``plain`` (2 a capture: robot prior, observation)
+        at ``values`` (:func:`rwhe.estimation.degeneracy.linear_system`'s ``normal``, the deletion screen's), from
+        ``linear``, the field graph's linearisation there (or :attr:`information`'s of it): an observation's factor
+        is the independent graph's with its sigma times :attr:`observation_scales`, so only the robot priors are
+        linearised again.  [] under a robust loss (no screen then) or where ``plain`` holds other factors."""
         n = len(self.observation_scales)
         if self.model != "correlated" or self.options_robust or plain.size() != 2 * n:
             return []
@@ -327,7 +329,8 @@ def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorM
     # what separable() reads, and the models the selection may take (field_select: "cv" all of them)
     window = None if SELECTION == "cv" else max(SEPARABLE_WINDOW, TIE_WINDOW if SELECTION == "tiebreak" else 0.0)
     elim: dict = {}
-    ind, fld = evidence_grid(lin, B, boards=boards, window=window, eliminated=elim)
+    made: dict = {}
+    ind, fld = evidence_grid(lin, B, boards=boards, window=window, eliminated=elim, features=made)
     unchanged = RobotErrorModel("independent", graph, values, noise, robot_sigmas, None, ind[0],
                                 pixel_estimated=pixel, best_field=fld[0])
     if options.robot_errors == "auto" and not fld[0].log_evidence > ind[0].log_evidence + AUTO_LOG_BF:
@@ -337,11 +340,12 @@ def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorM
     if SELECTION == "evidence":
         c = fld[0]
     else:
-        feats = {(ln, lv): make_basis(B, ln * ws[2], lv * ws[2] / ws[3], ws=ws).features(B)
-                 for ln in GRID_LENGTH for lv in GRID_LEVER}
-        c, cv = select(fld, lin, B, feats, SELECTION)
-    basis = make_basis(B, c.length * ws[2], c.lever * ws[2] / ws[3], ws=ws)
-    phi = basis.features(B)
+        c, cv = select(fld, lin, B, {key: f.phi for key, (_, f) in made.items()}, SELECTION)   # the grid's features
+    basis, chosen = made.get((c.length, c.lever), (None, None))     # the grid's (the same arguments)
+    if basis is None:
+        basis = make_basis(B, c.length * ws[2], c.lever * ws[2] / ws[3], ws=ws)
+        chosen = field_features(basis.features(B))
+    phi = chosen.phi
     if options.robot_errors == "auto":
         # the check compares the field with what auto returns otherwise: the given sigmas (scale 1, board 1)
         unchanged.check = predictive_check(lin, B, Choice(1.0, 0.0, 0.0, 0.0, 1.0, math.nan), c, phi)
@@ -376,7 +380,7 @@ def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorM
         g2.add(graph.at(j))
     M = phi.shape[1]
     g2.add(gtsam.PriorFactorVector(kw, np.zeros(6 * M), gtsam.noiseModel.Diagonal.Sigmas(np.tile(field_sig, M))))
-    v2 = _linear_start(lin, values, keys, dims, c, phi, robot_sigmas, elim.get((c.board, c.scale)))
+    v2 = _linear_start(lin, values, keys, dims, c, chosen, robot_sigmas, elim.get((c.board, c.scale)))
     scales = np.array([pixel / noise.pixel_px if cap.corners is not None else 1.0 if pixel is not None else c.board
                        for cap in ds.captures])
     return RobotErrorModel("correlated", g2, v2, new_noise, sig, c, ind[0], basis, field_sig, pixel, warnings,
@@ -385,7 +389,7 @@ def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorM
                            information=FieldInformation(n, phi, sig, field_sig, kw))
 
 
-def _linear_start(lin, values, keys, dims, c: Choice, phi: np.ndarray, robot_sigmas: np.ndarray, e=None):
+def _linear_start(lin, values, keys, dims, c: Choice, feats, robot_sigmas: np.ndarray, e=None):
     """Start values of the field's solve: the independent optimum ``values`` moved by the linearised
     field model's mean (:func:`rwhe.estimation.field_check.posterior_mean`, the Gauss-Newton step a
     first iteration would take from there, without a solve of the whole system), the weights
@@ -395,9 +399,9 @@ def _linear_start(lin, values, keys, dims, c: Choice, phi: np.ndarray, robot_sig
     import gtsam
 
     out = gtsam.Values(values)
-    M = phi.shape[1]
-    mean = (posterior_mean(lin, np.arange(lin.n), c.scale, c.board, phi, c.amplitude) if e is None
-            else field_mean(lin, e, phi, c.amplitude))
+    M = feats.phi.shape[1]
+    mean = (posterior_mean(lin, np.arange(lin.n), c.scale, c.board, feats.phi, c.amplitude) if e is None
+            else field_mean(lin, e, feats, c.amplitude))
     if mean is None:
         out.insert(weights_key(), np.zeros(6 * M))
         return out
