@@ -259,3 +259,24 @@ def test_the_observation_floor_bounds_every_field_of_a_scale(name):
                 skipped.append(s)
     if name == "bench_correlated":
         assert skipped == [3.0, 10.0]
+
+
+def test_the_gaussian_field_solve_reads_its_start_error_from_the_linearisation():
+    """levenberg_marquardt(gaussian=True) (the field's solve without a robust loss) takes the start's error from
+    the first linearisation: the same error to the rounding, the same steps and estimate."""
+    import gtsam
+
+    from rwhe.estimation.optimize import levenberg_marquardt
+    from rwhe.estimation.options import SolveOptions
+
+    m = _field_graph()
+    runs = [levenberg_marquardt(m.graph, gtsam.Values(m.values), SolveOptions(), linear_solver=m.linear_solver(),
+                                model_stop=True, gaussian=g) for g in (False, True)]
+    (v0, h0), (v1, h1) = runs
+    assert len(h0) == len(h1) and np.allclose(h0, h1, rtol=1e-12, atol=0)
+    assert m.graph.linearize(m.values).error(m.values.zeroVectors()) == pytest.approx(m.graph.error(m.values),
+                                                                                       rel=1e-12)
+    for k in v0.keys():
+        a, b = (np.asarray(v.atPose3(k).matrix() if gtsam.Symbol(k).chr() != ord("w") else v.atVector(k))
+                for v in (v0, v1))
+        assert np.max(np.abs(a - b)) <= 1e-12 * max(1.0, np.max(np.abs(a)))

@@ -179,7 +179,7 @@ def solve_stochastic(pb: Problem, *, normal: list | None = None) -> Result:
         if field.model == "correlated":
             # from the linearised model's mean: one step reaches the optimum where the model holds (model_stop)
             values, history = levenberg_marquardt(graph, values, options, linear_solver=field.linear_solver(),
-                                                  model_stop=True)
+                                                  model_stop=True, gaussian=options.robust is None)
     correlated = field is not None and field.model == "correlated"
     refused = field is not None and field.refused      # correlated errors the field cannot carry: no VCE
     if refused and options.estimate_noise:

@@ -19,7 +19,7 @@ from rwhe.estimation.model import keys
 
 
 def levenberg_marquardt(graph, values, options, *, linear_solver=None, model_stop: bool = False,
-                        curvature=None):
+                        curvature=None, gaussian: bool = False):
     """Levenberg-Marquardt, driven from Python; returns ``(values, errors)``.
 
     GTSAM's C++ optimizers keep their Values in C++, and every call of a
@@ -57,11 +57,16 @@ def levenberg_marquardt(graph, values, options, *, linear_solver=None, model_sto
     without it; after a failed trial it pauses 1, 2, 4, ... iterations (the model is mostly indefinite
     far from the minimum).  Where a step meets the tolerance, one more iteration tries it (it converges
     quadratically: its step leaves the fit at the minimum to the rounding).  Not with ``linear_solver``.
+
+    ``gaussian``: the graph has no robust loss, so its error at a linearisation point is its linearisation's
+    at zero (``|b|^2 / 2``, every factor's whitened residual): the start's error is read from the first
+    linearisation instead of a pass of its own over every factor (the same number to the rounding of the sum).
     """
     import gtsam
 
     lam, lam_factor, lam_max, min_fidelity = 1e-5, 10.0, 1e5, 1e-3
-    err = graph.error(values)
+    first = graph.linearize(values) if gaussian else None
+    err = graph.error(values) if first is None else first.error(values.zeroVectors())
     history = [err]
     zero = values.zeroVectors()
     dims = [(k, zero.at(k).size) for k in values.keys()]
@@ -81,7 +86,8 @@ def levenberg_marquardt(graph, values, options, *, linear_solver=None, model_sto
     for _ in range(options.max_iterations):
         if err <= 0.0:
             break
-        lin = graph.linearize(values)
+        lin = graph.linearize(values) if first is None else first
+        first = None
         lin_err0 = lin.error(zero)
         step = None if linear_solver is None else linear_solver(lin)
         # the full model, except for 1, 2, 4, ... iterations after each failed trial in a row: away from the
