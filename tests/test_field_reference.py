@@ -68,8 +68,8 @@ def test_the_field_chooses_and_estimates_as_before(name):
     assert _rel(res.covariance, ref["covariance"]) < 1e-7
 
 
-def _field_graph():
-    """The field's graph and start values of the bench data (what the correlated solve optimises)."""
+def _field_graph(name="bench", **options):
+    """The field's graph and start values of case ``name`` (what the correlated solve optimises)."""
     import rwhe.estimation.robot_field as rf
 
     got = {}
@@ -83,8 +83,49 @@ def _field_graph():
         mp.setattr(rf, "add_robot_error_model", keep)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            solve(_case("bench"), robot_errors="correlated", outliers=None)
+            solve(_case(name), **{"robot_errors": "correlated", "outliers": None, **options})
     return got["m"]
+
+
+@pytest.mark.parametrize("name", ["bench_correlated", "field_correlated_robust", "eth_field_correlated",
+                                  "poses_field_correlated", "intrinsics_field_correlated"])
+def test_the_field_information_is_gtsams_hessian(name):
+    """rwhe.estimation.field_information (the weights' block made once, the field factors batched, the rest
+    scattered by key) equals GTSAM's dense hessian of the field graph's linearisation, in two orderings, at
+    the start and at a moved point, and so does its product of the robot poses' coupling; the observations'
+    normal equations it keeps are their own Jacobians'."""
+    import gtsam
+
+    from rwhe.estimation.optimize import _ordering
+
+    m = _field_graph(name, **{k: v for k, v in REFERENCE[name]["options"].items() if k != "robot_errors"})
+    values = gtsam.Values(m.values)
+    rng = np.random.default_rng(1)
+    delta = gtsam.VectorValues()
+    for k in m.values.keys():
+        delta.insert(k, 1e-4 * rng.standard_normal(m.values.zeroVectors().at(k).size))
+    moved = m.values.retract(delta)
+    zero = m.values.zeroVectors()
+    loc = [k for k in m.values.keys() if gtsam.Symbol(k).chr() == ord("b")]
+    glob = [k for k in m.values.keys() if k not in set(loc)]
+    for vals in (values, moved):
+        lin = m.graph.linearize(vals)
+        for keys in (loc + glob, loc + glob[::-1]):
+            dims = [zero.at(k).size for k in keys]
+            H, eta = m.information(lin, keys, dims)
+            H0, eta0 = lin.hessian(_ordering(keys))
+            assert np.max(np.abs(H - H0)) < 1e-12 * np.max(np.abs(H0))
+            assert np.max(np.abs(eta - np.ravel(eta0))) < 1e-10 * np.max(np.abs(eta0))
+            # the Schur complement's product by the coupling's structure: the dense product's
+            m6 = 6 * len(loc)
+            sol = rng.standard_normal((m6, 7))
+            dense = H[:m6, m6:].T @ sol
+            assert np.max(np.abs(m.information.schur_product(H[:m6, m6:], sol) - dense)) < 1e-12 * np.max(np.abs(dense))
+        for i, (keys, AtA, Atb, bb, rows) in enumerate(m.information.normal):
+            A, b = lin.at(2 * i + 1).jacobian()
+            assert keys == list(lin.at(2 * i + 1).keys()) and rows == len(b) and bb == float(b @ b)
+            np.testing.assert_array_equal(AtA, A.T @ A)
+            np.testing.assert_array_equal(Atb, A.T @ b)
 
 
 def test_the_local_schur_step_is_the_damped_graphs_own_solve():
@@ -130,6 +171,8 @@ def test_the_reduced_information_from_the_dense_one_equals_the_factor_by_factor_
     dims = [6, 6, m.values.atVector(keys[2]).size]
     ref = reduced_information(m.graph, m.values, keys, dims)
     mine = local_schur_information(m.graph.linearize(m.values), m.values, keys)
+    assert np.max(np.abs(mine - ref)) < 1e-10 * np.max(np.abs(ref))
+    mine = local_schur_information(m.graph.linearize(m.values), m.values, keys, m.information)   # the solve's way
     assert np.max(np.abs(mine - ref)) < 1e-10 * np.max(np.abs(ref))
 
 
@@ -216,3 +259,24 @@ def test_the_observation_floor_bounds_every_field_of_a_scale(name):
                 skipped.append(s)
     if name == "bench_correlated":
         assert skipped == [3.0, 10.0]
+
+
+def test_the_gaussian_field_solve_reads_its_start_error_from_the_linearisation():
+    """levenberg_marquardt(gaussian=True) (the field's solve without a robust loss) takes the start's error from
+    the first linearisation: the same error to the rounding, the same steps and estimate."""
+    import gtsam
+
+    from rwhe.estimation.optimize import levenberg_marquardt
+    from rwhe.estimation.options import SolveOptions
+
+    m = _field_graph()
+    runs = [levenberg_marquardt(m.graph, gtsam.Values(m.values), SolveOptions(), linear_solver=m.linear_solver(),
+                                model_stop=True, gaussian=g) for g in (False, True)]
+    (v0, h0), (v1, h1) = runs
+    assert len(h0) == len(h1) and np.allclose(h0, h1, rtol=1e-12, atol=0)
+    assert m.graph.linearize(m.values).error(m.values.zeroVectors()) == pytest.approx(m.graph.error(m.values),
+                                                                                       rel=1e-12)
+    for k in v0.keys():
+        a, b = (np.asarray(v.atPose3(k).matrix() if gtsam.Symbol(k).chr() != ord("w") else v.atVector(k))
+                for v in (v0, v1))
+        assert np.max(np.abs(a - b)) <= 1e-12 * max(1.0, np.max(np.abs(a)))

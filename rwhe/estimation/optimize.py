@@ -9,6 +9,7 @@ the diagnosis of what the data leave undetermined.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -18,7 +19,7 @@ from rwhe.estimation.model import keys
 
 
 def levenberg_marquardt(graph, values, options, *, linear_solver=None, model_stop: bool = False,
-                        curvature=None):
+                        curvature=None, gaussian: bool = False):
     """Levenberg-Marquardt, driven from Python; returns ``(values, errors)``.
 
     GTSAM's C++ optimizers keep their Values in C++, and every call of a
@@ -56,11 +57,16 @@ def levenberg_marquardt(graph, values, options, *, linear_solver=None, model_sto
     without it; after a failed trial it pauses 1, 2, 4, ... iterations (the model is mostly indefinite
     far from the minimum).  Where a step meets the tolerance, one more iteration tries it (it converges
     quadratically: its step leaves the fit at the minimum to the rounding).  Not with ``linear_solver``.
+
+    ``gaussian``: the graph has no robust loss, so its error at a linearisation point is its linearisation's
+    at zero (``|b|^2 / 2``, every factor's whitened residual): the start's error is read from the first
+    linearisation instead of a pass of its own over every factor (the same number to the rounding of the sum).
     """
     import gtsam
 
     lam, lam_factor, lam_max, min_fidelity = 1e-5, 10.0, 1e5, 1e-3
-    err = graph.error(values)
+    first = graph.linearize(values) if gaussian else None
+    err = graph.error(values) if first is None else first.error(values.zeroVectors())
     history = [err]
     zero = values.zeroVectors()
     dims = [(k, zero.at(k).size) for k in values.keys()]
@@ -80,7 +86,8 @@ def levenberg_marquardt(graph, values, options, *, linear_solver=None, model_sto
     for _ in range(options.max_iterations):
         if err <= 0.0:
             break
-        lin = graph.linearize(values)
+        lin = graph.linearize(values) if first is None else first
+        first = None
         lin_err0 = lin.error(zero)
         step = None if linear_solver is None else linear_solver(lin)
         # the full model, except for 1, 2, 4, ... iterations after each failed trial in a row: away from the
@@ -183,18 +190,27 @@ def _ordering(keys):
     return ordering
 
 
-def _local_blocks(lin, ordering, nb: int):
-    """``(H, eta, H_bb (nb, 6, 6), H_bg)`` of the dense information of ``lin`` in ``ordering`` (the ``nb``
-    6-dof locals first, then the globals), or None where two locals are tied to each other."""
+@functools.lru_cache(maxsize=8)
+def _off_block_diagonal(nb: int) -> np.ndarray:
+    """The mask of the entries off the 6 x 6 diagonal blocks of a (6 nb, 6 nb) matrix (made once per size)."""
+    mask = ~np.kron(np.eye(nb, dtype=bool), np.ones((6, 6), dtype=bool))
+    mask.setflags(write=False)
+    return mask
+
+
+def _local_blocks(lin, keys, dims, nb: int, information=None):
+    """``(H, eta, H_bb (nb, 6, 6), H_bg)`` of the dense information of ``lin`` in the order of ``keys`` (their
+    ``dims``; the ``nb`` 6-dof locals first, then the globals), or None where two locals are tied to each
+    other.  ``information``: ``(lin, keys, dims) -> (H, eta)`` in place of GTSAM's ``hessian``."""
     m = 6 * nb
-    H, eta = lin.hessian(ordering)
-    if np.any(H[:m, :m][~np.kron(np.eye(nb, dtype=bool), np.ones((6, 6), dtype=bool))]):
+    H, eta = lin.hessian(_ordering(keys)) if information is None else information(lin, keys, dims)
+    if np.any(H[:m, :m][_off_block_diagonal(nb)]):
         return None
     idx = np.arange(nb)
     return H, eta, H[:m, :m].reshape(nb, 6, nb, 6)[idx, :, idx, :], H[:m, m:]
 
 
-def local_schur_solver(values, local_keys):
+def local_schur_solver(values, local_keys, information=None):
     """A ``linear_solver`` for :func:`levenberg_marquardt`: the damped step ``(H + lam I) d = eta`` of a
     graph whose ``local_keys`` (6-dof variables, the robot poses) are each tied to the other variables
     (the globals) only, never to each other, solved as the graph's own elimination would but densely:
@@ -203,7 +219,7 @@ def local_schur_solver(values, local_keys):
     tied to every robot pose: GTSAM's multifrontal QR then carries the weights' columns through every
     capture's elimination and a root of 30 x 6 rows per capture (9-13 ms a solve at 30 x 88, against
     about 1 ms here from the dense information).  A linearisation whose locals are tied to each other
-    takes the graph's own solve (the factory returns None)."""
+    takes the graph's own solve (the factory returns None).  ``information``: :func:`_local_blocks`'."""
     import gtsam
 
     local_keys = list(local_keys)
@@ -213,12 +229,12 @@ def local_schur_solver(values, local_keys):
     gdims = [zero.at(k).size for k in global_keys]
     if any(zero.at(k).size != 6 for k in local_keys):
         raise ValueError("local_schur_solver: every local variable must have 6 dofs")
-    ordering = _ordering(local_keys + global_keys)
+    order, order_dims = local_keys + global_keys, [6] * len(local_keys) + gdims
     nb, m = len(local_keys), 6 * len(local_keys)
     six = np.arange(6)
 
     def factory(lin):
-        blocks = _local_blocks(lin, ordering, nb)
+        blocks = _local_blocks(lin, order, order_dims, nb, information)
         if blocks is None:                         # two locals tied: not this structure
             return None
         H, eta, Hbb0, Hbg = blocks
@@ -233,7 +249,7 @@ def local_schur_solver(values, local_keys):
             Hbb[:, six, six] += lam
             try:
                 sol = (np.linalg.inv(Hbb) @ rhs).reshape(m, p + 1)        # H_bb^-1 [H_bg, eta_b]
-                T = Hbg.T @ sol
+                T = _schur_product(Hbg, sol, information)
                 S = H[m:, m:] - T[:, :p]
                 S[gd, gd] += lam
                 if not np.all(np.diag(S) > 0):
@@ -258,7 +274,7 @@ def local_schur_solver(values, local_keys):
     return factory
 
 
-def local_schur_information(lin, values, global_keys) -> np.ndarray | None:
+def local_schur_information(lin, values, global_keys, information=None) -> np.ndarray | None:
     """The information of ``global_keys`` (in that order) of the linearised graph ``lin`` with every other
     variable of ``values`` eliminated, from the dense information (:func:`local_schur_solver`'s
     structure: each other variable 6 dofs, tied to the globals only); None where it is not that
@@ -269,7 +285,8 @@ def local_schur_information(lin, values, global_keys) -> np.ndarray | None:
     if any(zero.at(k).size != 6 for k in local_keys):
         return None
     nb, m = len(local_keys), 6 * len(local_keys)
-    blocks = _local_blocks(lin, _ordering(local_keys + list(global_keys)), nb)
+    order = local_keys + list(global_keys)
+    blocks = _local_blocks(lin, order, [zero.at(k).size for k in order], nb, information)
     if blocks is None:
         return None
     H, _, Hbb, Hbg = blocks
@@ -277,16 +294,26 @@ def local_schur_information(lin, values, global_keys) -> np.ndarray | None:
         sol = (np.linalg.inv(Hbb) @ Hbg.reshape(nb, 6, -1)).reshape(m, -1)
     except np.linalg.LinAlgError:
         return None
-    Lam = H[m:, m:] - Hbg.T @ sol
+    Lam = H[m:, m:] - _schur_product(Hbg, sol, information)
     return 0.5 * (Lam + Lam.T)
 
 
-def covariance_and_diagnosis(graph, values, pb, with_intrinsics: bool, *, normal: list | None = None):
+def _schur_product(Hbg, sol, information):
+    """``Hbg^T sol``, by ``information.schur_product`` where the information knows the coupling's structure
+    (:class:`rwhe.estimation.field_information.FieldInformation`)."""
+    product = getattr(information, "schur_product", None)
+    return Hbg.T @ sol if product is None else product(Hbg, sol)
+
+
+def covariance_and_diagnosis(graph, values, pb, with_intrinsics: bool, *, normal: list | None = None,
+                             linear=None, information=None):
     """Joint covariance of (X, Z[, K]) from the reduced information, and the diagnosis,
     for the problem ``pb`` (:class:`rwhe.estimation.model.Problem`: its held components and
-    advice name what is undetermined); the covariance is None where the information is singular.
-    ``normal`` (a list, if given) receives each factor's normal equations at ``values``
-    (:func:`rwhe.estimation.degeneracy.linear_system`)."""
+    advice name what is undetermined); the covariance is None where the information is singular
+    (:func:`singular`).  ``normal`` (a list, if given) receives each factor's normal equations at ``values``
+    (:func:`rwhe.estimation.degeneracy.linear_system`).  ``linear``: ``graph.linearize(values)`` where the
+    caller has it (the robot-error field's graph: its dense information is read from it), ``information``: how
+    (:func:`local_schur_information`)."""
     kx, kz, _, kk = keys()
     unknowns, dims = [kx, kz], [6, 6]
     if with_intrinsics:
@@ -304,7 +331,8 @@ def covariance_and_diagnosis(graph, values, pb, with_intrinsics: bool, *, normal
     Lam = None
     if values.exists(kw):                          # the wide weights: the dense information's Schur complement
         # (``normal`` is then left empty: the deletion screen's normal equations are the independent graph's)
-        Lam = local_schur_information(graph.linearize(values), values, unknowns)
+        Lam = local_schur_information(graph.linearize(values) if linear is None else linear, values, unknowns,
+                                      information)
     if Lam is None:
         Lam = reduced_information(graph, values, unknowns, dims, normal=normal)
     L12 = Lam[:12, :12]
@@ -312,8 +340,43 @@ def covariance_and_diagnosis(graph, values, pb, with_intrinsics: bool, *, normal
         L12 = L12 - Lam[:12, 12:] @ np.linalg.solve(Lam[12:, 12:], Lam[12:, :12])
     diag = diagnose(L12, pb.dataset.setup.unknown_names, fixed=tuple(f.name for f in pb.fixed),
                     advice=pb.advice)
-    w = np.linalg.eigvalsh(Lam)
-    if w[0] <= 1e-13 * w[-1]:             # singular: no covariance can be given
-        return None, diag
-    return np.linalg.inv(Lam), diag
+    return inverse_information(Lam, from_factor=values.exists(kw)), diag
 
+
+#: :func:`inverse_information`'s limit on the smallest eigenvalue of an information over its largest
+SINGULAR_RATIO = 1e-13
+
+
+def inverse_information(Lam: np.ndarray, from_factor: bool = False) -> np.ndarray | None:
+    """The covariance ``Lam^-1`` of the symmetric information ``Lam``, None where it is singular: its smallest
+    eigenvalue at most :data:`SINGULAR_RATIO` times its largest.  Decided without an eigendecomposition where
+    a Cholesky factor exists and the inverse's norm settles it (then the same answer as ``eigvalsh``): the factor
+    shows ``Lam`` positive definite, up to the rounding, and ``|Lam|_inf |Lam^-1|_inf`` bounds the
+    condition number ``lambda_max / lambda_min`` from above (each norm bounds its matrix's largest eigenvalue),
+    so where it is below ``1e-2 / SINGULAR_RATIO`` (a factor 100 kept for the rounding of the inverse, whose
+    relative error is about the condition number times 1e-16) the information is regular.  The eigenvalues
+    otherwise.  (The field's 192 x 192: ``eigvalsh`` 1.2 ms, the factor and the bound 0.25 ms.)
+    ``from_factor``: the inverse from that Cholesky factor (LAPACK's ``potri``: 0.5 ms against ``inv``'s 1.5 at
+    192, for the field's information; both backward stable, they differ by the rounding times the condition)."""
+    from scipy.linalg.lapack import dpotri
+
+    inv = None
+    try:
+        L = np.linalg.cholesky(Lam)                # positive definite (else the eigenvalues decide)
+        with np.errstate(all="ignore"):
+            if from_factor:
+                Li, info = dpotri(np.asfortranarray(L.T), lower=0)
+                if info != 0:
+                    raise np.linalg.LinAlgError("potri")
+                inv = np.triu(Li) + np.triu(Li, 1).T
+            else:
+                inv = np.linalg.inv(Lam)
+        bound = float(np.max(np.sum(np.abs(Lam), axis=1)) * np.max(np.sum(np.abs(inv), axis=1)))
+        if math.isfinite(bound) and bound < 1e-2 / SINGULAR_RATIO:
+            return inv
+    except np.linalg.LinAlgError:
+        inv = None
+    w = np.linalg.eigvalsh(Lam)
+    if w[0] <= SINGULAR_RATIO * w[-1]:             # singular: no covariance can be given
+        return None
+    return np.linalg.inv(Lam) if inv is None else inv

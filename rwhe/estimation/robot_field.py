@@ -67,6 +67,7 @@ from rwhe.estimation.field_evidence import (  # noqa: F401 - Linearised, lineari
     eliminate,
     field_evidences,
     field_features,
+    field_mean,
     linearise,
     log_evidence,
     log_evidences,
@@ -110,8 +111,8 @@ def weights_key() -> int:
 
 # --------------------------------------------------------------------------- evidence
 
-def evidence_grid(lin: Linearised, tool_poses, *, boards=(1.0,), window: float | None = None
-                  ) -> tuple[list[Choice], list[Choice]]:
+def evidence_grid(lin: Linearised, tool_poses, *, boards=(1.0,), window: float | None = None,
+                  eliminated: dict | None = None, features: dict | None = None) -> tuple[list[Choice], list[Choice]]:
     """(independent models, field models) with their log evidence, each sorted best first.  Each basis's
     features (:func:`rwhe.estimation.field_evidence.field_features`) are made once and shared by every
     scale, each scale's elimination (:func:`eliminate`, :func:`scale_terms`) once and shared by every basis.
@@ -121,7 +122,9 @@ def evidence_grid(lin: Linearised, tool_poses, *, boards=(1.0,), window: float |
     scales are taken best independent evidence first, so that the best found so far rises early.  The
     best model and every model within ``window`` of it are those of the full grid, with the same numbers.
     A scale whose bound (:func:`rwhe.estimation.field_evidence.observation_floor`) keeps every field below
-    the window is not set up for any basis."""
+    the window is not set up for any basis.  ``eliminated`` (a dict, if given) receives each (board, scale)'s
+    :func:`eliminate` (None where singular), which the field's start reuses; ``features`` likewise each
+    (length, lever)'s ``(basis, field_features)``."""
     ws = workspace(tool_poses)
     _, _, radius, angle = ws
     bases = {}
@@ -129,7 +132,11 @@ def evidence_grid(lin: Linearised, tool_poses, *, boards=(1.0,), window: float |
         for lever in GRID_LEVER:
             basis = make_basis(tool_poses, length * radius, lever * radius / angle, ws=ws)
             bases[(length, lever)] = field_features(basis.features(tool_poses))
+            if features is not None:
+                features[(length, lever)] = (basis, bases[(length, lever)])
     scales = [(bd, s, eliminate(lin, s, bd)) for bd in boards for s in GRID_SCALE]   # shared by every field
+    if eliminated is not None:
+        eliminated.update(((bd, s), e) for bd, s, e in scales)
     ind = [Choice(s, 0.0, 0.0, 0.0, bd, -math.inf if e is None else e.independent) for bd, s, e in scales]
     evs = {}
     best = -math.inf
@@ -191,6 +198,9 @@ class RobotErrorModel:
     best_field: Choice | None = None             # the best field model, also where auto refused it
     check: PredictiveCheck | None = None         # auto's blocked predictive check (rwhe.estimation.field_check)
     cv_log_density: float | None = None          # the chosen model's blocked CV score (field_select), if selected so
+    observation_scales: np.ndarray | None = None  # (n,) each observation's sigma in the field graph over the given one
+    options_robust: bool = False                 # the observations under a robust loss
+    information: object = None                   # the field graph's dense information (field_information)
 
     @property
     def refused(self) -> bool:
@@ -206,6 +216,31 @@ class RobotErrorModel:
                 "re-estimated: variance-component estimation would inflate the independent robot noise to cover "
                 "the correlated error")
 
+    def plain_normal(self, plain, linear, values) -> list:
+        """The normal equations per factor of the independent graph ``plain`` (2 a capture: robot prior, observation)
+        at ``values`` (:func:`rwhe.estimation.degeneracy.linear_system`'s ``normal``, the deletion screen's), from
+        ``linear``, the field graph's linearisation there (or :attr:`information`'s of it): an observation's factor
+        is the independent graph's with its sigma times :attr:`observation_scales`, so only the robot priors are
+        linearised again.  [] under a robust loss (no screen then) or where ``plain`` holds other factors."""
+        n = len(self.observation_scales)
+        if self.model != "correlated" or self.options_robust or plain.size() != 2 * n:
+            return []
+        out = []
+        read = self.information is not None and self.information.last is linear
+        for i, r in enumerate(self.observation_scales):
+            f = plain.at(2 * i).linearize(values)
+            A, b = f.jacobian()
+            out.append((list(f.keys()), A.T @ A, A.T @ b, float(b @ b), len(b)))
+            if read:                                 # the information made them already
+                keys, AtA, Atb, bb, rows = self.information.normal[i]
+            else:
+                f = linear.at(2 * i + 1)
+                A, b = f.jacobian()
+                keys, AtA, Atb, bb, rows = list(f.keys()), A.T @ A, A.T @ b, float(b @ b), len(b)
+            r2 = r * r
+            out.append((keys, AtA * r2, Atb * r2, bb * r2, rows))
+        return out
+
     def linear_solver(self):
         """The ``linear_solver`` of the field's :func:`rwhe.estimation.optimize.levenberg_marquardt`: the
         robot poses eliminated block by block, then X, Z[, K] and the weights densely
@@ -213,7 +248,8 @@ class RobotErrorModel:
         import gtsam
 
         from rwhe.estimation.optimize import local_schur_solver
-        return local_schur_solver(self.values, [k for k in self.values.keys() if gtsam.Symbol(k).chr() == ord("b")])
+        return local_schur_solver(self.values, [k for k in self.values.keys() if gtsam.Symbol(k).chr() == ord("b")],
+                                  self.information)
 
     def record(self, values=None, joint_cov: np.ndarray | None = None) -> dict:
         """The result's ``extra["robot_errors"]`` entry: model, hyperparameters, evidence, and for
@@ -270,7 +306,8 @@ def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorM
 
     import gtsam
 
-    from rwhe.estimation.model import capture_factors
+    from rwhe.estimation.field_information import FieldInformation
+    from rwhe.estimation.model import capture_factors, robot_noise_model
     from rwhe.factors.field import FieldBatch, field_factor
     from rwhe.factors.reprojection import ReprojectionBatch
 
@@ -291,7 +328,9 @@ def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorM
         boards = GRID_BOARD
     # what separable() reads, and the models the selection may take (field_select: "cv" all of them)
     window = None if SELECTION == "cv" else max(SEPARABLE_WINDOW, TIE_WINDOW if SELECTION == "tiebreak" else 0.0)
-    ind, fld = evidence_grid(lin, B, boards=boards, window=window)
+    elim: dict = {}
+    made: dict = {}
+    ind, fld = evidence_grid(lin, B, boards=boards, window=window, eliminated=elim, features=made)
     unchanged = RobotErrorModel("independent", graph, values, noise, robot_sigmas, None, ind[0],
                                 pixel_estimated=pixel, best_field=fld[0])
     if options.robot_errors == "auto" and not fld[0].log_evidence > ind[0].log_evidence + AUTO_LOG_BF:
@@ -301,11 +340,12 @@ def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorM
     if SELECTION == "evidence":
         c = fld[0]
     else:
-        feats = {(ln, lv): make_basis(B, ln * ws[2], lv * ws[2] / ws[3], ws=ws).features(B)
-                 for ln in GRID_LENGTH for lv in GRID_LEVER}
-        c, cv = select(fld, lin, B, feats, SELECTION)
-    basis = make_basis(B, c.length * ws[2], c.lever * ws[2] / ws[3], ws=ws)
-    phi = basis.features(B)
+        c, cv = select(fld, lin, B, {key: f.phi for key, (_, f) in made.items()}, SELECTION)   # the grid's features
+    basis, chosen = made.get((c.length, c.lever), (None, None))     # the grid's (the same arguments)
+    if basis is None:
+        basis = make_basis(B, c.length * ws[2], c.lever * ws[2] / ws[3], ws=ws)
+        chosen = field_features(basis.features(B))
+    phi = chosen.phi
     if options.robot_errors == "auto":
         # the check compares the field with what auto returns otherwise: the given sigmas (scale 1, board 1)
         unchanged.check = predictive_check(lin, B, Choice(1.0, 0.0, 0.0, 0.0, 1.0, math.nan), c, phi)
@@ -330,30 +370,38 @@ def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorM
     g2 = gtsam.NonlinearFactorGraph()
     batch = ReprojectionBatch()                 # the corner factors evaluated together, as the stochastic graph's
     fbatch = FieldBatch()                       # and the field factors
+    robot_model = robot_noise_model(sig)        # capture_factors' robot prior, not used here: made once
     for i, cap in enumerate(ds.captures):
         obs = capture_factors(ds.setup, i, cap, ds.board, new_noise, sig, intr, robust=options.robust,
-                              robust_threshold=options.robust_threshold, batch=batch)[1][0]
+                              robust_threshold=options.robust_threshold, batch=batch, robot_model=robot_model)[1][0]
         g2.add(field_factor(gtsam.symbol("b", i), kw, cap.tool_pose, phi[i], sig, batch=fbatch))
         g2.add(obs)
     for j in range(2 * n, graph.size()):
         g2.add(graph.at(j))
     M = phi.shape[1]
     g2.add(gtsam.PriorFactorVector(kw, np.zeros(6 * M), gtsam.noiseModel.Diagonal.Sigmas(np.tile(field_sig, M))))
-    v2 = _linear_start(lin, values, keys, dims, c, phi, robot_sigmas)
+    v2 = _linear_start(lin, values, keys, dims, c, chosen, robot_sigmas, elim.get((c.board, c.scale)))
+    scales = np.array([pixel / noise.pixel_px if cap.corners is not None else 1.0 if pixel is not None else c.board
+                       for cap in ds.captures])
     return RobotErrorModel("correlated", g2, v2, new_noise, sig, c, ind[0], basis, field_sig, pixel, warnings,
-                           fld[0], unchanged.check, cv_log_density=cv)
+                           fld[0], unchanged.check, cv_log_density=cv, observation_scales=scales,
+                           options_robust=options.robust is not None,
+                           information=FieldInformation(n, phi, sig, field_sig, kw))
 
 
-def _linear_start(lin, values, keys, dims, c: Choice, phi: np.ndarray, robot_sigmas: np.ndarray):
+def _linear_start(lin, values, keys, dims, c: Choice, feats, robot_sigmas: np.ndarray, e=None):
     """Start values of the field's solve: the independent optimum ``values`` moved by the linearised
     field model's mean (:func:`rwhe.estimation.field_check.posterior_mean`, the Gauss-Newton step a
     first iteration would take from there, without a solve of the whole system), the weights
-    ``W = sigma V``; zero weights from the optimum where the linear model is singular."""
+    ``W = sigma V``; zero weights from the optimum where the linear model is singular.  ``e``: the chosen
+    scale's elimination, which the evidence made: the mean is then its back substitution
+    (:func:`rwhe.estimation.field_evidence.field_mean`, the same numbers to the rounding: 1.0 ms against 2.3)."""
     import gtsam
 
     out = gtsam.Values(values)
-    M = phi.shape[1]
-    mean = posterior_mean(lin, np.arange(lin.n), c.scale, c.board, phi, c.amplitude)
+    M = feats.phi.shape[1]
+    mean = (posterior_mean(lin, np.arange(lin.n), c.scale, c.board, feats.phi, c.amplitude) if e is None
+            else field_mean(lin, e, feats, c.amplitude))
     if mean is None:
         out.insert(weights_key(), np.zeros(6 * M))
         return out
