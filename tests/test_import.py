@@ -17,6 +17,15 @@ def test_import_rwhe_is_light():
     assert _loaded_after("import rwhe, rwhe.datasets, rwhe.poses, rwhe.result, rwhe.estimation.validation") == []
 
 
+def test_the_default_solve_imports_no_scipy():
+    """The default solve, its covariance and outlier test included, runs on numpy alone: scipy's import costs
+    about 0.2 s, more than the solve (a covariance through LAPACK's potri had brought it into every
+    ``rwhe calibrate``).  (The robot-error field's evidence takes its Cholesky factors from scipy's LAPACK.)"""
+    code = ("import rwhe; from rwhe.datasets.synthetic import simulate; ds, _ = simulate('eye_in_hand', "
+            "n_captures=12, seed=1); rwhe.solve(ds); rwhe.solve(ds, estimate_noise=True)")
+    assert "scipy" not in _loaded_after(code)          # (cv2 is: the closed-form start's PnP)
+
+
 def test_cli_parser_is_light():
     assert _loaded_after("from rwhe.cli import build_parser; build_parser()") == []
 

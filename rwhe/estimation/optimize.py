@@ -340,14 +340,14 @@ def covariance_and_diagnosis(graph, values, pb, with_intrinsics: bool, *, normal
         L12 = L12 - Lam[:12, 12:] @ np.linalg.solve(Lam[12:, 12:], Lam[12:, :12])
     diag = diagnose(L12, pb.dataset.setup.unknown_names, fixed=tuple(f.name for f in pb.fixed),
                     advice=pb.advice)
-    return inverse_information(Lam, from_factor=values.exists(kw)), diag
+    return inverse_information(Lam), diag
 
 
 #: :func:`inverse_information`'s limit on the smallest eigenvalue of an information over its largest
 SINGULAR_RATIO = 1e-13
 
 
-def inverse_information(Lam: np.ndarray, from_factor: bool = False) -> np.ndarray | None:
+def inverse_information(Lam: np.ndarray) -> np.ndarray | None:
     """The covariance ``Lam^-1`` of the symmetric information ``Lam``, None where it is singular: its smallest
     eigenvalue at most :data:`SINGULAR_RATIO` times its largest.  Decided without an eigendecomposition where
     a Cholesky factor exists and the inverse's norm settles it (then the same answer as ``eigvalsh``): the factor
@@ -355,22 +355,14 @@ def inverse_information(Lam: np.ndarray, from_factor: bool = False) -> np.ndarra
     condition number ``lambda_max / lambda_min`` from above (each norm bounds its matrix's largest eigenvalue),
     so where it is below ``1e-2 / SINGULAR_RATIO`` (a factor 100 kept for the rounding of the inverse, whose
     relative error is about the condition number times 1e-16) the information is regular.  The eigenvalues
-    otherwise.  (The field's 192 x 192: ``eigvalsh`` 1.2 ms, the factor and the bound 0.25 ms.)
-    ``from_factor``: the inverse from that Cholesky factor (LAPACK's ``potri``: 0.5 ms against ``inv``'s 1.5 at
-    192, for the field's information; both backward stable, they differ by the rounding times the condition)."""
-    from scipy.linalg.lapack import dpotri
-
+    otherwise.  (The field's 192 x 192: ``eigvalsh`` 1.2 ms, the factor and the bound 0.25 ms.)  The inverse is
+    numpy's: LAPACK's ``potri`` from the factor is 1 ms faster at 192, but through scipy, whose import costs
+    0.2 s, more than the solve, in every command that makes a covariance."""
     inv = None
     try:
-        L = np.linalg.cholesky(Lam)                # positive definite (else the eigenvalues decide)
+        np.linalg.cholesky(Lam)                    # positive definite (else the eigenvalues decide)
         with np.errstate(all="ignore"):
-            if from_factor:
-                Li, info = dpotri(np.asfortranarray(L.T), lower=0)
-                if info != 0:
-                    raise np.linalg.LinAlgError("potri")
-                inv = np.triu(Li) + np.triu(Li, 1).T
-            else:
-                inv = np.linalg.inv(Lam)
+            inv = np.linalg.inv(Lam)
         bound = float(np.max(np.sum(np.abs(Lam), axis=1)) * np.max(np.sum(np.abs(inv), axis=1)))
         if math.isfinite(bound) and bound < 1e-2 / SINGULAR_RATIO:
             return inv
