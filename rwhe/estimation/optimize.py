@@ -340,14 +340,14 @@ def covariance_and_diagnosis(graph, values, pb, with_intrinsics: bool, *, normal
         L12 = L12 - Lam[:12, 12:] @ np.linalg.solve(Lam[12:, 12:], Lam[12:, :12])
     diag = diagnose(L12, pb.dataset.setup.unknown_names, fixed=tuple(f.name for f in pb.fixed),
                     advice=pb.advice)
-    return inverse_information(Lam), diag
+    return inverse_information(Lam, from_factor=values.exists(kw)), diag
 
 
 #: :func:`inverse_information`'s limit on the smallest eigenvalue of an information over its largest
 SINGULAR_RATIO = 1e-13
 
 
-def inverse_information(Lam: np.ndarray) -> np.ndarray | None:
+def inverse_information(Lam: np.ndarray, from_factor: bool = False) -> np.ndarray | None:
     """The covariance ``Lam^-1`` of the symmetric information ``Lam``, None where it is singular: its smallest
     eigenvalue at most :data:`SINGULAR_RATIO` times its largest.  Decided without an eigendecomposition where
     a Cholesky factor exists and the inverse's norm settles it (then the same answer as ``eigvalsh``): the factor
@@ -355,14 +355,25 @@ def inverse_information(Lam: np.ndarray) -> np.ndarray | None:
     condition number ``lambda_max / lambda_min`` from above (each norm bounds its matrix's largest eigenvalue),
     so where it is below ``1e-2 / SINGULAR_RATIO`` (a factor 100 kept for the rounding of the inverse, whose
     relative error is about the condition number times 1e-16) the information is regular.  The eigenvalues
-    otherwise.  (The field's 192 x 192: ``eigvalsh`` 1.2 ms, the factor and the bound 0.25 ms.)  The inverse is
-    numpy's: LAPACK's ``potri`` from the factor is 1 ms faster at 192, but through scipy, whose import costs
-    0.2 s, more than the solve, in every command that makes a covariance."""
+    otherwise.  (The field's 192 x 192: ``eigvalsh`` 1.2 ms, the factor and the bound 0.25 ms.)
+    ``from_factor``: the inverse from that Cholesky factor (LAPACK's ``potri``: 0.5 ms against ``inv``'s 1.5 at
+    192; both backward stable, they differ by the rounding times the condition), for the robot-error field's
+    information only: ``potri`` comes through scipy, whose import (0.2 s, more than the solve) the field's
+    evidence has already made (its Cholesky factors), and which no other solve may pay for
+    (tests/test_import.py)."""
     inv = None
     try:
-        np.linalg.cholesky(Lam)                    # positive definite (else the eigenvalues decide)
+        L = np.linalg.cholesky(Lam)                # positive definite (else the eigenvalues decide)
         with np.errstate(all="ignore"):
-            inv = np.linalg.inv(Lam)
+            if from_factor:
+                from scipy.linalg.lapack import dpotri
+
+                Li, info = dpotri(np.asfortranarray(L.T), lower=0)
+                if info != 0:
+                    raise np.linalg.LinAlgError("potri")
+                inv = np.triu(Li) + np.triu(Li, 1).T
+            else:
+                inv = np.linalg.inv(Lam)
         bound = float(np.max(np.sum(np.abs(Lam), axis=1)) * np.max(np.sum(np.abs(inv), axis=1)))
         if math.isfinite(bound) and bound < 1e-2 / SINGULAR_RATIO:
             return inv
