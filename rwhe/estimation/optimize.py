@@ -56,7 +56,10 @@ def levenberg_marquardt(graph, values, options, *, linear_solver=None, model_sto
     is positive definite and the step passes the same fidelity test, else the iteration goes on as
     without it; after a failed trial it pauses 1, 2, 4, ... iterations (the model is mostly indefinite
     far from the minimum).  Where a step meets the tolerance, one more iteration tries it (it converges
-    quadratically: its step leaves the fit at the minimum to the rounding).  Not with ``linear_solver``.
+    quadratically: its step leaves the fit at the minimum to the rounding; not where some robust factors
+    get no curvature term: the corners with refined intrinsics, four variables, which GTSAM's Python
+    HessianFactor cannot hold, keep their reweighted model, and the convergence there is between the
+    two).  Not with ``linear_solver``.
 
     ``gaussian``: the graph has no robust loss, so its error at a linearisation point is its linearisation's
     at zero (``|b|^2 / 2``, every factor's whitened residual): the start's error is read from the first
@@ -310,7 +313,7 @@ def covariance_and_diagnosis(graph, values, pb, with_intrinsics: bool, *, normal
     """Joint covariance of (X, Z[, K]) from the reduced information, and the diagnosis,
     for the problem ``pb`` (:class:`rwhe.estimation.model.Problem`: its held components and
     advice name what is undetermined); the covariance is None where the information is singular
-    (:func:`singular`).  ``normal`` (a list, if given) receives each factor's normal equations at ``values``
+    (:func:`inverse_information`).  ``normal`` (a list, if given) receives each factor's normal equations at ``values``
     (:func:`rwhe.estimation.degeneracy.linear_system`).  ``linear``: ``graph.linearize(values)`` where the
     caller has it (the robot-error field's graph: its dense information is read from it), ``information``: how
     (:func:`local_schur_information`)."""

@@ -57,8 +57,10 @@ REASONS = ("robot_pose", "board_detection", "board_pose", "pose_chain")
 #: the Cauchy losses (about 0.7 a step: 24-25 iterations on the demo, HALCON's 1e-10 took 36-40); with the
 #: losses' curvature (:func:`rwhe.estimation.optimize.loss_curvature`) it converges quadratically near the
 #: minimum and ends nearer it (6-7 iterations on the demo, robot poses within 0.002 mm of the minimum
-#: against 0.09 mm).  The captures named, their reasons and every result stay the same
-#: (tests/test_regression.py; bench/robust_fit.py and docs/benchmarks.md, "The robust fit with the
+#: against 0.09 mm; with refined intrinsics the corners keep the reweighted model: between the two).  The
+#: captures named are the same on every case compared, and every stored result (tests/test_regression.py);
+#: three reasons of 362 differ in their last printed digit, in fits that had not converged before or where
+#: the new value is the converged one (bench/robust_fit.py and docs/benchmarks.md, "The robust fit with the
 #: losses' curvature").  At 1e-6 a reason's millimetres changed in the last digit.
 ROBUST_MIN_ERROR = 1e-8
 
