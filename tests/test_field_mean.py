@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from test_field_select import _drawn
 
 from rwhe.estimation.field_check import posterior_mean
 from rwhe.estimation.field_evidence import eliminate, field_features, field_mean
-from test_field_select import _drawn
 
 
 @pytest.mark.parametrize("scale, board, amplitude", [(1.0, 1.0, 2.0), (0.3, 1.0, 0.5), (3.0, 2.0, 10.0)])
