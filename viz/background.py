@@ -73,13 +73,6 @@ def _package_folders() -> list[str]:
     return out
 
 
-def _unlink(path: str) -> None:
-    try:
-        os.unlink(path)
-    except OSError:
-        pass
-
-
 class RecordingWorker:
     """The worker process of one recording (see the module docstring)."""
 
@@ -99,7 +92,7 @@ class RecordingWorker:
         The worker writes a temporary file beside ``path`` that this process renames onto ``path``
         after the worker has exited, so the rename is the last thing done, by the process a Ctrl-C
         interrupts."""
-        from rwhe.io.atomic import commit, temp_beside
+        from rwhe.io.atomic import commit, discard, temp_beside
 
         if self._done:
             raise RuntimeError("this recording worker has already been used")
@@ -107,7 +100,7 @@ class RecordingWorker:
         try:
             data = pickle.dumps((result, dataset, tmp), protocol=pickle.HIGHEST_PROTOCOL)
         except Exception:                   # something in the result that does not pickle
-            _unlink(tmp)
+            discard(tmp)
             self.cancel()
             return False
         proc = self._proc
@@ -123,12 +116,12 @@ class RecordingWorker:
             self._done = True
             proc.stderr.close()
             if code != 0:
-                _unlink(tmp)
+                discard(tmp)
                 return False
             commit(tmp, path)
         except BaseException:
             self.cancel()
-            _unlink(tmp)
+            discard(tmp)
             raise
         text = err.decode(errors="replace").strip()
         if text:                            # Rerun's own warnings, as they would have been shown

@@ -30,7 +30,7 @@ import numpy as np
 
 from rwhe.factors.chain import evaluate
 from rwhe.factors.projection import project
-from rwhe.io.atomic import commit, temp_beside
+from rwhe.io.atomic import commit, discard, temp_beside
 from rwhe.poses import matrix_to_quat
 from rwhe.result import COMPONENTS
 
@@ -94,10 +94,7 @@ def record_multi_result(result, dataset, path=None, *, spawn: bool = False) -> N
                 rec.disconnect()
             except Exception:        # pragma: no cover - already disconnected
                 pass
-            try:
-                os.unlink(tmp)
-            except OSError:
-                pass
+            discard(tmp)
 
 
 def _transform(rr, T):

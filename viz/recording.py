@@ -38,7 +38,7 @@ import numpy as np
 
 from rwhe.factors.chain import evaluate
 from rwhe.factors.projection import project
-from rwhe.io.atomic import commit, temp_beside
+from rwhe.io.atomic import commit, discard, temp_beside
 from rwhe.poses import matrix_to_quat
 from rwhe.result import COMPONENTS
 
@@ -280,10 +280,7 @@ class Recorder:
                 self.rec.disconnect()
             except Exception:       # pragma: no cover - already disconnected
                 pass
-            try:
-                os.unlink(self._tmp)
-            except OSError:
-                pass
+            discard(self._tmp)
             self._tmp = None
 
 

@@ -60,6 +60,14 @@ def commit(tmp: str, path: str | os.PathLike) -> None:
     os.replace(tmp, path)
 
 
+def discard(tmp: str) -> None:
+    """Remove the unfinished temporary file ``tmp`` (from :func:`temp_beside`), if it is still there."""
+    try:
+        os.unlink(tmp)
+    except OSError:
+        pass
+
+
 @contextmanager
 def replacing(path: str | os.PathLike):
     """``with replacing(path) as tmp:`` write ``tmp`` (e.g. a library's own file sink); on success it
@@ -69,10 +77,7 @@ def replacing(path: str | os.PathLike):
         yield tmp
         commit(tmp, path)
     except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
+        discard(tmp)
         raise
 
 
