@@ -41,16 +41,11 @@ def check_calibrate(args) -> None:
 
 
 def cmd_calibrate(args) -> int:
+    from rwhe.viz import recording_worker
+
     # a batch recording to a file: its writer imports Rerun while this process loads and solves
-    worker = None
-    if args.rrd and not args.incremental and not args.spawn:
-        from rwhe.viz import start_recording
-        worker = start_recording()
-    try:
+    with recording_worker(bool(args.rrd) and not args.incremental and not args.spawn) as worker:
         return _calibrate(args, worker)
-    finally:
-        if worker is not None:      # not written (an error, a refusal, an interruption): stopped, no file
-            worker.cancel()
 
 
 def _calibrate(args, worker) -> int:

@@ -15,15 +15,10 @@ def register(subparsers) -> None:
 
 
 def cmd_demo(args) -> int:
-    worker = None
-    if not args.no_rrd:             # the recording's writer imports Rerun while this process solves
-        from rwhe.viz import start_recording
-        worker = start_recording()
-    try:
+    from rwhe.viz import recording_worker
+
+    with recording_worker(not args.no_rrd) as worker:     # imports Rerun while this process solves
         return _demo(args, worker)
-    finally:
-        if worker is not None:      # not written (an error, an interruption): stopped, no file
-            worker.cancel()
 
 
 def _demo(args, worker) -> int:
