@@ -77,8 +77,9 @@ from rwhe.estimation.field_evidence import (  # noqa: F401 - Linearised, lineari
 from rwhe.estimation.field_select import SELECTIONS, TIE_WINDOW, select  # noqa: F401 - SELECTIONS re-exported
 from rwhe.estimation.noise import pnp_pixel_sigma  # noqa: F401 - re-exported, and patched by the tests
 
-#: the independent noise's scale on the given robot sigmas
-GRID_SCALE = (0.03, 0.1, 0.3, 1.0, 3.0, 10.0)
+#: the independent noise's scale on the given robot sigmas; never below 1: a part of the workspace that
+#: scatters less does not show that the rest does (docs/robot-errors.md, "Never below the given sigmas")
+GRID_SCALE = (1.0, 3.0, 10.0)
 #: the field's amplitude on the given robot sigmas
 GRID_AMPLITUDE = (0.3, 1.0, 3.0, 10.0, 30.0)
 #: length scales, in units of the workspace radius (RMS distance of the tool positions from their mean)
@@ -88,8 +89,8 @@ GRID_LENGTH = (0.5, 1.0, 2.0, 4.0)
 #: camodocal and the UR5e, and koide a's blocked folds got 10 % worse than the independent model,
 #: where position only is better on every set so measured (docs/benchmarks.md, "Robot-error models").
 GRID_LEVER = (0.0,)
-#: scales of the board sigmas tried for pose-only data (no PnP residual to measure them)
-GRID_BOARD = (0.3, 1.0, 3.0)
+#: scales of the board sigmas tried for pose-only data (no PnP residual to measure them); never below 1
+GRID_BOARD = (1.0, 3.0)
 #: log Bayes factor above which ``auto`` takes the field
 AUTO_LOG_BF = 3.0
 #: the log-units below the best field model within which :func:`separable` asks whether the data separate
