@@ -279,8 +279,10 @@ def table(r: dict) -> str:
     check = ev.get("predictive_check")
     check = "" if check is None else (f", training-capture blocked check field / independent "
                                       f"{check['ratio']:.2f}")
+    bk = ev.get("log_bayes_factor_kinematics")
+    kin = "" if bk is None else f", log BF of the calibrated kinematics {bk:.1f}"
     head = (f"**{r['label']}** ({r['n']} captures, {r['seconds']:.0f} s; auto on all captures: {ev.get('model')}, "
-            f"log BF {bf:.1f}{check}; auto took the field in {took[0]} / {took[1]} of the random / blocked folds)")
+            f"log BF {bf:.1f}{check}{kin}; auto took the field in {took[0]} / {took[1]} of the random / blocked folds)")
     second = "mm" if r["corners"] else "deg"          # pose-only sets: the board-pose error in mm and deg
     cols = (f"| model | random {unit} | random {second} | random NEES/dof | blocked {unit} | blocked {second} "
             "| blocked NEES/dof | spatial split check |")
@@ -357,13 +359,20 @@ def main():
                     help="with --split-only: only these of " + ", ".join(SPLIT_MODELS))
     ap.add_argument("--board-grid", default=None,
                     help="comma-separated board-sigma scales the evidence tries on pose-only data "
-                    "(rwhe.estimation.robot_field.GRID_BOARD; default rwhe's 0.3,1,3)")
+                    "(rwhe.estimation.robot_field.GRID_BOARD; default rwhe's)")
+    ap.add_argument("--joints", action="store_true", help="--synthetic ur5e: the captures carry their joint "
+                    "readings and the dataset the nominal chain (auto may then calibrate the kinematics)")
+    ap.add_argument("--scale-grid", default=None,
+                    help="comma-separated independent robot-noise scales the evidence tries with a field "
+                    "(rwhe.estimation.robot_field.GRID_SCALE; default rwhe's)")
     args = ap.parse_args()
     from rwhe.estimation import field_basis, robot_field
     field_basis.BASIS = args.basis or field_basis.BASIS
     robot_field.SELECTION = args.selection or robot_field.SELECTION
     if args.split_models:
         SPLIT_MODELS = tuple(m for m in SPLIT_MODELS if m in args.split_models)
+    if args.scale_grid:
+        robot_field.GRID_SCALE = tuple(float(x) for x in args.scale_grid.split(","))
     if args.board_grid:
         robot_field.GRID_BOARD = tuple(float(x) for x in args.board_grid.split(","))
     if args.summary:
@@ -375,16 +384,18 @@ def main():
     results = []
     if args.synthetic == "ur5e":
         for s in range(args.seeds):
-            ds, _, err = ur5e_dataset(s)
+            ds, _, err = ur5e_dataset(s, joints=args.joints)
+            tag = ", joints" if args.joints else ""
             if args.split_only:
-                r = {**split_only(f"UR5e DH errors seed {s}", ds), "basis": field_basis.BASIS,
+                r = {**split_only(f"UR5e DH errors seed {s}{tag}", ds), "basis": field_basis.BASIS,
                      "selection": robot_field.SELECTION}
                 print(split_table([r]), f"({r['seconds']:.0f} s)", flush=True)
                 if args.out:
                     with open(args.out, "a") as f:
                         f.write(json.dumps(r) + "\n")
                 continue
-            r = {**run(f"UR5e DH errors seed {s} (tool error {err[0]:.2f} mm / {err[1]:.3f} deg)", ds, args.opencv),
+            label = f"UR5e DH errors seed {s}{tag} (tool error {err[0]:.2f} mm / {err[1]:.3f} deg)"
+            r = {**run(label, ds, args.opencv),
                  "basis": field_basis.BASIS, "selection": robot_field.SELECTION}
             results.append(r)
             print(table(r) + "\n", flush=True)

@@ -84,6 +84,12 @@ def _robot_errors_line(rec: dict) -> str:
                  f"t {chk['t']:+.1f} (auto refuses the field from t {REFUSE_T:+g})")
     if rec.get("pixel_px_pnp") is not None:
         line += f"; pixel sigma from the captures' own PnP {rec['pixel_px_pnp']:.3f} px"
+    bk = rec.get("log_bayes_factor_kinematics")
+    if bk is not None:
+        line += (f"; log Bayes factor of the calibrated kinematics against the nominal chain {bk:+.1f} (auto "
+                 f"calibrates them above +{AUTO_LOG_BF:g})")
+    if rec.get("kinematics_refused"):
+        line += f"; {rec['kinematics_refused']}"
     return line
 
 

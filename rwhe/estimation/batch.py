@@ -37,6 +37,7 @@ from __future__ import annotations
 from dataclasses import replace
 
 from rwhe.errors import DegenerateError, InputError
+from rwhe.estimation.auto_kinematics import auto_kinematics_applies, auto_with_kinematics
 from rwhe.estimation.closed_form import Initial, initialise, motion_advice
 from rwhe.estimation.fit import (
     ABSURD_REPROJECTION_PX,
@@ -104,6 +105,13 @@ def solve(dataset: Dataset, method: str | None = None, *, options: SolveOptions 
         overrides["method"] = method
     if overrides:
         options = replace(options, **overrides)
+    if auto_kinematics_applies(dataset, options):
+        return auto_with_kinematics(dataset, options, _solve)
+    return _solve(dataset, options)
+
+
+def _solve(dataset: Dataset, options: SolveOptions) -> Result:
+    """:func:`solve` for its options as they are (no choice of the kinematic model)."""
     if getattr(dataset, "formulation", "fixed_target") == "motion_pairs":
         if options.calibrate_kinematics is not None:
             raise InputError("calibrate_kinematics needs the fixed-target formulation (a board seen by every "
@@ -145,5 +153,11 @@ def solve(dataset: Dataset, method: str | None = None, *, options: SolveOptions 
         return check_fit(dataset, fit(problem))
     fits: dict = {}      # the plain fits the outlier test makes on the way (with_outlier_decision), reused
     return check_fit(dataset, with_outlier_decision(
-        problem, lambda: fits[None] if None in fits else fit(without_outlier_test(problem)), solve, fits))
+        problem, lambda: fits[None] if None in fits else fit(without_outlier_test(problem)), _solve_again, fits))
+
+
+def _solve_again(dataset: Dataset, options: SolveOptions | None = None, **overrides) -> Result:
+    """The outlier decision's solve of the remaining captures: the model chosen for all of them, again."""
+    options = options or SolveOptions()
+    return _solve(dataset, replace(options, **overrides) if overrides else options)
 

@@ -1,0 +1,97 @@
+"""``robot_errors="auto"`` with joint readings (rwhe.estimation.auto_kinematics): the Savage-Dickey log
+Bayes factor against the exact evidence of a linear-Gaussian model, the kinematics taken where the chain
+is off nominal and refused where it is not, and what the record says."""
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from rwhe.datasets.synthetic_kinematics import simulate_kinematic
+from rwhe.estimation.auto_kinematics import auto_kinematics_applies, log_bayes_factor
+from rwhe.estimation.batch import SolveOptions, solve
+from rwhe.estimation.robot_field import AUTO_LOG_BF
+from rwhe.geometry import inverse, se3_log
+from rwhe.problem import Noise
+
+
+def _log_normal(y, C):
+    L = np.linalg.cholesky(C)
+    z = np.linalg.solve(L, y)
+    return -0.5 * z @ z - np.sum(np.log(np.diag(L))) - 0.5 * len(y) * math.log(2 * math.pi)
+
+
+@pytest.mark.parametrize("true_scale", [0.0, 1.0, 3.0])
+def test_log_bayes_factor_is_the_exact_evidence_ratio_of_nested_linear_models(true_scale):
+    """y = J x + K p + e, x ~ N(0, 100^2) shared, p ~ N(0, P): the log marginal likelihood of y with p
+    free minus that with p = 0, exactly (both Gaussian in y), equals log_bayes_factor of p's posterior."""
+    rng = np.random.default_rng(int(true_scale * 10) + 1)
+    m, nx, k = 40, 5, 4
+    J, K = rng.normal(size=(m, nx)), rng.normal(size=(m, k))
+    tol = np.array([0.5, 1.0, 2.0, 0.3])
+    R = np.diag(rng.uniform(0.5, 2.0, size=m))
+    Sx = 100.0 ** 2 * np.eye(nx)
+    p_true = true_scale * tol * rng.normal(size=k)
+    y = J @ rng.normal(size=nx) + K @ p_true + rng.multivariate_normal(np.zeros(m), R)
+    exact = _log_normal(y, J @ Sx @ J.T + K @ np.diag(tol ** 2) @ K.T + R) - _log_normal(y, J @ Sx @ J.T + R)
+    # p's posterior with x marginalised: information K^T W K + P^-1, W = (R + J Sx J^T)^-1
+    W = np.linalg.inv(R + J @ Sx @ J.T)
+    S = np.linalg.inv(K.T @ W @ K + np.diag(1 / tol ** 2))
+    mu = S @ K.T @ W @ y
+    kin = SimpleNamespace(params=np.r_[mu, 0.0], free=np.array([True] * k + [False]), covariance=S,
+                          tolerance=np.r_[tol, 1.0])
+    assert log_bayes_factor(kin) == pytest.approx(exact, abs=1e-6)
+
+
+def test_log_bayes_factor_without_a_covariance_is_none():
+    kin = SimpleNamespace(params=np.zeros(2), free=np.ones(2, bool), covariance=None, tolerance=np.ones(2))
+    assert log_bayes_factor(kin) is None
+    assert log_bayes_factor(None) is None
+
+
+def test_auto_takes_the_kinematics_of_a_chain_off_nominal():
+    """A UR5e whose every joint is off by 0.05 deg / 0.5 mm, tool poses from the nominal table: auto
+    calibrates the kinematics (the chain carries the error to every pose), and X is nearer the truth than
+    with the nominal chain's tool poses (the independent model)."""
+    ds, tr = simulate_kinematic("UR5e", "eye_in_hand", n_captures=25, seed=11)
+    assert auto_kinematics_applies(ds, SolveOptions(robot_errors="auto"))
+    r = solve(ds, robot_errors="auto")
+    rec = r.extra["robot_errors"]
+    assert rec["model"] == "kinematics" and rec["kinematics_mode"] == "geometric"
+    assert rec["log_bayes_factor_kinematics"] > AUTO_LOG_BF
+    assert r.kinematics is not None and r.kinematics.mode == "geometric"
+    from rwhe.cli.report import format_result
+    line = [ln for ln in format_result(r).splitlines() if ln.startswith("robot errors:")]
+    assert line == [f"robot errors: kinematics; log Bayes factor of the calibrated kinematics against the nominal "
+                    f"chain {rec['log_bayes_factor_kinematics']:+.1f} (auto calibrates them above +3)"]
+    nominal = solve(ds, robot_errors="independent")
+
+    def err(res):
+        return np.linalg.norm(se3_log(inverse(tr.X) @ res.X)[3:])
+    assert err(r) < 0.5 * err(nominal)
+
+
+def test_auto_keeps_the_nominal_chain_where_it_is_right():
+    """The same robot with its nominal table exact: the data do not ask for other kinematics (log Bayes
+    factor below auto's bar: the parameters' prior volume against the fit they add); auto solves with the
+    nominal chain's tool poses, and the record keeps the factor."""
+    ds, _ = simulate_kinematic("UR5e", "eye_in_hand", n_captures=25, seed=12, rotation_deg=0.0, translation_m=0.0,
+                               noise=Noise(pixel_px=0.3, joint_rad=math.radians(0.005)))
+    r = solve(ds, robot_errors="auto")
+    rec = r.extra["robot_errors"]
+    assert rec["model"] in ("independent", "correlated")
+    assert rec["log_bayes_factor_kinematics"] < AUTO_LOG_BF
+    assert r.kinematics is None
+
+
+def test_auto_with_kinematics_only_where_it_can():
+    ds, _ = simulate_kinematic("UR5e", "eye_in_hand", n_captures=8, seed=13)
+    assert not auto_kinematics_applies(ds, SolveOptions(robot_errors="independent"))
+    assert not auto_kinematics_applies(ds, SolveOptions(robot_errors="auto", method="nonlinear"))
+    assert not auto_kinematics_applies(ds, SolveOptions(robot_errors="auto", calibrate_kinematics="offsets"))
+    caps = list(ds.captures)
+    from dataclasses import replace
+    caps[2] = replace(caps[2], joints=None)
+    assert not auto_kinematics_applies(ds.replace(captures=tuple(caps)), SolveOptions(robot_errors="auto"))
+    assert not auto_kinematics_applies(ds.replace(kinematics=None), SolveOptions(robot_errors="auto"))
