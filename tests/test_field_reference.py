@@ -280,3 +280,30 @@ def test_the_gaussian_field_solve_reads_its_start_error_from_the_linearisation()
         a, b = (np.asarray(v.atPose3(k).matrix() if gtsam.Symbol(k).chr() != ord("w") else v.atVector(k))
                 for v in (v0, v1))
         assert np.max(np.abs(a - b)) <= 1e-12 * max(1.0, np.max(np.abs(a)))
+
+
+def test_a_bound_product_keeps_its_linearisation_after_another_is_made():
+    """A step factory's Schur product (rwhe.estimation.optimize.local_schur_solver) is bound to the
+    linearisation it was made from: after the information of another point is made, the bound product still
+    equals the first linearisation's dense product, where the information's last product does not."""
+    import gtsam
+
+    m = _field_graph("bench_correlated", **{k: v for k, v in REFERENCE["bench_correlated"]["options"].items()
+                                            if k != "robot_errors"})
+    zero = m.values.zeroVectors()
+    loc = [k for k in m.values.keys() if gtsam.Symbol(k).chr() == ord("b")]
+    keys = loc + [k for k in m.values.keys() if k not in set(loc)]
+    dims = [zero.at(k).size for k in keys]
+    rng = np.random.default_rng(2)
+    delta = gtsam.VectorValues()
+    for k in m.values.keys():
+        delta.insert(k, 0.05 * rng.standard_normal(zero.at(k).size))
+    H, _ = m.information(m.graph.linearize(m.values), keys, dims)
+    bound = m.information.bound_product()
+    m.information(m.graph.linearize(m.values.retract(delta)), keys, dims)      # another point
+    m6 = 6 * len(loc)
+    sol = rng.standard_normal((m6, 5))
+    dense = H[:m6, m6:].T @ sol
+    scale = np.max(np.abs(dense))
+    assert np.max(np.abs(bound(H[:m6, m6:], sol) - dense)) < 1e-12 * scale
+    assert np.max(np.abs(m.information.schur_product(H[:m6, m6:], sol) - dense)) > 1e-6 * scale

@@ -111,9 +111,18 @@ class FieldInformation:
         columns of capture i's rows are ``-D_i kron(phi_i^T, I6)`` (``D_i = R_i^T S^-1``), so their product is
         ``-sum_i phi_i (D_i^T sol_i)``: 1.6 Mflop instead of the dense product's 13 at 30 x 88.  The dense
         product where the last information was not in that order."""
-        if self._coupling is None:
+        return self._product(self._coupling, H_bg, sol)
+
+    def bound_product(self):
+        """:meth:`schur_product` of the information made last, bound to it: a function of ``(H_bg, sol)``
+        that an information made later (another linearisation) does not change."""
+        coupling = self._coupling
+        return lambda H_bg, sol: self._product(coupling, H_bg, sol)
+
+    def _product(self, coupling, H_bg: np.ndarray, sol: np.ndarray) -> np.ndarray:
+        if coupling is None:
             return H_bg.T @ sol
-        D, narrow, wide = self._coupling
+        D, narrow, wide = coupling
         n, k = self.n, sol.shape[1]
         out = np.empty((H_bg.shape[1], k))
         out[narrow] = H_bg[:, narrow].T @ sol

@@ -241,6 +241,7 @@ def local_schur_solver(values, local_keys, information=None):
         if blocks is None:                         # two locals tied: not this structure
             return None
         H, eta, Hbb0, Hbg = blocks
+        product = _bound_product(information)      # this linearisation's coupling, whatever is made later
         p = H.shape[0] - m
         rhs = np.concatenate([Hbg, eta[:m, None]], axis=1).reshape(nb, 6, p + 1)
         gd = np.arange(p)
@@ -252,7 +253,7 @@ def local_schur_solver(values, local_keys, information=None):
             Hbb[:, six, six] += lam
             try:
                 sol = (np.linalg.inv(Hbb) @ rhs).reshape(m, p + 1)        # H_bb^-1 [H_bg, eta_b]
-                T = _schur_product(Hbg, sol, information)
+                T = product(Hbg, sol)
                 S = H[m:, m:] - T[:, :p]
                 S[gd, gd] += lam
                 if not np.all(np.diag(S) > 0):
@@ -293,19 +294,21 @@ def local_schur_information(lin, values, global_keys, information=None) -> np.nd
     if blocks is None:
         return None
     H, _, Hbb, Hbg = blocks
+    product = _bound_product(information)
     try:
         sol = (np.linalg.inv(Hbb) @ Hbg.reshape(nb, 6, -1)).reshape(m, -1)
     except np.linalg.LinAlgError:
         return None
-    Lam = H[m:, m:] - _schur_product(Hbg, sol, information)
+    Lam = H[m:, m:] - product(Hbg, sol)
     return 0.5 * (Lam + Lam.T)
 
 
-def _schur_product(Hbg, sol, information):
-    """``Hbg^T sol``, by ``information.schur_product`` where the information knows the coupling's structure
-    (:class:`rwhe.estimation.field_information.FieldInformation`)."""
-    product = getattr(information, "schur_product", None)
-    return Hbg.T @ sol if product is None else product(Hbg, sol)
+def _bound_product(information):
+    """``(Hbg, sol) -> Hbg^T sol`` for the information :func:`_local_blocks` has just made: by its
+    ``bound_product`` where the information knows the coupling's structure
+    (:class:`rwhe.estimation.field_information.FieldInformation`, bound to that linearisation), else dense."""
+    bound = getattr(information, "bound_product", None)
+    return (lambda Hbg, sol: Hbg.T @ sol) if bound is None else bound()
 
 
 def covariance_and_diagnosis(graph, values, pb, with_intrinsics: bool, *, normal: list | None = None,
