@@ -64,7 +64,8 @@ def test_auto_takes_the_kinematics_of_a_chain_off_nominal():
     from rwhe.cli.report import format_result
     line = [ln for ln in format_result(r).splitlines() if ln.startswith("robot errors:")]
     assert line == [f"robot errors: kinematics; log Bayes factor of the calibrated kinematics against the nominal "
-                    f"chain {rec['log_bayes_factor_kinematics']:+.1f} (auto calibrates them above +3)"]
+                    f"chain {rec['log_bayes_factor_kinematics']:+.1f} (above +3: calibrated)"]
+    assert r.options["robot_errors"] == "auto" and r.options["calibrate_kinematics"] is None   # what was asked
     nominal = solve(ds, robot_errors="independent")
 
     def err(res):
@@ -95,3 +96,52 @@ def test_auto_with_kinematics_only_where_it_can():
     caps[2] = replace(caps[2], joints=None)
     assert not auto_kinematics_applies(ds.replace(captures=tuple(caps)), SolveOptions(robot_errors="auto"))
     assert not auto_kinematics_applies(ds.replace(kinematics=None), SolveOptions(robot_errors="auto"))
+
+
+@pytest.mark.parametrize("off", [False, True])
+def test_joint_noise_too_tight_is_raised_before_the_choice(off):
+    """Joints read with 0.04 deg of noise, 0.005 deg given: under the given noise any chain fits the readings
+    better than the nominal one.  auto first raises the joint noise to the kinematic fit's (never lowers
+    it): an exact chain then keeps the nominal chain, a chain off nominal is calibrated, and X is as near the
+    truth as with the nominal chain's tool poses or nearer."""
+    ds, tr = simulate_kinematic("UR5e", "eye_in_hand", n_captures=25, seed=12, joint_sigma_deg=0.04,
+                                rotation_deg=0.05 if off else 0.0, translation_m=5e-4 if off else 0.0,
+                                noise=Noise(pixel_px=0.3, joint_rad=math.radians(0.005)))
+    r = solve(ds, robot_errors="auto")
+    rec = r.extra["robot_errors"]
+    nominal = solve(ds, robot_errors="independent")
+
+    def err(res):
+        return np.linalg.norm(se3_log(inverse(tr.X) @ res.X)[3:])
+    if off:
+        assert rec["model"] == "kinematics" and rec["joint_noise_scale"] > 3
+        assert err(r) < 0.3 * err(nominal)
+    else:
+        assert rec["model"] == "independent" and rec["log_bayes_factor_kinematics"] < 0
+        assert err(r) == err(nominal)
+
+
+def test_auto_with_kinematics_without_covariance_is_a_kinematic_solve_without_it():
+    ds, _ = simulate_kinematic("UR5e", "eye_in_hand", n_captures=25, seed=11)
+    r = solve(ds, robot_errors="auto", covariance=False)
+    assert r.extra["robot_errors"]["model"] == "kinematics"
+    assert r.covariance is None and r.kinematics.covariance is None and r.kinematics.covariance_xzp is None
+    assert r.options["covariance"] is False
+
+
+def test_the_incremental_outlier_pass_judges_by_the_session_model():
+    """--incremental solves the tool poses as read, whatever robot_errors says: its batch outlier pass must not
+    judge the captures through calibrated kinematics (a capture whose joints, not its tool pose, are off would
+    be dropped)."""
+    from dataclasses import replace
+
+    from rwhe.estimation.session import calibrate_incremental
+    ds, _ = simulate_kinematic("UR5e", "eye_in_hand", n_captures=20, seed=3)
+    caps = list(ds.captures)
+    q = caps[5].joints.copy()
+    q[2] += math.radians(1.0)
+    caps[5] = replace(caps[5], joints=q)
+    bad = ds.replace(captures=tuple(caps))
+    assert [o[0] for o in solve(bad, robot_errors="auto").outliers] == [caps[5].name]     # by the kinematics
+    r = calibrate_incremental(bad, SolveOptions(robot_errors="auto"))
+    assert [o[0] for o in r.outliers] == []

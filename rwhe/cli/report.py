@@ -86,8 +86,11 @@ def _robot_errors_line(rec: dict) -> str:
         line += f"; pixel sigma from the captures' own PnP {rec['pixel_px_pnp']:.3f} px"
     bk = rec.get("log_bayes_factor_kinematics")
     if bk is not None:
-        line += (f"; log Bayes factor of the calibrated kinematics against the nominal chain {bk:+.1f} (auto "
-                 f"calibrates them above +{AUTO_LOG_BF:g})")
+        line += (f"; log Bayes factor of the calibrated kinematics against the nominal chain {bk:+.1f} ("
+                 + ("above" if rec["model"] == "kinematics" else "not above") + f" +{AUTO_LOG_BF:g}: "
+                 + ("calibrated" if rec["model"] == "kinematics" else "the nominal chain kept") + ")")
+    if rec.get("joint_noise_scale", 1.0) != 1.0:
+        line += f"; joint noise raised {rec['joint_noise_scale']:.3g}x to the kinematic fit's"
     if rec.get("kinematics_refused"):
         line += f"; {rec['kinematics_refused']}"
     return line

@@ -17,14 +17,26 @@ noise, by the Savage-Dickey density ratio of the nested models at the Laplace ap
 ``mu``, ``S`` the free parameters' estimate and posterior covariance, ``P`` their prior (the tolerances).
 Above :data:`rwhe.estimation.robot_field.AUTO_LOG_BF` the kinematic result is returned; otherwise the
 solve goes on with the nominal chain's tool poses as without joints (the field or the independent model,
-as ``auto`` chooses there), and the record carries the factor.  Where the kinematics cannot be
+as ``auto`` chooses there), and the record carries the factor.
+
+The factor is that of the calibrated chain *under the joint noise it is solved with*: where the given
+joint sigmas are too small for the data, any chain explains the readings better than the nominal one
+and the factor says "calibrate" for a chain that is exact (measured: 0.03 deg of joint noise against
+the 0.005 deg given, an exact UR5e chain, log BF +160, X 1.3-2.0 mm off against 0.3-0.4 mm with the
+nominal chain). So, without ``estimate_noise``, the joint noise is first raised to what the kinematic
+fit's robot rows show (:func:`joint_fit`: their chi-square per degree of freedom, where it is above 1 by
+more than three of its own standard deviations), at most :data:`JOINT_NOISE_ROUNDS` times, and never
+lowered (the floor of :mod:`rwhe.estimation.robot_field`'s grid, for the same reason); with
+``estimate_noise`` the kinematic solve estimates it.  Where the kinematics cannot be
 calibrated (too few captures to identify a parameter, a degenerate solve, no covariance), the nominal
 solve is returned and the record says why.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -32,6 +44,8 @@ from rwhe.errors import DegenerateError, InputError
 
 #: the kinematic calibration ``auto`` tries (rwhe.estimation.kinematic.MODES)
 AUTO_KINEMATICS_MODE = "geometric"
+#: how often the joint noise may be raised to what the kinematic fit's robot rows show (:func:`joint_fit`)
+JOINT_NOISE_ROUNDS = 2
 
 
 def auto_kinematics_applies(dataset, options) -> bool:
@@ -47,12 +61,13 @@ def auto_kinematics_applies(dataset, options) -> bool:
 
 def log_bayes_factor(kin) -> float | None:
     """The module docstring's log Bayes factor of a :class:`rwhe.result.kinematics.KinematicsResult` (the
-    calibrated chain against the nominal one); None without a covariance or a prior tolerance."""
+    calibrated chain against the nominal one); None without a covariance, a prior tolerance or a free
+    parameter."""
     if kin is None or kin.covariance is None or kin.tolerance is None:
         return None
     mu = np.asarray(kin.params, float)[kin.free]
     if mu.size == 0:
-        return 0.0
+        return None
     S = 0.5 * (kin.covariance + kin.covariance.T)
     P = np.asarray(kin.tolerance, float)[kin.free] ** 2
     try:
@@ -64,28 +79,60 @@ def log_bayes_factor(kin) -> float | None:
     return 0.5 * (float(z @ z) - (float(np.sum(np.log(P))) - logdet_S))
 
 
+def joint_fit(result, dataset) -> tuple[float, int]:
+    """(chi2, dof) of a kinematic result's robot rows: each capture's corrected tool pose against the
+    calibrated chain's forward kinematics of its readings, ``e = Log(inv(F(q)) @ T)``, whitened by the
+    joint noise carried to the tool (:func:`rwhe.estimation.kinematic.residual_covariances`, the factor's own);
+    dof ``6n`` less the globals' 12 and the free parameters (at least 1)."""
+    from rwhe.estimation.kinematic import residual_covariances
+    from rwhe.geometry import inverse, se3_log
+
+    k = result.kinematics
+    joints = {c.name: c.joints for c in dataset.captures}
+    Q = np.stack([joints[c.name] for c in result.captures])
+    T = np.stack([c.T_base_tool_corrected for c in result.captures])
+    F = k.nominal.forward(Q, k.params)
+    e = np.stack([se3_log(inverse(F[i]) @ T[i]) for i in range(len(T))])
+    C = residual_covariances(k.nominal, Q, SimpleNamespace(joint_rad=k.joint_rad, joint_m=k.joint_m))
+    chi2 = float(np.einsum("ni,ni->", e, np.linalg.solve(C, e[:, :, None])[:, :, 0]))
+    return chi2, max(1, 6 * len(T) - 12 - int(np.sum(k.free)))
+
+
 def auto_with_kinematics(dataset, options, solve_one):
     """:func:`rwhe.estimation.batch.solve` under ``auto`` with joints (module docstring); ``solve_one`` is
     the solve for given options (no choice again)."""
     kin_options = replace(options, robot_errors="independent", calibrate_kinematics=AUTO_KINEMATICS_MODE,
                           covariance=True)
     why = None
+    scale = 1.0
     try:
         kin_result = solve_one(dataset, kin_options)
+        for _ in range(JOINT_NOISE_ROUNDS if not options.estimate_noise else 0):
+            chi2, dof = joint_fit(kin_result, dataset)
+            if chi2 / dof <= 1.0 + 3.0 * math.sqrt(2.0 / dof):     # the given joint noise explains the fit
+                break
+            scale *= math.sqrt(chi2 / dof)                           # raised to the fit's, never lowered
+            noise = replace(dataset.noise, joint_rad=dataset.noise.joint_rad * scale,
+                            joint_m=dataset.noise.joint_m * scale)
+            kin_result = solve_one(dataset.replace(noise=noise), kin_options)
     except (InputError, DegenerateError) as e:
         kin_result, why = None, f"the kinematics could not be calibrated: {e}"
     bf = None
     if kin_result is not None:
         bf = log_bayes_factor(kin_result.kinematics)
         if bf is None:
-            why = "the kinematic calibration gave no covariance of its parameters"
+            free = np.any(kin_result.kinematics.free)
+            why = ("the kinematic calibration gave no covariance of its parameters" if free
+                   else "no kinematic parameter is identifiable from these captures")
     from rwhe.estimation.robot_field import AUTO_LOG_BF
+    from rwhe.result.base import options_to_dict
     if bf is not None and bf > AUTO_LOG_BF:
         rec = {"model": "kinematics", "kinematics_mode": AUTO_KINEMATICS_MODE,
-               "log_bayes_factor_kinematics": float(bf)}
-        out = kin_result
-        if not options.covariance:
-            out = replace(out, covariance=None)
+               "log_bayes_factor_kinematics": float(bf), "joint_noise_scale": scale}
+        out = replace(kin_result, options=options_to_dict(options))        # what was asked: auto
+        if not options.covariance:                   # as a kinematic solve without its covariance
+            out = replace(out, covariance=None,
+                          kinematics=replace(out.kinematics, covariance=None, covariance_xzp=None))
         return replace(out, extra={**out.extra, "robot_errors": rec})
     result = solve_one(dataset, options)
     rec = dict(result.extra.get("robot_errors") or {"model": "independent"})
@@ -95,4 +142,5 @@ def auto_with_kinematics(dataset, options, solve_one):
     return replace(result, extra={**result.extra, "robot_errors": rec})
 
 
-__all__ = ["AUTO_KINEMATICS_MODE", "auto_kinematics_applies", "auto_with_kinematics", "log_bayes_factor"]
+__all__ = ["AUTO_KINEMATICS_MODE", "auto_kinematics_applies", "auto_with_kinematics", "joint_fit",
+           "log_bayes_factor", "JOINT_NOISE_ROUNDS"]

@@ -80,7 +80,8 @@ from rwhe.problem import Dataset
 from rwhe.result import Result
 
 #: The names users and tests import from here (the model lives in the modules named above).
-__all__ = ["solve", "SolveOptions", "METHODS", "INIT_METHODS", "validate", "observed_board_poses", "check_motion",
+__all__ = ["solve", "solve_as_given", "SolveOptions",
+           "METHODS", "INIT_METHODS", "validate", "observed_board_poses", "check_motion",
            "motion_mismatch", "MOTION_MISMATCH_DEG", "Fixed", "parse_fixed", "Problem", "links_for",
            "capture_factors", "capture_kernel", "corner_chi2_limit", "chain_errors", "make_result", "check_fit",
            "fit", "closed_form_covariance", "ABSURD_REPROJECTION_PX", "LINEAR_COVARIANCE_DIRECTIONS",
@@ -106,12 +107,13 @@ def solve(dataset: Dataset, method: str | None = None, *, options: SolveOptions 
     if overrides:
         options = replace(options, **overrides)
     if auto_kinematics_applies(dataset, options):
-        return auto_with_kinematics(dataset, options, _solve)
-    return _solve(dataset, options)
+        return auto_with_kinematics(dataset, options, solve_as_given)
+    return solve_as_given(dataset, options)
 
 
-def _solve(dataset: Dataset, options: SolveOptions) -> Result:
-    """:func:`solve` for its options as they are (no choice of the kinematic model)."""
+def solve_as_given(dataset: Dataset, options: SolveOptions) -> Result:
+    """:func:`solve` for its options as they are: ``robot_errors="auto"`` does not choose the kinematics
+    (the tool poses as read, or the kinematics where ``calibrate_kinematics`` asks)."""
     if getattr(dataset, "formulation", "fixed_target") == "motion_pairs":
         if options.calibrate_kinematics is not None:
             raise InputError("calibrate_kinematics needs the fixed-target formulation (a board seen by every "
@@ -159,5 +161,5 @@ def _solve(dataset: Dataset, options: SolveOptions) -> Result:
 def _solve_again(dataset: Dataset, options: SolveOptions | None = None, **overrides) -> Result:
     """The outlier decision's solve of the remaining captures: the model chosen for all of them, again."""
     options = options or SolveOptions()
-    return _solve(dataset, replace(options, **overrides) if overrides else options)
+    return solve_as_given(dataset, replace(options, **overrides) if overrides else options)
 

@@ -32,7 +32,7 @@ def replay(session_class, dataset: Dataset, options=None, *, rrd: str | None = N
     1-based; None: not met) and the worst sigmas at the end.  Images must be
     detected already (corners or board poses), as :func:`rwhe.solve` needs.
     """
-    from rwhe.estimation.batch import solve
+    from rwhe.estimation.batch import solve_as_given
 
     dropped: tuple = ()
     decided: tuple = ()
@@ -50,7 +50,7 @@ def replay(session_class, dataset: Dataset, options=None, *, rrd: str | None = N
                              "diagnosis), before the first update of an incremental solve has them; solve in "
                              "one batch (without --incremental)", file=dataset.source, field="calibrate_kinematics")
         if so.outliers == "drop":
-            batch = solve(dataset, options=so)
+            batch = solve_as_given(dataset, so)        # the session's model: the tool poses as read
             dropped = tuple(o for o in batch.outliers if o.dropped)
             # what the outlier test says of the whole set (too many failing, or a systematic error kept)
             decided = tuple(w for w in batch.notes if w.code in (NOISE_MODEL_TOO_TIGHT, SYSTEMATIC_KEPT))
