@@ -362,6 +362,9 @@ def main():
                     "(rwhe.estimation.robot_field.GRID_BOARD; default rwhe's)")
     ap.add_argument("--joints", action="store_true", help="--synthetic ur5e: the captures carry their joint "
                     "readings and the dataset the nominal chain (auto may then calibrate the kinematics)")
+    ap.add_argument("--lever-grid", default=None,
+                    help="comma-separated orientation levers the evidence tries (rwhe.estimation.robot_field."
+                    "GRID_LEVER; default rwhe's, position only)")
     ap.add_argument("--scale-grid", default=None,
                     help="comma-separated independent robot-noise scales the evidence tries with a field "
                     "(rwhe.estimation.robot_field.GRID_SCALE; default rwhe's)")
@@ -371,6 +374,8 @@ def main():
     robot_field.SELECTION = args.selection or robot_field.SELECTION
     if args.split_models:
         SPLIT_MODELS = tuple(m for m in SPLIT_MODELS if m in args.split_models)
+    if args.lever_grid:
+        robot_field.GRID_LEVER = tuple(float(x) for x in args.lever_grid.split(","))
     if args.scale_grid:
         robot_field.GRID_SCALE = tuple(float(x) for x in args.scale_grid.split(","))
     if args.board_grid:

@@ -1,7 +1,9 @@
 """The correlated solve made cheaper (issue 14, "Cost"), its results unchanged: the field's choice and
 X, Z, W against a run of the code before (tests/data/robot_field_reference.json, written by the solve of
 main at 89778de on the cases below, and written again, the choices unchanged, when pnp_pixel_sigma's degrees
-of freedom were mended: 2N - 6 per capture, not N - 6, so the PnP pixel sigma was 1.44x the corners' noise),
+of freedom were mended: 2N - 6 per capture, not N - 6, so the PnP pixel sigma was 1.44x the corners' noise;
+written again when the grid took the orientation into the kernel, an intended change of the choice: lever 1
+in every case),
 and the pieces that replaced GTSAM's solve of the field's graph against it."""
 
 from __future__ import annotations
@@ -229,7 +231,9 @@ def test_the_pruned_grid_has_the_full_grids_best_and_every_model_near_it(name):
     lin, B, boards = _grid_args(name)
     ind, full = orig(lin, B, boards=boards)
     ind2, pruned = orig(lin, B, boards=boards, window=rf.SEPARABLE_WINDOW)
-    assert ind2 == ind and len(full) == len(rf.GRID_SCALE) * len(rf.GRID_LENGTH) * len(rf.GRID_AMPLITUDE) * len(boards)
+    assert ind2 == ind
+    assert len(full) == (len(rf.GRID_SCALE) * len(rf.GRID_LENGTH) * len(rf.GRID_LEVER) * len(rf.GRID_AMPLITUDE)
+                         * len(boards))
     near = [c for c in full if c.log_evidence >= full[0].log_evidence - rf.SEPARABLE_WINDOW]
     assert pruned == near and pruned[0] == full[0]
     assert rf.separable(pruned) == rf.separable(full)

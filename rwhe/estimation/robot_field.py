@@ -84,11 +84,11 @@ GRID_SCALE = (1.0, 3.0, 10.0)
 GRID_AMPLITUDE = (0.3, 1.0, 3.0, 10.0, 30.0)
 #: length scales, in units of the workspace radius (RMS distance of the tool positions from their mean)
 GRID_LENGTH = (0.5, 1.0, 2.0, 4.0)
-#: orientation lever, in units of (workspace radius / RMS rotation angle about the mean orientation).
-#: Position only: with the orientation on the grid (0, 1) the evidence took it on koide a, franka,
-#: camodocal and the UR5e, and koide a's blocked folds got 10 % worse than the independent model,
-#: where position only is better on every set so measured (docs/benchmarks.md, "Robot-error models").
-GRID_LEVER = (0.0,)
+#: orientation lever, in units of (workspace radius / RMS rotation angle about the mean orientation): the
+#: kernel over position alone (0) or over position and orientation (1; kinematic errors follow the joints,
+#: which set both).  Position only while the noise could go below the given sigmas (koide a 10 % worse
+#: with 1); with the floor, 1 predicts better held out (docs/benchmarks.md, "The orientation in the kernel")
+GRID_LEVER = (0.0, 1.0)
 #: scales of the board sigmas tried for pose-only data (no PnP residual to measure them); never below 1
 GRID_BOARD = (1.0, 3.0)
 #: log Bayes factor above which ``auto`` takes the field
