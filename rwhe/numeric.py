@@ -36,3 +36,56 @@ def median(a, axis: int | None = None):
 
 
 __all__ = ["median"]
+
+
+#: the thread-count functions of the OpenBLAS builds numpy and scipy ship (set, get), by symbol name
+_OPENBLAS_SYMBOLS = (("scipy_openblas_set_num_threads64_", "scipy_openblas_get_num_threads64_"),
+                     ("scipy_openblas_set_num_threads", "scipy_openblas_get_num_threads"),
+                     ("openblas_set_num_threads64_", "openblas_get_num_threads64_"),
+                     ("openblas_set_num_threads", "openblas_get_num_threads"))
+
+
+def _openblas_controls() -> list:
+    """(set, get) of every OpenBLAS library loaded in this process (Linux: from /proc/self/maps; elsewhere
+    none found, and :func:`single_threaded_blas` does nothing)."""
+    import ctypes
+
+    try:
+        with open("/proc/self/maps") as f:
+            paths = {parts[5].strip() for parts in (line.split(None, 5) for line in f) if len(parts) == 6}
+    except OSError:
+        return []
+    out = []
+    for path in sorted(p for p in paths if "openblas" in p.rsplit("/", 1)[-1].lower() and ".so" in p):
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for set_name, get_name in _OPENBLAS_SYMBOLS:
+            if hasattr(lib, set_name) and hasattr(lib, get_name):
+                setter, getter = getattr(lib, set_name), getattr(lib, get_name)
+                setter.argtypes, setter.restype, getter.restype = [ctypes.c_int], None, ctypes.c_int
+                out.append((setter, getter))
+                break
+    return out
+
+
+class single_threaded_blas:
+    """``with single_threaded_blas():`` OpenBLAS on one thread inside, the counts as they were after.
+
+    The robot-error field's evidence factors a few dozen matrices of a few hundred rows: OpenBLAS's
+    threads cost more than they give there, and on a machine whose other cores are busy (another
+    process, the recording worker) they wait on each other: ``rwhe calibrate --robot-errors auto`` of
+    30 captures took 2.3-4.3 s with two threads beside a busy core, 0.9-1.1 s with one
+    (docs/benchmarks.md, "The field's BLAS threads").  A no-op where no OpenBLAS is found."""
+
+    def __enter__(self):
+        self._saved = [(s, g()) for s, g in _openblas_controls()]
+        for s, _ in self._saved:
+            s(1)
+        return self
+
+    def __exit__(self, *exc):
+        for s, n in self._saved:
+            s(n)
+        return False

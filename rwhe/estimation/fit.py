@@ -37,7 +37,16 @@ LINEAR_COVARIANCE = "linear_covariance"
 
 def fit(pb: Problem, *, normal: list | None = None) -> Result:
     """The fit of ``pb`` by its method, without the outlier test; ``normal``: see :func:`solve_stochastic`."""
-    return solve_stochastic(pb, normal=normal) if pb.options.method == "stochastic" else solve_pose_error(pb)
+    if pb.options.method != "stochastic":
+        return solve_pose_error(pb)
+    if pb.options.robot_errors == "independent" or pb.dataset.setup.scara:
+        return solve_stochastic(pb, normal=normal)
+    # the field's evidence, solve and covariance: dense factors of a few hundred rows, on one BLAS thread
+    import scipy.linalg  # noqa: F401 - the evidence's LAPACK, loaded first so that its OpenBLAS is found
+
+    from rwhe.numeric import single_threaded_blas
+    with single_threaded_blas():
+        return solve_stochastic(pb, normal=normal)
 
 
 def without_outlier_test(pb: Problem) -> Problem:
