@@ -238,7 +238,8 @@ SOLVE_ARGS = {
     "robot_errors": dict(choices=["independent", "correlated", "auto"],
                          help="the robot's pose errors: independent per reading (default), correlated (a smooth "
                               "field over the workspace plus independent noise), or auto (the field where the "
-                              "evidence favours it); see docs/robot-errors.md"),
+                              "evidence favours it; with joints, the calibrated kinematics where the data "
+                              "favour them); see docs/robot-errors.md"),
     "calibrate_kinematics": dict(choices=["offsets", "geometric"], nargs="?", const="geometric",
                                  help="calibrate the robot's kinematics from the captures' joint readings in the "
                                       "same graph: the joint offsets only, or every joint's geometry (local POE, "

@@ -61,7 +61,10 @@ class SolveOptions:
     "correlated" adds a smooth error field over the workspace and estimates its
     hyperparameters and the noise (:mod:`rwhe.estimation.robot_field`); "auto" takes the
     field only where the evidence favours it and a blocked check on the training captures
-    does not find it predicting worse beyond them (stochastic, non-SCARA setups).  With the
+    does not find it predicting worse beyond them (stochastic, non-SCARA setups), and with
+    joint readings and the nominal chain first calibrates the kinematics, kept where the data
+    favour them over the nominal chain (:mod:`rwhe.estimation.auto_kinematics`; its result then
+    predicts from joints, not tool poses).  With the
     field, the field model's estimate is the noise estimate; where ``auto`` refuses a field
     the evidence favours, ``estimate_noise`` leaves the noise as given (with a warning): the
     variance components would inflate the independent noise to cover the correlated error.

@@ -87,7 +87,7 @@ GRID_LENGTH = (0.5, 1.0, 2.0, 4.0)
 #: orientation lever, in units of (workspace radius / RMS rotation angle about the mean orientation): the
 #: kernel over position alone (0) or over position and orientation (1; kinematic errors follow the joints,
 #: which set both).  Position only while the noise could go below the given sigmas (koide a 10 % worse
-#: with 1); with the floor, 1 predicts better held out (docs/benchmarks.md, "The orientation in the kernel")
+#: with 1); with the floor, 1 predicts better held out (docs/benchmarks.md, "The orientation in the kernel, ...")
 GRID_LEVER = (0.0, 1.0)
 #: scales of the board sigmas tried for pose-only data (no PnP residual to measure them); never below 1
 GRID_BOARD = (1.0, 3.0)
