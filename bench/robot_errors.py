@@ -364,7 +364,7 @@ def main():
                     "readings and the dataset the nominal chain (auto may then calibrate the kinematics)")
     ap.add_argument("--lever-grid", default=None,
                     help="comma-separated orientation levers the evidence tries (rwhe.estimation.robot_field."
-                    "GRID_LEVER; default rwhe's, position only)")
+                    "GRID_LEVER; default rwhe's)")
     ap.add_argument("--scale-grid", default=None,
                     help="comma-separated independent robot-noise scales the evidence tries with a field "
                     "(rwhe.estimation.robot_field.GRID_SCALE; default rwhe's)")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 
 
@@ -70,6 +72,11 @@ def _openblas_controls() -> list:
     return out
 
 
+_BLAS_LOCK = threading.Lock()
+_BLAS_DEPTH = 0                 # blocks entered and not yet left, in every thread
+_BLAS_SAVED: list = []          # (set, count) of each OpenBLAS at the first entry
+
+
 class single_threaded_blas:
     """``with single_threaded_blas():`` OpenBLAS on one thread inside, the counts as they were after.
 
@@ -77,15 +84,27 @@ class single_threaded_blas:
     threads cost more than they give there, and on a machine whose other cores are busy (another
     process, the recording worker) they wait on each other: ``rwhe calibrate --robot-errors auto`` of
     30 captures took 2.3-4.3 s with two threads beside a busy core, 0.9-1.1 s with one
-    (docs/benchmarks.md, "The field's BLAS threads").  A no-op where no OpenBLAS is found."""
+    (docs/benchmarks.md, "The field's BLAS threads").  A no-op where no OpenBLAS is found.
+
+    The counts are the process's: blocks entered from several threads share one, the counts saved at the
+    first entry and restored at the last exit."""
 
     def __enter__(self):
-        self._saved = [(s, g()) for s, g in _openblas_controls()]
-        for s, _ in self._saved:
-            s(1)
+        global _BLAS_DEPTH, _BLAS_SAVED
+        with _BLAS_LOCK:
+            if _BLAS_DEPTH == 0:
+                _BLAS_SAVED = [(s, g()) for s, g in _openblas_controls()]
+                for s, _ in _BLAS_SAVED:
+                    s(1)
+            _BLAS_DEPTH += 1
         return self
 
     def __exit__(self, *exc):
-        for s, n in self._saved:
-            s(n)
+        global _BLAS_DEPTH, _BLAS_SAVED
+        with _BLAS_LOCK:
+            _BLAS_DEPTH -= 1
+            if _BLAS_DEPTH == 0:
+                for s, n in _BLAS_SAVED:
+                    s(n)
+                _BLAS_SAVED = []
         return False

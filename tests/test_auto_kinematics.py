@@ -145,3 +145,16 @@ def test_the_incremental_outlier_pass_judges_by_the_session_model():
     assert [o[0] for o in solve(bad, robot_errors="auto").outliers] == [caps[5].name]     # by the kinematics
     r = calibrate_incremental(bad, SolveOptions(robot_errors="auto"))
     assert [o[0] for o in r.outliers] == []
+
+
+def test_captures_without_names_are_judged_capture_by_capture():
+    """Captures built through the API may all be named "": the joint fit takes each capture's own readings
+    (not the last of a name), so the choice is the named data's."""
+    from dataclasses import replace
+
+    from rwhe.estimation.auto_kinematics import joint_fit
+    ds, _ = simulate_kinematic("UR5e", "eye_in_hand", n_captures=20, seed=11)
+    anon = ds.replace(captures=tuple(replace(c, name="") for c in ds.captures))
+    named, unnamed = solve(ds, robot_errors="auto"), solve(anon, robot_errors="auto")
+    assert unnamed.extra["robot_errors"]["model"] == named.extra["robot_errors"]["model"] == "kinematics"
+    assert joint_fit(unnamed, anon) == pytest.approx(joint_fit(named, ds), rel=1e-9)

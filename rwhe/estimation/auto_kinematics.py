@@ -79,17 +79,25 @@ def log_bayes_factor(kin) -> float | None:
     return 0.5 * (float(z @ z) - (float(np.sum(np.log(P))) - logdet_S))
 
 
-def joint_fit(result, dataset) -> tuple[float, int]:
+def joint_fit(result, dataset) -> tuple[float, int] | None:
     """(chi2, dof) of a kinematic result's robot rows: each capture's corrected tool pose against the
     calibrated chain's forward kinematics of its readings, ``e = Log(inv(F(q)) @ T)``, whitened by the
     joint noise carried to the tool (:func:`rwhe.estimation.kinematic.residual_covariances`, the factor's own);
-    dof ``6n`` less the globals' 12 and the free parameters (at least 1)."""
+    dof ``6n`` less the globals' 12 and the free parameters (at least 1): an upper bound (the observations
+    share the tool poses' variables), so a noise too small is raised somewhat less than the data would
+    have it.  None where the kept captures cannot be told apart (some dropped, names not unique)."""
     from rwhe.estimation.kinematic import residual_covariances
     from rwhe.geometry import inverse, se3_log
 
     k = result.kinematics
-    joints = {c.name: c.joints for c in dataset.captures}
-    Q = np.stack([joints[c.name] for c in result.captures])
+    names = [c.name for c in dataset.captures]
+    if len(result.captures) == len(names):                  # nothing dropped: capture by capture
+        Q = np.stack([c.joints for c in dataset.captures])
+    elif len(set(names)) == len(names):                     # dropped ones: the kept by their (unique) names
+        joints = {c.name: c.joints for c in dataset.captures}
+        Q = np.stack([joints[c.name] for c in result.captures])
+    else:
+        return None
     T = np.stack([c.T_base_tool_corrected for c in result.captures])
     F = k.nominal.forward(Q, k.params)
     e = np.stack([se3_log(inverse(F[i]) @ T[i]) for i in range(len(T))])
@@ -107,16 +115,18 @@ def auto_with_kinematics(dataset, options, solve_one):
     scale = 1.0
     try:
         kin_result = solve_one(dataset, kin_options)
-        for _ in range(JOINT_NOISE_ROUNDS if not options.estimate_noise else 0):
-            chi2, dof = joint_fit(kin_result, dataset)
-            if chi2 / dof <= 1.0 + 3.0 * math.sqrt(2.0 / dof):     # the given joint noise explains the fit
-                break
-            scale *= math.sqrt(chi2 / dof)                           # raised to the fit's, never lowered
-            noise = replace(dataset.noise, joint_rad=dataset.noise.joint_rad * scale,
-                            joint_m=dataset.noise.joint_m * scale)
-            kin_result = solve_one(dataset.replace(noise=noise), kin_options)
     except (InputError, DegenerateError) as e:
         kin_result, why = None, f"the kinematics could not be calibrated: {e}"
+    for _ in range(JOINT_NOISE_ROUNDS if kin_result is not None and not options.estimate_noise else 0):
+        fitted = joint_fit(kin_result, dataset)
+        if fitted is None or fitted[0] / fitted[1] <= 1.0 + 3.0 * math.sqrt(2.0 / fitted[1]):
+            break                                    # the joint noise explains the fit (or cannot be judged)
+        up = scale * math.sqrt(fitted[0] / fitted[1])                # raised to the fit's, never lowered
+        noise = replace(dataset.noise, joint_rad=dataset.noise.joint_rad * up, joint_m=dataset.noise.joint_m * up)
+        try:
+            kin_result, scale = solve_one(dataset.replace(noise=noise), kin_options), up
+        except (InputError, DegenerateError):
+            break                                    # the last solve that worked stays
     bf = None
     if kin_result is not None:
         bf = log_bayes_factor(kin_result.kinematics)
@@ -137,6 +147,8 @@ def auto_with_kinematics(dataset, options, solve_one):
     result = solve_one(dataset, options)
     rec = dict(result.extra.get("robot_errors") or {"model": "independent"})
     rec["log_bayes_factor_kinematics"] = None if bf is None else float(bf)
+    if bf is not None:
+        rec["joint_noise_scale"] = scale                 # the joint noise the factor was made with
     if why:
         rec["kinematics_refused"] = why
     return replace(result, extra={**result.extra, "robot_errors": rec})
