@@ -47,9 +47,23 @@ _OPENBLAS_SYMBOLS = (("scipy_openblas_set_num_threads64_", "scipy_openblas_get_n
                      ("openblas_set_num_threads", "openblas_get_num_threads"))
 
 
+_CONTROLS: dict = {}            # (numpy imported, scipy.linalg imported) -> _scan_openblas()
+
+
 def _openblas_controls() -> list:
     """(set, get) of every OpenBLAS library loaded in this process (Linux: from /proc/self/maps; elsewhere
-    none found, and :func:`single_threaded_blas` does nothing)."""
+    none found, and :func:`single_threaded_blas` does nothing).  Looked up once for each state of numpy
+    and scipy.linalg being imported (the two that bring an OpenBLAS): reading the map and opening the
+    libraries costs about 3 ms."""
+    import sys
+
+    key = ("numpy" in sys.modules, "scipy.linalg" in sys.modules)
+    if key not in _CONTROLS:
+        _CONTROLS[key] = _scan_openblas()
+    return _CONTROLS[key]
+
+
+def _scan_openblas() -> list:
     import ctypes
 
     try:
