@@ -14,6 +14,7 @@ from rwhe.estimation.batch import SolveOptions, solve
 from rwhe.estimation.robot_field import AUTO_LOG_BF
 from rwhe.geometry import inverse, se3_log
 from rwhe.problem import Noise
+from support.shared_data import dataset_path, needs
 
 
 def _log_normal(y, C):
@@ -158,3 +159,30 @@ def test_captures_without_names_are_judged_capture_by_capture():
     named, unnamed = solve(ds, robot_errors="auto"), solve(anon, robot_errors="auto")
     assert unnamed.extra["robot_errors"]["model"] == named.extra["robot_errors"]["model"] == "kinematics"
     assert joint_fit(unnamed, anon) == pytest.approx(joint_fit(named, ds), rel=1e-9)
+
+
+@needs("franka_fr3_philnad")
+def test_fr3_folder_with_auto_takes_its_kinematics_and_predicts_from_joints(tmp_path, capsys):
+    """The public FR3 folder (joints and Franka's nominal table): `rwhe calibrate --robot-errors auto` calibrates
+    the kinematics (the chain is off nominal by far more than its prior volume costs), says so, and predicts
+    the folder's own captures from their joint readings within the calibrated model's error (held out 1.0-1.1
+    mm, docs/benchmarks.md; the nominal chain's tool poses: 8 mm)."""
+    import json
+    import re
+
+    from rwhe.cli import main
+    from rwhe.datasets.public_more import load_franka_fr3
+
+    folder = dataset_path("franka_fr3_philnad")
+    out, pred = tmp_path / "r.json", tmp_path / "p.json"
+    assert main(["calibrate", str(folder), "--robot-errors", "auto", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    m = re.search(r"robot errors: kinematics; log Bayes factor of the calibrated kinematics against the nominal "
+                  r"chain \+(\d+)\.\d \(above \+3: calibrated\)", text)
+    assert m and int(m.group(1)) > 100
+    assert main(["predict", str(out), str(folder), "--out", str(pred)]) == 0
+    doc = json.loads(pred.read_text())
+    ds = load_franka_fr3(folder)
+    err = [1e3 * np.linalg.norm(np.asarray(c["T_camera_board"])[:3, 3] - d.board_pose[:3, 3])
+           for c, d in zip(doc["captures"], ds.captures)]
+    assert np.sqrt(np.mean(np.square(err))) < 3.0
