@@ -32,7 +32,7 @@ from rwhe.estimation import field_basis  # noqa: E402
 from rwhe.estimation.validation import robot_sigmas  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-KEYS = ("scale", "amplitude", "length_radius", "board_scale", "pixel_px_pnp")
+KEYS = ("scale", "amplitude", "length_radius", "lever", "board_scale", "pixel_px_pnp")
 
 
 def _print_scores():
