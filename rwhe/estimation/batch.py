@@ -155,11 +155,5 @@ def solve_as_given(dataset: Dataset, options: SolveOptions) -> Result:
         return check_fit(dataset, fit(problem))
     fits: dict = {}      # the plain fits the outlier test makes on the way (with_outlier_decision), reused
     return check_fit(dataset, with_outlier_decision(
-        problem, lambda: fits[None] if None in fits else fit(without_outlier_test(problem)), _solve_again, fits))
-
-
-def _solve_again(dataset: Dataset, options: SolveOptions | None = None, **overrides) -> Result:
-    """The outlier decision's solve of the remaining captures: the model chosen for all of them, again."""
-    options = options or SolveOptions()
-    return solve_as_given(dataset, replace(options, **overrides) if overrides else options)
+        problem, lambda: fits[None] if None in fits else fit(without_outlier_test(problem)), solve_as_given, fits))
 

@@ -270,7 +270,7 @@ def shared_warning(dataset, shared) -> tuple[Note, ...]:
 def with_outlier_decision(pb: Problem, plain, solve, fits: dict | None = None) -> Result:
     """Apply ``pb.options.outliers`` ("drop" or "flag") to the captures :func:`name_outliers`
     names; ``plain()`` gives the fit on all captures without the outlier test, ``solve`` the
-    full solve of a dataset (:func:`rwhe.estimation.batch.solve`: a drop solves the rest
+    full solve of a dataset (:func:`rwhe.estimation.batch.solve_as_given`: a drop solves the rest
     again).  The result records ``pb.options`` (its inner solves ran without the test).
 
     ``fits``: a dict that :func:`name_outliers` fills with the plain fits it makes (key None:
