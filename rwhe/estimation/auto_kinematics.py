@@ -5,7 +5,7 @@ correlated error has a physical model: the chain's own geometry (issue 15,
 :mod:`rwhe.estimation.kinematic`).  A field over the tool pose describes it only as far as the error is
 smooth over the captures seen; a link a little long or an encoder zero a little off gives errors that
 follow the joint angles, which the chain's parameters carry to poses the robot has not been at
-(measured: docs/benchmarks.md, "Auto with the kinematics").
+(measured: docs/benchmarks.md, "The noise never below the given sigmas, and `auto` with the kinematics").
 
 So ``auto`` first calibrates the kinematics (``calibrate_kinematics="geometric"``, the independent
 joint-reading noise, the parameters' prior tolerances) and asks the data whether the chain differs from
@@ -36,7 +36,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
-from types import SimpleNamespace
 
 import numpy as np
 
@@ -86,8 +85,7 @@ def joint_fit(result, dataset) -> tuple[float, int] | None:
     dof ``6n`` less the globals' 12 and the free parameters (at least 1): an upper bound (the observations
     share the tool poses' variables), so a noise too small is raised somewhat less than the data would
     have it.  None where the kept captures cannot be told apart (some dropped, names not unique)."""
-    from rwhe.estimation.kinematic import residual_covariances
-    from rwhe.geometry import inverse, se3_log
+    from rwhe.estimation.kinematic import residual_covariances, standardised_distances
 
     k = result.kinematics
     names = [c.name for c in dataset.captures]
@@ -99,11 +97,9 @@ def joint_fit(result, dataset) -> tuple[float, int] | None:
     else:
         return None
     T = np.stack([c.T_base_tool_corrected for c in result.captures])
-    F = k.nominal.forward(Q, k.params)
-    e = np.stack([se3_log(inverse(F[i]) @ T[i]) for i in range(len(T))])
-    C = residual_covariances(k.nominal, Q, SimpleNamespace(joint_rad=k.joint_rad, joint_m=k.joint_m))
-    chi2 = float(np.einsum("ni,ni->", e, np.linalg.solve(C, e[:, :, None])[:, :, 0]))
-    return chi2, max(1, 6 * len(T) - 12 - int(np.sum(k.free)))
+    C = residual_covariances(k.nominal, Q, k)                   # k: the joint sigmas the solve used
+    d = standardised_distances(k.nominal.forward(Q, k.params), T, C)
+    return float(d @ d), max(1, 6 * len(T) - 12 - int(np.sum(k.free)))
 
 
 def auto_with_kinematics(dataset, options, solve_one):

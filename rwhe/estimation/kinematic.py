@@ -338,12 +338,18 @@ def robot_reference(kin: KinematicModel, values, B_corr: np.ndarray, noise) -> t
     """What the outlier test compares the estimated robot poses ``B_corr`` (n, 4, 4) with: the forward
     kinematics of the readings at the estimated parameters (n, 4, 4), and each capture's
     standardised distance from it, ``sqrt(e^T C^-1 e)`` with ``e = Log(inv(F) @ B_corr)``."""
+    F, _ = kin.forward(values.atVector(params_key()))
+    return F, standardised_distances(F, B_corr, residual_covariances(kin.chain, kin.Q, noise))
+
+
+def standardised_distances(F: np.ndarray, T: np.ndarray, C: np.ndarray) -> np.ndarray:
+    """(n,) ``sqrt(e^T C^-1 e)`` with ``e = Log(inv(F_i) @ T_i)``: each tool pose ``T`` (n, 4, 4) against the
+    chain's forward kinematics ``F`` of its readings, in the kinematic factor's whitening ``C`` (n, 6, 6;
+    :func:`residual_covariances`)."""
     from rwhe.geometry import inverse, se3_log
 
-    F, _ = kin.forward(values.atVector(params_key()))
-    C = residual_covariances(kin.chain, kin.Q, noise)
-    e = np.stack([se3_log(inverse(F[i]) @ B_corr[i]) for i in range(len(F))])
-    return F, np.sqrt(np.einsum("ni,ni->n", e, np.linalg.solve(C, e[:, :, None])[:, :, 0]))
+    e = np.stack([se3_log(inverse(F[i]) @ T[i]) for i in range(len(F))])
+    return np.sqrt(np.einsum("ni,ni->n", e, np.linalg.solve(C, e[:, :, None])[:, :, 0]))
 
 
 def kinematics_result(kin: KinematicModel, values, full_cov: np.ndarray | None, noise, offset: int):
@@ -397,6 +403,6 @@ def kinematic_model(dataset, options) -> KinematicModel:
 
 __all__ = ["TOLERANCE", "FLOOR_ROTATION_RAD", "FLOOR_TRANSLATION_M", "RANK_TOL", "MODES", "BatchForward",
            "Identification", "KinematicModel", "check_joints", "identify", "joint_sigmas", "kinematic_model",
-           "kinematics_result", "robot_reference", "params_key", "preference_order",
+           "kinematics_result", "robot_reference", "standardised_distances", "params_key", "preference_order",
            "residual_covariances",
            "stacked_jacobian", "still_joints", "tolerances", "tolerance_table", "parse_tolerance", "STILL_SIGMAS"]
