@@ -39,7 +39,7 @@ def fit(pb: Problem, *, normal: list | None = None) -> Result:
     """The fit of ``pb`` by its method, without the outlier test; ``normal``: see :func:`solve_stochastic`."""
     if pb.options.method != "stochastic":
         return solve_pose_error(pb)
-    if pb.options.robot_errors == "independent" or pb.dataset.setup.scara:
+    if not takes_robot_error_model(pb):
         return solve_stochastic(pb, normal=normal)
     # the field's evidence, solve and covariance: dense factors of a few hundred rows, on one BLAS thread
     import scipy.linalg  # noqa: F401 - the evidence's LAPACK, loaded first so that its OpenBLAS is found
@@ -47,6 +47,12 @@ def fit(pb: Problem, *, normal: list | None = None) -> Result:
     from rwhe.numeric import single_threaded_blas
     with single_threaded_blas():
         return solve_stochastic(pb, normal=normal)
+
+
+def takes_robot_error_model(pb: Problem) -> bool:
+    """:func:`solve_stochastic` chooses a robot-error model (:mod:`rwhe.estimation.robot_field`): a
+    ``robot_errors`` other than "independent", on a setup that is not SCARA."""
+    return pb.options.robot_errors != "independent" and not pb.dataset.setup.scara
 
 
 def without_outlier_test(pb: Problem) -> Problem:
@@ -181,7 +187,7 @@ def solve_stochastic(pb: Problem, *, normal: list | None = None) -> Result:
     values, history = levenberg_marquardt(graph, values, options)
     plain = graph
     field = None
-    if options.robot_errors != "independent" and not dataset.setup.scara:
+    if takes_robot_error_model(pb):
         from rwhe.estimation.robot_field import add_robot_error_model
         field = add_robot_error_model(graph, values, pb, noise, sigmas)
         graph, values, noise, sigmas = field.graph, field.values, field.noise, field.robot_sigmas

@@ -336,16 +336,12 @@ def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorM
                                 pixel_estimated=pixel, best_field=fld[0])
     if options.robot_errors == "auto" and not fld[0].log_evidence > ind[0].log_evidence + AUTO_LOG_BF:
         return unchanged
-    ws = workspace(B)
     cv = None
     if SELECTION == "evidence":
         c = fld[0]
     else:
         c, cv = select(fld, lin, B, {key: f.phi for key, (_, f) in made.items()}, SELECTION)   # the grid's features
-    basis, chosen = made.get((c.length, c.lever), (None, None))     # the grid's (the same arguments)
-    if basis is None:
-        basis = make_basis(B, c.length * ws[2], c.lever * ws[2] / ws[3], ws=ws)
-        chosen = field_features(basis.features(B))
+    basis, chosen = made[(c.length, c.lever)]                       # the grid's basis of that choice
     phi = chosen.phi
     if options.robot_errors == "auto":
         # the check compares the field with what auto returns otherwise: the given sigmas (scale 1, board 1)
