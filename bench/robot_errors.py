@@ -136,6 +136,11 @@ def variants(ds, opencv: bool):
     return out
 
 
+#: --NAME-grid: the evidence grid's attribute of rwhe.estimation.robot_field it sets, and what it holds
+GRIDS = {"board": ("GRID_BOARD", "board-sigma scales (pose-only data)"),
+         "lever": ("GRID_LEVER", "orientation levers"),
+         "scale": ("GRID_SCALE", "independent robot-noise scales")}
+
 #: the models whose spatial split check (rwhe.checks.consistency.split_check) the bench runs
 SPLIT_MODELS = ("independent (previous default)", "auto")
 
@@ -357,29 +362,20 @@ def main():
                     "field_select), or that density among the models within TIE_WINDOW of the evidence's mode")
     ap.add_argument("--split-models", nargs="*", default=None,
                     help="with --split-only: only these of " + ", ".join(SPLIT_MODELS))
-    ap.add_argument("--board-grid", default=None,
-                    help="comma-separated board-sigma scales the evidence tries on pose-only data "
-                    "(rwhe.estimation.robot_field.GRID_BOARD; default rwhe's)")
     ap.add_argument("--joints", action="store_true", help="--synthetic ur5e: the captures carry their joint "
                     "readings and the dataset the nominal chain (auto may then calibrate the kinematics)")
-    ap.add_argument("--lever-grid", default=None,
-                    help="comma-separated orientation levers the evidence tries (rwhe.estimation.robot_field."
-                    "GRID_LEVER; default rwhe's)")
-    ap.add_argument("--scale-grid", default=None,
-                    help="comma-separated independent robot-noise scales the evidence tries with a field "
-                    "(rwhe.estimation.robot_field.GRID_SCALE; default rwhe's)")
+    for name, (attr, what) in GRIDS.items():
+        ap.add_argument(f"--{name}-grid", default=None, help=f"comma-separated {what} the evidence tries "
+                        f"(rwhe.estimation.robot_field.{attr}; default rwhe's)")
     args = ap.parse_args()
     from rwhe.estimation import field_basis, robot_field
     field_basis.BASIS = args.basis or field_basis.BASIS
     robot_field.SELECTION = args.selection or robot_field.SELECTION
     if args.split_models:
         SPLIT_MODELS = tuple(m for m in SPLIT_MODELS if m in args.split_models)
-    if args.lever_grid:
-        robot_field.GRID_LEVER = tuple(float(x) for x in args.lever_grid.split(","))
-    if args.scale_grid:
-        robot_field.GRID_SCALE = tuple(float(x) for x in args.scale_grid.split(","))
-    if args.board_grid:
-        robot_field.GRID_BOARD = tuple(float(x) for x in args.board_grid.split(","))
+    for name, (attr, _) in GRIDS.items():
+        if getattr(args, f"{name}_grid"):
+            setattr(robot_field, attr, tuple(float(x) for x in getattr(args, f"{name}_grid").split(",")))
     if args.summary:
         print(summary([json.loads(line) for f in args.summary for line in Path(f).read_text().splitlines()]))
         return

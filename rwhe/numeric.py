@@ -97,8 +97,9 @@ class single_threaded_blas:
     The robot-error field's evidence factors a few dozen matrices of a few hundred rows: OpenBLAS's
     threads cost more than they give there, and on a machine whose other cores are busy (another
     process, the recording worker) they wait on each other: ``rwhe calibrate --robot-errors auto`` of
-    30 captures took 2.3-4.3 s with two threads beside a busy core, 0.9-1.1 s with one
-    (docs/benchmarks.md, "The field's BLAS threads").  A no-op where no OpenBLAS is found.
+    30 captures took 2.3-5.6 s with two threads beside a busy core, 0.89-1.04 s with one (docs/benchmarks.md,
+    "The orientation in the kernel, the joint noise before the kinematic choice, the field's BLAS threads").
+    A no-op where no OpenBLAS is found.
 
     The counts are the process's: blocks entered from several threads share one, the counts saved at the
     first entry and restored at the last exit."""
