@@ -122,7 +122,8 @@ def test_the_field_information_is_gtsams_hessian(name):
             m6 = 6 * len(loc)
             sol = rng.standard_normal((m6, 7))
             dense = H[:m6, m6:].T @ sol
-            assert np.max(np.abs(m.information.schur_product(H[:m6, m6:], sol) - dense)) < 1e-12 * np.max(np.abs(dense))
+            product = m.information.bound_product()
+            assert np.max(np.abs(product(H[:m6, m6:], sol) - dense)) < 1e-12 * np.max(np.abs(dense))
         for i, (keys, AtA, Atb, bb, rows) in enumerate(m.information.normal):
             A, b = lin.at(2 * i + 1).jacobian()
             assert keys == list(lin.at(2 * i + 1).keys()) and rows == len(b) and bb == float(b @ b)
@@ -289,7 +290,7 @@ def test_the_gaussian_field_solve_reads_its_start_error_from_the_linearisation()
 def test_a_bound_product_keeps_its_linearisation_after_another_is_made():
     """A step factory's Schur product (rwhe.estimation.optimize.local_schur_solver) is bound to the
     linearisation it was made from: after the information of another point is made, the bound product still
-    equals the first linearisation's dense product, where the information's last product does not."""
+    equals the first linearisation's dense product, where a product bound to the information made after it does not."""
     import gtsam
 
     m = _field_graph("bench_correlated", **{k: v for k, v in REFERENCE["bench_correlated"]["options"].items()
@@ -310,4 +311,4 @@ def test_a_bound_product_keeps_its_linearisation_after_another_is_made():
     dense = H[:m6, m6:].T @ sol
     scale = np.max(np.abs(dense))
     assert np.max(np.abs(bound(H[:m6, m6:], sol) - dense)) < 1e-12 * scale
-    assert np.max(np.abs(m.information.schur_product(H[:m6, m6:], sol) - dense)) > 1e-6 * scale
+    assert np.max(np.abs(m.information.bound_product()(H[:m6, m6:], sol) - dense)) > 1e-6 * scale

@@ -96,7 +96,7 @@ class FieldInformation:
         H[o:o + d, o:o + d] += self.H_WW
         eta[o:o + d] -= (phi.T @ (r * w[None, :])).reshape(-1)
         self.normal, self.last = normal, lin
-        # schur_product's structure: the robot poses first, in capture order, then the globals
+        # bound_product's structure: the robot poses first, in capture order, then the globals
         self._coupling = None
         if first:
             g = np.arange(6 * n, size)
@@ -104,18 +104,14 @@ class FieldInformation:
             self._coupling = (RT * w[None, None, :], np.flatnonzero(~wcols), np.flatnonzero(wcols))
         return H, eta
 
-    def schur_product(self, H_bg: np.ndarray, sol: np.ndarray) -> np.ndarray:
-        """``H_bg^T sol`` (p, k) for the robot poses' coupling ``H_bg`` (6n, p) to the globals of the last
-        information made (the robot poses first, then the globals) and ``sol`` (6n, k): what the Schur
-        complement of the robot poses needs (:func:`rwhe.estimation.optimize.local_schur_solver`).  The weights'
-        columns of capture i's rows are ``-D_i kron(phi_i^T, I6)`` (``D_i = R_i^T S^-1``), so their product is
-        ``-sum_i phi_i (D_i^T sol_i)``: 1.6 Mflop instead of the dense product's 13 at 30 x 88.  The dense
-        product where the last information was not in that order."""
-        return self._product(self._coupling, H_bg, sol)
-
     def bound_product(self):
-        """:meth:`schur_product` of the information made last, bound to it: a function of ``(H_bg, sol)``
-        that an information made later (another linearisation) does not change."""
+        """``(H_bg, sol) -> H_bg^T sol`` (p, k) for the robot poses' coupling ``H_bg`` (6n, p) to the globals of
+        the information made last (the robot poses first, then the globals) and ``sol`` (6n, k), bound to that
+        information (one made later, of another linearisation, does not change it): what the Schur complement
+        of the robot poses needs (:func:`rwhe.estimation.optimize.local_schur_solver`).  The weights' columns
+        of capture i's rows are ``-D_i kron(phi_i^T, I6)`` (``D_i = R_i^T S^-1``), so their product is
+        ``-sum_i phi_i (D_i^T sol_i)``: 1.6 Mflop instead of the dense product's 13 at 30 x 88.  The dense
+        product where that information was not in that order."""
         coupling = self._coupling
         return lambda H_bg, sol: self._product(coupling, H_bg, sol)
 
