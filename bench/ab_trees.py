@@ -30,6 +30,12 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+
+
+def extract_ref(ref: str, folder: Path) -> None:
+    """This repository's tree at git revision ``ref`` into the existing ``folder`` (``git archive`` | tar)."""
+    archive = subprocess.run(["git", "-C", str(ROOT), "archive", ref], check=True, capture_output=True)
+    subprocess.run(["tar", "-x", "-C", str(folder)], input=archive.stdout, check=True)
 FOLDERS = {"rwhe": "rwhe", "rwhe.factors": "factors", "rwhe.datasets": "datasets", "rwhe.viz": "viz"}
 
 FINDER = '''
@@ -97,8 +103,7 @@ def main():
     with tempfile.TemporaryDirectory(prefix="rwhe-ab-") as tmp:
         other = Path(tmp) / "tree"
         other.mkdir()
-        archive = subprocess.run(["git", "-C", str(ROOT), "archive", args.ref], check=True, capture_output=True)
-        subprocess.run(["tar", "-x", "-C", str(other)], input=archive.stdout, check=True)
+        extract_ref(args.ref, other)
         site = Path(tmp) / "site"
         site.mkdir()
         (site / "sitecustomize.py").write_text(FINDER.format(root=str(other), mapping=FOLDERS))

@@ -72,10 +72,11 @@ def other_tree(args, tmp: Path) -> tuple[Path, str]:
     repository extracted by ``git archive`` into ``tmp/other``."""
     if args.other:
         return Path(args.other).resolve(), str(args.other)
+    from ab_trees import extract_ref
+
     other = tmp / "other"
     other.mkdir()
-    tar = subprocess.run(["git", "-C", str(ROOT), "archive", args.ref], check=True, stdout=subprocess.PIPE)
-    subprocess.run(["tar", "-x", "-C", str(other)], input=tar.stdout, check=True)
+    extract_ref(args.ref, other)
     return other, args.ref
 
 

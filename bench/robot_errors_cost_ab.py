@@ -22,7 +22,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "bench"))
-from ab_trees import FINDER, FOLDERS  # noqa: E402
+from ab_trees import FINDER, FOLDERS, extract_ref  # noqa: E402
 
 ROW = re.compile(r"\| (\w+) \| \w+ \| [\d.]+ \| [\d.]+x \| ([\d.]+) \| ([\d.]+)x \|")
 MODELS = ("independent", "correlated", "auto")
@@ -50,8 +50,7 @@ def main():
     args = ap.parse_args()
     extra = {"this tree": () if args.selection is None else ("--selection", args.selection)}
     with tempfile.TemporaryDirectory() as tmp:
-        archive = subprocess.run(["git", "archive", args.ref], cwd=ROOT, capture_output=True, check=True).stdout
-        subprocess.run(["tar", "-x", "-C", tmp], input=archive, check=True)
+        extract_ref(args.ref, Path(tmp))
         trees = {args.ref: tmp, "this tree": str(ROOT)}
         got = {t: [] for t in trees}
         for r in range(args.rounds):
