@@ -88,7 +88,16 @@ def _scan_openblas() -> list:
 
 _BLAS_LOCK = threading.Lock()
 _BLAS_DEPTH = 0                 # blocks entered and not yet left, in every thread
-_BLAS_SAVED: list = []          # (set, count) of each OpenBLAS at the first entry
+_BLAS_SAVED: list = []          # (set, get, count) of each OpenBLAS when a block first saw it
+
+
+def _take_new_libraries() -> None:
+    """Under the lock, inside a block: every OpenBLAS loaded and not yet saved, its count saved and set to one."""
+    seen = {id(s) for s, _, _ in _BLAS_SAVED}
+    for s, g in _openblas_controls():
+        if id(s) not in seen:
+            _BLAS_SAVED.append((s, g, g()))
+            s(1)
 
 
 class single_threaded_blas:
@@ -101,16 +110,15 @@ class single_threaded_blas:
     "The orientation in the kernel, the joint noise before the kinematic choice, the field's BLAS threads").
     A no-op where no OpenBLAS is found.
 
-    The counts are the process's: blocks entered from several threads share one, the counts saved at the
-    first entry and restored at the last exit."""
+    The counts are the process's: blocks entered from several threads share one, each library's count saved
+    when a block first sees it and restored at the last exit.  A library loaded inside a block (scipy's,
+    which the field's solve imports only where the field is taken) is taken at the next entry or by
+    :func:`single_thread_new_blas`."""
 
     def __enter__(self):
-        global _BLAS_DEPTH, _BLAS_SAVED
+        global _BLAS_DEPTH
         with _BLAS_LOCK:
-            if _BLAS_DEPTH == 0:
-                _BLAS_SAVED = [(s, g()) for s, g in _openblas_controls()]
-                for s, _ in _BLAS_SAVED:
-                    s(1)
+            _take_new_libraries()
             _BLAS_DEPTH += 1
         return self
 
@@ -119,7 +127,18 @@ class single_threaded_blas:
         with _BLAS_LOCK:
             _BLAS_DEPTH -= 1
             if _BLAS_DEPTH == 0:
-                for s, n in _BLAS_SAVED:
+                for s, _, n in _BLAS_SAVED:
                     s(n)
                 _BLAS_SAVED = []
         return False
+
+
+def single_thread_new_blas() -> None:
+    """Inside a :class:`single_threaded_blas` block: the OpenBLAS libraries loaded since it was entered on one
+    thread too (their counts restored at its exit); outside one, nothing."""
+    with _BLAS_LOCK:
+        if _BLAS_DEPTH > 0:
+            _take_new_libraries()
+
+
+__all__ += ["single_thread_new_blas", "single_threaded_blas"]

@@ -52,3 +52,27 @@ def test_blocks_of_two_threads_that_overlap_restore_the_counts_at_the_last_exit(
     assert _counts(controls) == [1] * len(controls)
     b.__exit__(None, None, None)
     assert _counts(controls) == [2] * len(controls)
+
+
+def test_a_library_loaded_inside_a_block_is_taken_and_restored(controls):
+    """scipy's OpenBLAS is loaded inside the block only where the field is taken
+    (rwhe.estimation.robot_field): single_thread_new_blas puts it on one thread and the last exit restores
+    it; a library the block had not seen is left alone until then."""
+    import rwhe.numeric as nm
+
+    first, rest = controls[:1], controls[1:]
+    if not rest:
+        pytest.skip("one OpenBLAS in this process: nothing loaded later to take")
+    saved = nm._openblas_controls
+    nm._openblas_controls = lambda: first          # the block is entered before the others are loaded
+    try:
+        with single_threaded_blas():
+            assert _counts(first) == [1] and _counts(rest) == [2] * len(rest)
+            nm._openblas_controls = saved           # now they are
+            nm.single_thread_new_blas()
+            assert _counts(controls) == [1] * len(controls)
+        assert _counts(controls) == [2] * len(controls)
+    finally:
+        nm._openblas_controls = saved
+    nm.single_thread_new_blas()                     # outside a block: nothing
+    assert _counts(controls) == [2] * len(controls)

@@ -20,9 +20,11 @@ def test_import_rwhe_is_light():
 def test_the_default_solve_imports_no_scipy():
     """The default solve, its covariance and outlier test included, runs on numpy alone: scipy's import costs
     about 0.2 s, more than the solve (a covariance through LAPACK's potri had brought it into every
-    ``rwhe calibrate``).  (The robot-error field's evidence takes its Cholesky factors from scipy's LAPACK.)"""
+    ``rwhe calibrate``).  ``robot_errors="auto"`` too where it keeps the independent model: the evidence's
+    factors are numpy's; only a field that is taken brings scipy (its solve and covariance)."""
     code = ("import rwhe; from rwhe.datasets.synthetic import simulate; ds, _ = simulate('eye_in_hand', "
-            "n_captures=12, seed=1); rwhe.solve(ds); rwhe.solve(ds, estimate_noise=True)")
+            "n_captures=12, seed=1); rwhe.solve(ds); rwhe.solve(ds, estimate_noise=True); "
+            "r = rwhe.solve(ds, robot_errors='auto'); assert r.extra['robot_errors']['model'] == 'independent'")
     assert "scipy" not in _loaded_after(code)          # (cv2 is: the closed-form start's PnP)
 
 

@@ -330,33 +330,42 @@ def field_mean(lin: Linearised, e: Eliminated, phi, amplitude: float) -> tuple[n
 
 class ShiftedTerms:
     """``shift -> (g^T (K + shift I)^-1 g, log det (K + shift I))`` for the field's information ``K`` (PSD up
-    to rounding): a Cholesky factor per shift (LAPACK's, in one Fortran-ordered buffer: a third of one
-    eigendecomposition's cost, and the amplitudes are five), an eigendecomposition with the rounding's
-    negative eigenvalues clipped where it fails.  One eigendecomposition for all shifts would be cheaper
-    only above fifteen of them (measured at 180: eigh 2.7 ms, a factor 0.1 ms)."""
+    to rounding): one Cholesky factor per shift of ``K + shift I`` bordered by ``g``,
+    ``[[K + shift I, g], [g^T, c]]`` with ``c = |g|^2 / shift + 1``: its factor's last diagonal element
+    ``l`` has ``l^2 = c - g^T (K + shift I)^-1 g`` (at least 1, as ``(K + shift I)^-1 <= I / shift``), its other
+    diagonal elements are the factor of ``K + shift I``.  numpy's LAPACK alone (scipy's import costs 0.2 s, more
+    than the grid), no triangular solve; an eigendecomposition with the rounding's negative eigenvalues
+    clipped where the factor fails.  One eigendecomposition for all shifts would be cheaper only above fifteen
+    of them (measured at 180: eigh 2.7 ms, a factor 0.1 ms)."""
 
     def __init__(self, K: np.ndarray, g: np.ndarray):
         self.K, self.g = K, g
-        self.d = np.arange(len(K))
-        self.buf = np.empty_like(K, order="F")
+        m = len(K)
+        self.d = np.arange(m)
+        self.buf = np.empty((m + 1, m + 1))
+        self.buf[:m, :m] = K
+        self.buf[m, :m] = g
+        self.buf[:m, m] = g
+        self.g2 = float(g @ g)
         self.eig = None
 
     def __call__(self, shift: float) -> tuple[float, float]:
-        from scipy.linalg.lapack import dpotrf, dtrtrs
-
-        d, M = self.d, self.buf
-        M[...] = self.K.T                               # K symmetric: its transpose is the F-ordered copy
-        M[d, d] += shift
-        L, info = dpotrf(M, lower=1, clean=0, overwrite_a=1)
-        if info != 0:
+        d, M, m = self.d, self.buf, len(self.K)
+        A = M.copy()
+        A[d, d] += shift
+        c = self.g2 / shift + 1.0
+        A[m, m] = c
+        try:
+            L = np.linalg.cholesky(A)
+        except np.linalg.LinAlgError:
             if self.eig is None:
                 lam, U = np.linalg.eigh(self.K)
                 self.eig = np.clip(lam, 0.0, None), U.T @ self.g
             lam, Ug = self.eig
             ev = lam + shift
             return float(np.sum(Ug ** 2 / ev)), float(np.sum(np.log(ev)))
-        y, _ = dtrtrs(L, self.g, lower=1)               # L^-1 g: g^T (L L^T)^-1 g = |y|^2
-        return float(y @ y), 2.0 * float(np.sum(np.log(L[d, d])))
+        diag = np.diagonal(L)
+        return c - float(diag[m]) ** 2, 2.0 * float(np.sum(np.log(diag[:m])))
 
 
 def log_evidence(lin: Linearised, scale: float, board: float, phi: np.ndarray | None, amplitude: float) -> float:

@@ -42,8 +42,7 @@ def fit(pb: Problem, *, normal: list | None = None) -> Result:
     if not takes_robot_error_model(pb):
         return solve_stochastic(pb, normal=normal)
     # the field's evidence, solve and covariance: dense factors of a few hundred rows, on one BLAS thread
-    import scipy.linalg  # noqa: F401 - the evidence's LAPACK, loaded first so that its OpenBLAS is found
-
+    # (scipy's OpenBLAS too, where the field is taken: rwhe.estimation.robot_field imports it then)
     from rwhe.numeric import single_threaded_blas
     with single_threaded_blas():
         return solve_stochastic(pb, normal=normal)

@@ -348,6 +348,11 @@ def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorM
         unchanged.check = predictive_check(lin, B, Choice(1.0, 0.0, 0.0, 0.0, 1.0, math.nan), c, phi)
         if not accepts_field(unchanged.check):
             return unchanged
+    # the field is taken: its start, solve and covariance factor through scipy's LAPACK (the evidence did not)
+    import scipy.linalg  # noqa: F401
+
+    from rwhe.numeric import single_thread_new_blas
+    single_thread_new_blas()
     warnings = []
     ok, lo, hi = separable(fld)
     if not ok:
