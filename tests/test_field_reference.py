@@ -3,7 +3,8 @@ X, Z, W against a run of the code before (tests/data/robot_field_reference.json,
 main at 89778de on the cases below, and written again, the choices unchanged, when pnp_pixel_sigma's degrees
 of freedom were mended: 2N - 6 per capture, not N - 6, so the PnP pixel sigma was 1.44x the corners' noise;
 written again when the grid took the orientation into the kernel, an intended change of the choice: lever 1
-in every case),
+in every case; and when the independent model's evidence took the finer INDEPENDENT_SCALES: its best scale and
+evidence in three cases, every choice and estimate unchanged),
 and the pieces that replaced GTSAM's solve of the field's graph against it."""
 
 from __future__ import annotations

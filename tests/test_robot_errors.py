@@ -9,6 +9,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from rwhe import Noise
 from rwhe.datasets.synthetic import simulate, with_error_field
 from rwhe.errors import InputError
 from rwhe.estimation import robot_field
@@ -346,6 +347,29 @@ def test_estimate_noise_with_the_field_judges_outliers_as_without_it(monkeypatch
     # 1.44x (its degrees of freedom: N - 6 for 2N residuals); with the pixel sigma per axis it keeps the same
     # ones on these data, so the test now holds the rule (the solve as without estimate_noise), not its harm.
     assert [o.name for o in old.outliers if o.dropped] == [bad.name]
+
+
+@pytest.mark.parametrize("model", ["auto", "correlated"])
+def test_gross_errors_a_field_would_explain_are_dropped_where_the_noise_is_estimated(model):
+    """A robot prior 5x too tight (0.25 deg / 1 mm errors under 0.05 deg / 0.2 mm) and two gross readings
+    (5-7 deg, 30-50 mm): the field's evidence beats the independent model's on all 20 captures (a field of large
+    amplitude and short length explains two spikes), and judged by the given noise, as a field's outlier test
+    is, 18 of 20 fail and none is named (X 3.1 mm off).  With the noise estimated, too many failing sends the
+    test to the independent model with the noise the data show: both named and dropped, then the model
+    chosen on the 18 kept.  Without estimate_noise the given noise stands: none named, the warning says so."""
+    true = Noise(robot_rotation_rad=math.radians(0.25), robot_translation_m=0.001, pixel_px=0.3)
+    given = Noise(robot_rotation_rad=math.radians(0.05), robot_translation_m=0.0002, pixel_px=0.3)
+    ds, truth = simulate("eye_in_hand", n_captures=20, seed=1, noise=true, outlier_fraction=0.1)
+    ds = ds.replace(noise=given)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = solve(ds, robot_errors=model, estimate_noise=True)
+        plain = solve(ds, robot_errors=model)
+    assert {o.name for o in res.outliers if o.dropped} == {ds.captures[i].name for i in truth.outliers}
+    assert len(res.captures) == 18 and np.linalg.norm(res.X[:3, 3] - truth.X[:3, 3]) < 1.0e-3
+    assert plain.extra["robot_errors"]["model"] == "correlated" and plain.outliers == ()
+    assert any("18 of 20 captures disagree with the noise model" in w for w in plain.warnings)
+    assert np.linalg.norm(plain.X[:3, 3] - truth.X[:3, 3]) > 2e-3
 
 
 @pytest.mark.parametrize("pixel_px", [0.1, 0.3, 1.0])

@@ -206,7 +206,14 @@ def name_outliers(pb: Problem, solve, fits: dict | None = None
     :func:`with_clean_noise_estimate`, else the plain fit of all captures (``fits[None]``); each
     robust fit starts from the one of its captures, or of the most captures (judged by the given
     noise from the plain fit's X and Z only, the robot poses at their readings: 6 iterations on 30
-    clean captures against 7 from the closed form)."""
+    clean captures against 7 from the closed form).
+
+    Judged by the given noise because the errors were found correlated, too many failing says the given
+    noise is too tight whatever the field: a field of large amplitude and short length had explained gross
+    errors together with the smooth ones (a prior 5x too tight and two readings 30-50 mm off: the field
+    taken, 18 of 20 failing, none named, X 3 mm off).  The captures are then judged by the independent
+    model with the noise estimated, and the robot-error model is chosen on those it keeps."""
+    given = pb
     by_estimate = pb.options.estimate_noise
     if by_estimate:
         first = check_fit(pb.dataset, fit(replace(pb, options=replace(pb.options, outliers=None))))
@@ -249,6 +256,10 @@ def name_outliers(pb: Problem, solve, fits: dict | None = None
         named.update(found)
         failing = {**shared, **named}       # the readings a systematic error explains fail the model too
         if too_many_outliers(failing, n):
+            if given.options.estimate_noise and not by_estimate and given.options.robot_errors != "independent":
+                # (its own fits: not results of the solve this test is for)
+                return name_outliers(replace(given, options=replace(given.options, robot_errors="independent")),
+                                     solve)
             return [], noise_model_warning(failing, n, pb.options), []
         keep = [i for i in keep if i not in named]
         if len(keep) < 3:

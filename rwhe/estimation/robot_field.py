@@ -16,24 +16,19 @@ pose, correlated over ``length``, exactly the process at the training readings.
 each capture's robot prior becomes :func:`rwhe.factors.field.field_factor` on
 (``b<i>``, ``w0``).  With ``a -> 0`` it is the independent model.
 
-Hyperparameters ``theta = (s_r, a, length, lever)`` and the noise of the
-observations: by the Laplace marginal likelihood (evidence) of the graph
-linearised at the independent model's optimum, on a grid
-(:data:`GRID_SCALE`, ...; :mod:`rwhe.estimation.field_evidence`); the linearised
-model is exact for the robot factors' W part and accurate for the mm-sized pose
-changes involved.
-The pixel sigma needs no robot: each capture's own PnP residual, pooled with
-``2N - 6`` degrees of freedom per capture (item 2); pose-only sets get a scale
-of the board sigmas on the grid.  ``auto`` takes the field where its best
-evidence beats the independent model's best by more than :data:`AUTO_LOG_BF`
-(a Bayes factor of e^3, about 20) and a spatially blocked predictive check on
-the training captures does not find the field worse beyond the training poses
-than the independent model (:mod:`rwhe.estimation.field_check`), and otherwise
-returns the independent model untouched (today's solve).  The field's solve
-starts from the linearised model's mean.  Where the models within 2 log-units of the
-best put the field's share of the robot's error both below 0.3 and above 0.7,
-the data cannot separate field and independent noise: a warning says so (the
-independent noise is not inflated to cover it).
+Hyperparameters ``theta = (s_r, a, length, lever)`` and the noise of the observations: by the Laplace
+marginal likelihood (evidence) of the graph linearised at the independent model's optimum, on a grid
+(:data:`GRID_SCALE`, ...; :mod:`rwhe.estimation.field_evidence`; the independent model's on the finer
+:data:`INDEPENDENT_SCALES`), exact for the robot factors' W part and accurate for mm-sized pose changes.
+The pixel sigma needs no robot: each capture's own PnP residual, pooled with ``2N - 6`` degrees of freedom
+per capture (item 2); pose-only sets get a scale of the board sigmas on the grid.  ``auto`` takes the field
+where its best evidence beats the independent model's best by more than :data:`AUTO_LOG_BF` (a Bayes factor
+of e^3, about 20) and a spatially blocked predictive check on the training captures does not find the field
+worse beyond the training poses than the independent model (:mod:`rwhe.estimation.field_check`), and
+otherwise returns the independent model untouched; the field's solve starts from the linearised model's
+mean.  Where the models within 2 log-units of the best put the field's share of the robot's error both below
+0.3 and above 0.7, the data cannot separate field and independent noise: a warning says so (the independent
+noise is not inflated to cover it).
 
 Prediction at a new reading: ``T = B Exp(Phi(x) W_hat)``, covariance with the
 joint covariance of (X, Z, W), the independent noise and the process's variance at ``x``
@@ -80,6 +75,9 @@ from rwhe.estimation.noise import pnp_pixel_sigma  # noqa: F401 - re-exported, a
 #: the independent noise's scale on the given robot sigmas; never below 1: a part of the workspace that
 #: scatters less does not show that the rest does (docs/robot-errors.md, "Never below the given sigmas")
 GRID_SCALE = (1.0, 3.0, 10.0)
+#: the independent model's scales the field must beat: with GRID_SCALE's alone, errors 5x the given sigmas were
+#: taken for a field (scale 3 and a short field of amplitude 3 fit them better than 3 or 10; docs/robot-errors.md)
+INDEPENDENT_SCALES = (1.0, 1.5, 2.0, 3.0, 4.5, 6.5, 10.0)
 #: the field's amplitude on the given robot sigmas
 GRID_AMPLITUDE = (0.3, 1.0, 3.0, 10.0, 30.0)
 #: length scales, in units of the workspace radius (RMS distance of the tool positions from their mean)
@@ -139,6 +137,8 @@ def evidence_grid(lin: Linearised, tool_poses, *, boards=(1.0,), window: float |
     if eliminated is not None:
         eliminated.update(((bd, s), e) for bd, s, e in scales)
     ind = [Choice(s, 0.0, 0.0, 0.0, bd, -math.inf if e is None else e.independent) for bd, s, e in scales]
+    between = [Choice(s, 0.0, 0.0, 0.0, bd, -math.inf if e is None else e.independent) for bd in boards
+               for s in INDEPENDENT_SCALES if s not in GRID_SCALE for e in (eliminate(lin, s, bd),)]
     evs = {}
     best = -math.inf
     order = range(len(scales)) if window is None else sorted(range(len(scales)), key=lambda j: -ind[j].log_evidence)
@@ -165,7 +165,7 @@ def evidence_grid(lin: Linearised, tool_poses, *, boards=(1.0,), window: float |
             for a, ev in zip(GRID_AMPLITUDE, evs[(j, (length, lever))]):
                 if ev is not None and (window is None or ev >= best - window):
                     fld.append(Choice(s, a, length, lever, bd, ev))
-    return (sorted(ind, key=lambda c: -c.log_evidence), sorted(fld, key=lambda c: -c.log_evidence))
+    return (sorted(ind + between, key=lambda c: -c.log_evidence), sorted(fld, key=lambda c: -c.log_evidence))
 
 
 def separable(field_models: list[Choice], window: float = SEPARABLE_WINDOW) -> tuple[bool, float, float]:
@@ -348,11 +348,10 @@ def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorM
         unchanged.check = predictive_check(lin, B, Choice(1.0, 0.0, 0.0, 0.0, 1.0, math.nan), c, phi)
         if not accepts_field(unchanged.check):
             return unchanged
-    # the field is taken: its start, solve and covariance factor through scipy's LAPACK (the evidence did not)
-    import scipy.linalg  # noqa: F401
+    import scipy.linalg  # noqa: F401 - the field is taken: its start, solve, covariance use scipy's LAPACK
 
     from rwhe.numeric import single_thread_new_blas
-    single_thread_new_blas()
+    single_thread_new_blas()                    # whose OpenBLAS is loaded now: on one thread too
     warnings = []
     ok, lo, hi = separable(fld)
     if not ok:
