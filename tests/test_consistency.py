@@ -165,7 +165,9 @@ def test_tabb_halves_disagree_and_the_interleaved_control_agrees():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         ds = public.load_tabb(SHARED_DATASETS / "tabb_ds1", source="poses")
-    rep = split_check(ds, SolveOptions(estimate_noise=True))
+    # the independent model's sigmas, which the split check finds optimistic here (auto's field: its halves'
+    # fields cannot be solved on Tabb's board poses, docs/benchmarks.md)
+    rep = split_check(ds, SolveOptions(estimate_noise=True, robot_errors="independent"))
     by = {t.name: t for t in rep.tests}
     assert not by["base y"].consistent and by["interleaved"].consistent, rep.format()
 

@@ -124,6 +124,18 @@ def test_one_wrist_orientation_names_the_wrist():
     assert {names[i] for i in np.flatnonzero(ident.free)} >= {"joint 2 offset", "joint 3 offset"}
 
 
+def test_calibrated_kinematics_take_auto_as_the_independent_model_and_refuse_the_field(ur5e):
+    """The kinematic factors model the robot's systematic error: with calibrate_kinematics, ``auto`` is the
+    independent model (the same result), ``correlated`` is refused by name."""
+    ds, _ = ur5e
+    auto = solve(ds, calibrate_kinematics="offsets", robot_errors="auto")
+    ind = solve(ds, calibrate_kinematics="offsets", robot_errors="independent")
+    assert "robot_errors" not in auto.extra and np.allclose(auto.X, ind.X, atol=1e-12)
+    with pytest.raises(InputError) as e:
+        solve(ds, calibrate_kinematics="offsets", robot_errors="correlated")
+    assert e.value.field == "robot_errors" and "give it with robot_errors='independent'" in str(e.value)
+
+
 def test_calibrate_kinematics_needs_joints_on_every_capture(ur5e):
     ds, _ = ur5e
     caps = list(ds.captures)
@@ -363,7 +375,7 @@ def test_cross_validation_predicts_held_out_captures_from_their_joints():
     from rwhe.estimation.validation import cross_validate
 
     ds, _ = simulate_kinematic("UR5e", "eye_in_hand", n_captures=30, seed=3)
-    nominal = cross_validate(ds, SolveOptions(outliers=None), k=3, folds="blocked")
+    nominal = cross_validate(ds, SolveOptions(outliers=None, robot_errors="independent"), k=3, folds="blocked")
     cal = cross_validate(ds, SolveOptions(outliers=None, calibrate_kinematics="geometric"), k=3, folds="blocked")
     assert not cal.failed and len(cal.rows) == 30
     assert cal.rms_mm < 0.5 * nominal.rms_mm

@@ -58,7 +58,9 @@ def test_a_one_camera_rig_gives_the_single_camera_answer(opts):
     one, single_ds, _ = one_camera(20)
     multi_fix = tuple((k.replace("T_tool_camera", "T_tool_left").replace("T_base_board", "T_base_b0"), v)
                       for k, v in opts.get("fix", ()))
-    single = solve(single_ds, options=SolveOptions(outliers=None, **opts))
+    # several cameras have the independent robot model only: the single camera's too (auto takes a field for
+    # the fixed tz's misfit, a systematic error of the chain)
+    single = solve(single_ds, options=SolveOptions(outliers=None, robot_errors="independent", **opts))
     multi = solve_multi(one, options=SolveOptions(outliers=None, **{**opts, "fix": multi_fix}))
     same_poses(single, multi)
     assert multi.method == opts.get("method", "stochastic")
@@ -205,6 +207,13 @@ def test_flagged_outliers_stay_in_and_the_result_says_so(tmp_path):
     back = load_result(tmp_path / "r.json")
     assert [(o.name, o.codes) for o in back.outliers] == [(o.name, o.codes) for o in res.outliers]
     assert [c.name for c in back.captures if c.outlier] == ["004", "011"]
+
+
+def test_auto_is_the_independent_model_with_several_cameras():
+    ds, _ = stereo_rig(30, n_captures=6)
+    auto = solve_multi(ds, options=SolveOptions(outliers=None, robot_errors="auto"))
+    ind = solve_multi(ds, options=SolveOptions(outliers=None))
+    assert np.array_equal(auto.poses["T_tool_left"], ind.poses["T_tool_left"])
 
 
 def test_what_several_cameras_cannot_do_is_refused_by_name():

@@ -45,7 +45,7 @@ def _field_with_a_gross_reading():
 @pytest.mark.parametrize("mode", ["drop", "flag"])
 def test_a_systematic_error_is_kept_on_a_one_camera_rig_as_for_one_camera(mode):
     ds = _field_with_a_gross_reading()
-    single = solve(ds, outliers=mode)
+    single = solve(ds, outliers=mode, robot_errors="independent")      # the model several cameras have
     multi = solve_multi(rig_of(ds), options=SolveOptions(outliers=mode))
     assert [n for n, _ in multi.outliers] == [n for n, _ in single.outliers] == [ds.captures[5].name]
     assert kept_warning(multi) == kept_warning(single) and kept_warning(multi)[0].startswith("8 robot reading(s)")

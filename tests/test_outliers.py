@@ -104,7 +104,8 @@ def test_the_default_result_leaves_out_what_it_names(seed):
 def test_flag_mode_says_first_that_the_estimate_includes_the_outliers():
     ds, truth = simulate("eye_in_hand", n_captures=20, seed=0, noise=NOISE, outlier_fraction=0.1)
     names = sorted(ds.captures[i].name for i in truth.outliers)
-    res = solve(ds, outliers="flag")
+    # (the independent model: auto's field takes up much of the outliers' error, X 5.6 mm off but NEES/12 0.8)
+    res = solve(ds, outliers="flag", robot_errors="independent")
     assert len(res.captures) == 20 and nees12(truth, res) > 100        # contaminated, as it says:
     assert res.warnings[0] == (
         f"the estimate and its covariance INCLUDE the 2 capture(s) named as outliers ({', '.join(names)}): the "

@@ -41,7 +41,7 @@ def _deviation(batch, X, Z):
 
 
 def _check_agreement(ds):
-    batch = rwhe.solve(ds)
+    batch = rwhe.solve(ds, robot_errors="independent")          # the session's robot model
     s, statuses = _replay(ds)
     before, _, _ = _deviation(batch, statuses[-1].X, statuses[-1].Z)
     assert before < BEFORE_SIGMA
@@ -153,6 +153,12 @@ def test_calibrate_incremental_equals_batch():
     assert len(seen) == 12 and rel_t < FINISH_REL and rot < FINISH_REL
     with pytest.raises(InputError, match="--incremental solves the stochastic model"):
         calibrate_incremental(ds, rwhe.SolveOptions(estimate_noise=True))
+    # the session's robot model is the independent one: auto is that model, the field is refused by name
+    auto = calibrate_incremental(ds, rwhe.SolveOptions(robot_errors="auto"))
+    assert np.array_equal(auto.X, res.X) and "robot_errors" not in auto.extra
+    with pytest.raises(InputError) as e:
+        calibrate_incremental(ds, rwhe.SolveOptions(robot_errors="correlated"))
+    assert e.value.field == "robot_errors" and "robot_errors 'correlated' is not available" in str(e.value)
 
 
 # -- next best pose ----------------------------------------------------------------------
@@ -194,7 +200,7 @@ def test_symmetric_board_images_are_relabelled_capture_by_capture():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         raw = load_koide(folder, session="calib_b", detect=False)
-        batch = rwhe.solve(load_koide(folder, session="calib_b"))
+        batch = rwhe.solve(load_koide(folder, session="calib_b"), robot_errors="independent")   # the session's
         s = Session(raw.setup, raw.camera, raw.board, raw.noise)
         for c in raw.captures:
             s.add_capture(c.tool_pose, image=c.image, name=c.name)

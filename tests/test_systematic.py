@@ -1,10 +1,12 @@
 """The systematic-error warning (rwhe.estimation.degeneracy.systematic_robot_errors).
 
-The stochastic model takes each robot reading's error as independent. Real
+The independent robot model takes each robot reading's error as independent. Real
 robots err systematically (kinematics): neighbouring poses then get similar
 corrections, and the reported covariance understates the uncertainty. The
 warning must stay silent on independent errors and speak on a smooth error
-field; Tabb's dataset is the real case (docs/benchmarks.md).
+field; Tabb's dataset is the real case (docs/benchmarks.md).  The default
+(``robot_errors="auto"``) models such a field where the evidence finds it: the
+independent model is then not used and there is nothing to warn of.
 """
 
 from __future__ import annotations
@@ -42,7 +44,7 @@ def test_a_smooth_robot_error_field_warns(seed):
     detected in 10 of 10 seeds; eye-to-hand 8 of 10, bench/systematic.py)."""
     ds, truth = simulate("eye_in_hand", n_captures=40, seed=seed)
     bad = with_error_field(ds, truth, np.random.default_rng(seed))
-    r = solve(bad)
+    r = solve(bad, robot_errors="independent")
     rho = neighbour_correlation(*_corrections(bad, r), bad.noise.robot_sigmas())
     assert rho[6] > 0.4, rho
     w = [w for w in r.warnings if SYSTEMATIC in w]
@@ -51,6 +53,9 @@ def test_a_smooth_robot_error_field_warns(seed):
     shown = float(re.search(r"correlate \((-?[0-9.]+); wx wy wz", w[0]).group(1))
     assert shown > 0.4          # over the captures not flagged as outliers, so it may differ from rho[6]
     assert SYSTEMATIC in "\n".join(r.to_dict()["warnings"])
+    default = solve(bad)                                  # auto: the field modelled, no warning
+    assert default.extra["robot_errors"]["model"] == "correlated"
+    assert not any(SYSTEMATIC in w for w in default.warnings)
 
 
 def test_too_few_captures_say_nothing():
@@ -65,6 +70,6 @@ def test_tabb_is_flagged():
     from rwhe.datasets import public
     folder = SHARED_DATASETS / "tabb_ds1"
     ds = public.load_tabb(folder, source="poses")
-    r = solve(ds)
+    r = solve(ds, robot_errors="independent")
     w = [w for w in r.warnings if SYSTEMATIC in w]
     assert len(w) == 1, r.warnings

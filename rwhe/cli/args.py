@@ -236,10 +236,11 @@ SOLVE_ARGS = {
                               help="a capture whose standardised residuals exceed this many sigmas is an outlier "
                                    "(default 6)"),
     "robot_errors": dict(choices=["independent", "correlated", "auto"],
-                         help="the robot's pose errors: independent per reading (default), correlated (a smooth "
-                              "field over the workspace plus independent noise), or auto (the field where the "
-                              "evidence favours it; with joints, the calibrated kinematics where the data "
-                              "favour them); see docs/robot-errors.md"),
+                         help="the robot's pose errors: auto (default: the field where the evidence favours it; "
+                              "with joints, the calibrated kinematics where the data favour them; otherwise, and "
+                              "where only that model is available, independent), independent per reading, or "
+                              "correlated (a smooth field over the workspace plus independent noise); see "
+                              "docs/robot-errors.md"),
     "calibrate_kinematics": dict(choices=["offsets", "geometric"], nargs="?", const="geometric",
                                  help="calibrate the robot's kinematics from the captures' joint readings in the "
                                       "same graph: the joint offsets only, or every joint's geometry (local POE, "

@@ -50,8 +50,9 @@ def fit(pb: Problem, *, normal: list | None = None) -> Result:
 
 def takes_robot_error_model(pb: Problem) -> bool:
     """:func:`solve_stochastic` chooses a robot-error model (:mod:`rwhe.estimation.robot_field`): a
-    ``robot_errors`` other than "independent", on a setup that is not SCARA."""
-    return pb.options.robot_errors != "independent" and not pb.dataset.setup.scara
+    ``robot_errors`` other than "independent", on a setup that is not SCARA, without calibrated kinematics
+    (``auto`` is the independent model there; ``correlated`` is refused by name before)."""
+    return pb.options.robot_errors != "independent" and not pb.dataset.setup.scara and pb.kinematic is None
 
 
 def without_outlier_test(pb: Problem) -> Problem:

@@ -44,6 +44,12 @@ def replay(session_class, dataset: Dataset, options=None, *, rrd: str | None = N
             raise InputError("--incremental solves the stochastic model with fixed intrinsics and noise: "
                              "method, refine_intrinsics, estimate_noise and start are not available",
                              file=dataset.source, field="incremental")
+        if so.robot_errors == "correlated":
+            raise InputError("--incremental solves the independent robot model (iSAM2 adds each capture's own "
+                             "factors; the error field couples every capture): robot_errors 'correlated' is not "
+                             "available; solve in one batch (without --incremental)", file=dataset.source,
+                             field="robot_errors")
+        so = replace(so, robot_errors="independent")   # auto: the session's model, in its outlier pass too
         if so.calibrate_kinematics is not None:
             raise InputError("--incremental does not calibrate the kinematics: which error parameters are free "
                              "is decided from every capture's joint readings together (the identifiability "

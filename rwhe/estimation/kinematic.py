@@ -391,7 +391,7 @@ def kinematic_model(dataset, options) -> KinematicModel:
     if dataset.setup.scara:
         raise InputError("calibrate_kinematics is not available for SCARA setups (their robot poses are held to "
                          "base-z rotations)", field="setup")
-    if options.robot_errors != "independent":
+    if options.robot_errors == "correlated":       # auto: the independent model on top of the kinematics
         raise InputError("calibrate_kinematics models the robot's systematic error itself: give it with "
                          "robot_errors='independent'", field="robot_errors")
     chain = dataset.kinematics

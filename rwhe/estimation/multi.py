@@ -57,7 +57,7 @@ __all__ = ["node_key", "intrinsics_key", "observation_links", "multi_graph", "mu
 
 def check_multi_options(ds: MultiDataset, options: SolveOptions) -> None:
     """InputError (naming the option) for what a several-camera solve cannot do."""
-    if options.robot_errors != "independent":
+    if options.robot_errors == "correlated":       # auto: the independent model, the one several cameras have
         raise InputError(f"robot_errors={options.robot_errors!r} is not available with several cameras yet (the "
                          "robot error field of docs/robot-errors.md is a single-camera model); use independent",
                          field="robot_errors")

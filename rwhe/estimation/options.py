@@ -57,14 +57,17 @@ class SolveOptions:
     kept and named in one warning (a gross error of a few sigma more than its
     neighbours' can then stay in; :func:`rwhe.estimation.outliers.shared_with_neighbours`).
 
-    ``robot_errors``: "independent" (default) gives each reading its own robot noise;
+    ``robot_errors``: "auto" (default) takes the field below only where the evidence
+    favours it and a blocked check on the training captures does not find it predicting
+    worse beyond them, and with joint readings and the nominal chain first calibrates the
+    kinematics, kept where the data favour them over the nominal chain
+    (:mod:`rwhe.estimation.auto_kinematics`; its result then predicts from joints, not tool
+    poses); otherwise, and wherever only the independent model is available (methods other
+    than stochastic, SCARA setups, several cameras, ``calibrate_kinematics`` given, the
+    incremental session), it is "independent": each reading its own robot noise.
     "correlated" adds a smooth error field over the workspace and estimates its
-    hyperparameters and the noise (:mod:`rwhe.estimation.robot_field`); "auto" takes the
-    field only where the evidence favours it and a blocked check on the training captures
-    does not find it predicting worse beyond them (stochastic, non-SCARA setups), and with
-    joint readings and the nominal chain first calibrates the kinematics, kept where the data
-    favour them over the nominal chain (:mod:`rwhe.estimation.auto_kinematics`; its result then
-    predicts from joints, not tool poses).  With the
+    hyperparameters and the noise (:mod:`rwhe.estimation.robot_field`; refused by name
+    where it is not available).  With the
     field, the field model's estimate is the noise estimate; where ``auto`` refuses a field
     the evidence favours, ``estimate_noise`` leaves the noise as given (with a warning): the
     variance components would inflate the independent noise to cover the correlated error.
@@ -93,7 +96,7 @@ class SolveOptions:
     start: tuple = ()
     outliers: str | None = "drop"
     outlier_threshold: float = 6.0
-    robot_errors: str = "independent"
+    robot_errors: str = "auto"
     calibrate_kinematics: str | None = None
     kinematic_tolerance: tuple | str | None = None
 

@@ -77,7 +77,7 @@ class SessionOptions:
             object.__setattr__(self, "rrd", os.fspath(self.rrd))
 
     def solve_options(self):
-        return SolveOptions(method="stochastic", init=self.init, robust=self.robust,
+        return SolveOptions(method="stochastic", robot_errors="independent", init=self.init, robust=self.robust,
                             robust_threshold=self.robust_threshold, fix=self.fix,
                             max_iterations=self.max_iterations, min_error=self.min_error, outliers=self.outliers)
 

@@ -88,9 +88,17 @@ def _shared(name, **kw):
         return public.load_public(SHARED_DATASETS / name, **kw)
 
 
+# The default (robot_errors="auto") takes the robot-error field on these three; the ``_independent`` cases are
+# the results stored before that default, by the independent model (their files renamed, not written again).
+
 def case_kuka1_corners():
     ds = _shared("rwhe_calib_kuka_1", source="corners")
     return None if ds is None else _solve(ds)
+
+
+def case_kuka1_corners_independent():
+    ds = _shared("rwhe_calib_kuka_1", source="corners")
+    return None if ds is None else _solve(ds, robot_errors="independent")
 
 
 def case_ethz_poses():
@@ -98,13 +106,24 @@ def case_ethz_poses():
     return None if ds is None else _solve(ds)
 
 
+def case_ethz_poses_independent():
+    ds = _shared("ethz_robot_arm_real")
+    return None if ds is None else _solve(ds, robot_errors="independent")
+
+
 def case_tabb_poses_estimate_noise():
     ds = _shared("tabb_ds1", source="poses")
     return None if ds is None else _solve(ds, estimate_noise=True)
 
 
+def case_tabb_poses_estimate_noise_independent():
+    ds = _shared("tabb_ds1", source="poses")
+    return None if ds is None else _solve(ds, estimate_noise=True, robot_errors="independent")
+
+
 CASES = {name[5:]: fn for name, fn in sorted(globals().items()) if name.startswith("case_")}
-SHARED_CASES = {"kuka1_corners", "ethz_poses", "tabb_poses_estimate_noise"}
+SHARED_CASES = {"kuka1_corners", "ethz_poses", "tabb_poses_estimate_noise", "kuka1_corners_independent",
+                "ethz_poses_independent", "tabb_poses_estimate_noise_independent"}
 
 
 def normalise(d):
@@ -165,11 +184,15 @@ def _flatten(x):
 
 
 def main(argv):
+    """``--write`` [NAME ...]: every case, or those named."""
     if "--write" not in argv:
         print(__doc__)
         return 2
     RESULTS.mkdir(exist_ok=True)
+    names = [a for a in argv if a != "--write"]
     for name, fn in CASES.items():
+        if names and name not in names:
+            continue
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             d = fn()

@@ -50,8 +50,9 @@ def trial(robot: str, setup: str, seed: int, n: int = 30, n_test: int = 30) -> d
         nees = float(e @ np.linalg.solve(k.covariance, e)) / len(e)
         q_true, q_read, T_true = heldout_joints(tr, ds, n_test, rng)
         T_cal, P_cal = predict_kinematic(k, r.setup, r.X, r.Z, q_read)
-        # today's solve with the nominal chain (the dataset as read), predicting from nominal FK of the readings
-        r_nom = solve(ds)
+        # the independent solve with the nominal chain (the dataset as read), predicting from nominal FK of the
+        # readings (the default, auto, would calibrate the kinematics from the joints itself)
+        r_nom = solve(ds, robot_errors="independent")
         T_nom = predict(r_nom, ds.kinematics.forward(q_read)).T_camera_board
         # the floor: the true chain's tool poses, the robot noise that of the joint readings at the tool
         C = residual_covariances(tr.chain, np.stack([c.joints for c in ds.captures]), ds.noise)
@@ -59,7 +60,7 @@ def trial(robot: str, setup: str, seed: int, n: int = 30, n_test: int = 30) -> d
         noise = replace(ds.noise, robot_rotation_rad=float(np.mean(s[:3])), robot_translation_m=float(np.mean(s[3:])))
         true_ds = ds.replace(noise=noise, captures=tuple(replace(c, tool_pose=tr.chain.forward(c.joints))
                                                          for c in ds.captures))
-        r_true = solve(true_ds)
+        r_true = solve(true_ds, robot_errors="independent")
         T_floor = predict(r_true, tr.chain.forward(q_read)).T_camera_board
     pts = ds.board.points
     err = np.stack([se3_log(inverse(a) @ b) for a, b in zip(T_cal, T_true)])
