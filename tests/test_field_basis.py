@@ -3,7 +3,8 @@
 At the training readings ``phi phi^T`` is the kernel matrix (to the truncation); at a new reading the
 weights carry the process's conditional mean and the remainder its conditional variance, so the
 prediction of a weight-space solve is the Gaussian process's posterior, mean and covariance; result
-files written with the random Fourier features predict as before.
+files written with the random Fourier features predict as before.  Each holds for the kernel as defined
+and for the centred one (the process less its mean over the training readings, the default basis's).
 """
 
 from __future__ import annotations
@@ -32,44 +33,71 @@ def _readings(rng, n, spread_m=0.3):
     return np.stack([se3_exp(np.r_[0.05 * rng.normal(size=3), spread_m * rng.uniform(-1, 1, 3)]) for _ in range(n)])
 
 
-def _kernel(B1, B2, length_m):
-    """The squared-exponential kernel over tool position, from the definition."""
+def _se(B1, B2, length_m):
     d2 = np.sum((B1[:, None, :3, 3] - B2[None, :, :3, 3]) ** 2, axis=-1)
     return np.exp(-0.5 * d2 / length_m ** 2)
 
 
+def _kernel(B1, B2, length_m, train=None):
+    """The squared-exponential kernel over tool position, from the definition; with ``train`` (readings), the
+    centred kernel of the process less its mean over them: ``k(x, x') - m(x) - m(x') + mean m``."""
+    k = _se(B1, B2, length_m)
+    if train is None:
+        return k
+    m1, m2 = _se(B1, train, length_m).mean(axis=1), _se(B2, train, length_m).mean(axis=1)
+    return k - m1[:, None] - m2[None, :] + _se(train, train, length_m).mean()
+
+
+CENTRED = pytest.mark.parametrize("centred", [False, True])
+
+
+@CENTRED
 @pytest.mark.parametrize("length_m", [0.05, 0.2, 0.8])
-def test_the_basis_reproduces_the_training_kernel(length_m):
+def test_the_basis_reproduces_the_training_kernel(length_m, centred):
     B = _readings(np.random.default_rng(1), 40)
-    basis = make_basis(B, length_m, 0.0, kind="exact")
-    assert isinstance(basis, KernelBasis)
+    basis = make_basis(B, length_m, 0.0, kind="exact", centred=centred)
+    assert isinstance(basis, KernelBasis) and basis.centred == centred
     phi = basis.features(B)
-    K = _kernel(B, B, length_m)
+    K = _kernel(B, B, length_m, B if centred else None)
     assert np.max(np.abs(phi @ phi.T - K)) < 1e-8
-    # the rank: the eigenvalues above RANK_RTOL of the largest, at most N; a long length scale drops some
+    # the rank: the eigenvalues above RANK_RTOL of the largest, at most N (centred: N - 1, the mean gone); a long
+    # length scale drops some
     lam = np.linalg.eigvalsh(K)
     assert phi.shape == (40, int(np.sum(lam > RANK_RTOL * lam[-1])))
-    if length_m == 0.8:
+    if length_m == 0.8 or centred:
         assert phi.shape[1] < 40
+    if centred:                                     # the process less its mean: every field sums to 0 there
+        assert np.max(np.abs(phi.sum(axis=0))) < 1e-8 * np.max(np.abs(phi))
     assert np.all(basis.lam > RANK_RTOL * basis.lam.max())
     # deterministic: the same readings give the same basis
-    assert np.array_equal(make_basis(B, length_m, 0.0, kind="exact").features(B), phi)
+    assert np.array_equal(make_basis(B, length_m, 0.0, kind="exact", centred=centred).features(B), phi)
 
 
-def test_the_remainder_is_zero_at_the_training_readings_and_the_prior_far_away():
+@CENTRED
+def test_the_remainder_is_zero_at_the_training_readings_and_the_prior_far_away(centred):
     rng = np.random.default_rng(2)
     B = _readings(rng, 30)
-    basis = make_basis(B, 0.2, 0.0, kind="exact")
+    basis = make_basis(B, 0.2, 0.0, kind="exact", centred=centred)
     assert np.max(np.abs(basis.remainder(B))) < 1e-8
     far = B[:3].copy()
     far[:, :3, 3] += 100.0                                   # 500 length scales away
-    assert np.allclose(np.diag(basis.remainder(far)), 1.0, atol=1e-12)
-    # between the readings it lies in [0, 1]; it is the process's conditional variance given the training values
+    # the prior there: 1 (centred: the process there less the training readings' mean, which their centred
+    # values do not give: 1 + its variance less what the weights carry)
+    t = B if centred else None
+    prior = float(_kernel(far[:1], far[:1], 0.2, t)[0, 0])
+    assert math.isclose(prior, 1.0 + (_se(B, B, 0.2).mean() if centred else 0.0), rel_tol=1e-12)
+    # it is the process's conditional variance given the training values (the centred process's: given its values
+    # at the training readings, whose sum is 0), between the readings and far from them
+    for new in (_readings(rng, 20), far):
+        r = basis.remainder(new)
+        K, k, kk = _kernel(B, B, 0.2, t), _kernel(new, B, 0.2, t), _kernel(new, new, 0.2, t)
+        assert np.allclose(r, kk - k @ np.linalg.pinv(K, rcond=1e-10, hermitian=True) @ k.T, atol=1e-7)
+        assert np.allclose(basis.remainder_diag(new), np.diag(r), atol=1e-7)
+        assert np.all(np.diag(r) >= 0) and np.all(np.diag(r) <= prior + 1e-12) and np.max(np.diag(r)) > 1e-3
+    if not centred:
+        assert np.allclose(np.diag(basis.remainder(far)), 1.0, atol=1e-12)
     new = _readings(rng, 20)
     r = basis.remainder(new)
-    K, k, kk = _kernel(B, B, 0.2), _kernel(new, B, 0.2), _kernel(new, new, 0.2)
-    assert np.allclose(r, kk - k @ np.linalg.solve(K, k.T), atol=1e-7)
-    assert np.all(np.diag(r) >= 0) and np.all(np.diag(r) <= 1) and np.max(np.diag(r)) > 1e-3
     # in the field's units: kron with the component variances
     sig = np.r_[np.full(3, 2e-3), np.full(3, 1e-3)]
     R = remainder_covariance(basis, sig, new)
@@ -90,7 +118,8 @@ def _toy_linearised(y, scale):
                                   np.zeros((n, 6)), np.zeros((n, p, p)), np.zeros((n, p)), np.sum(y ** 2, axis=1))
 
 
-def test_the_weight_space_mean_and_covariance_are_the_gaussian_process_posterior():
+@CENTRED
+def test_the_weight_space_mean_and_covariance_are_the_gaussian_process_posterior(centred):
     """On the toy graph the field's mean at new readings, phi(x*) V_mean from the linearised model's
     posterior (rwhe.estimation.field_check.posterior_mean, the algebra of the solve's start), equals the
     process's posterior mean k*^T (a^2 K + (s^2 + 1) I)^-1 y a^2 computed directly; and the weights'
@@ -101,11 +130,12 @@ def test_the_weight_space_mean_and_covariance_are_the_gaussian_process_posterior
     B = _readings(rng, n)
     new = _readings(rng, 7)
     y = rng.normal(size=(n, 6))
-    basis = make_basis(B, length, 0.0, kind="exact")
+    basis = make_basis(B, length, 0.0, kind="exact", centred=centred)
     phi = basis.features(B)
     x, _ = posterior_mean(_toy_linearised(y, s), np.arange(n), s, 1.0, phi, a)
     V = x[1:].reshape(phi.shape[1], 6)
-    K, k, kk = _kernel(B, B, length), _kernel(new, B, length), _kernel(new, new, length)
+    t = B if centred else None
+    K, k, kk = _kernel(B, B, length, t), _kernel(new, B, length, t), _kernel(new, new, length, t)
     C = a ** 2 * K + (s ** 2 + 1.0) * np.eye(n)
     gp_mean = a ** 2 * k @ np.linalg.solve(C, y)
     assert np.max(np.abs(basis.features(new) @ V - gp_mean)) < 1e-8 * np.max(np.abs(gp_mean))
@@ -118,17 +148,18 @@ def test_the_weight_space_mean_and_covariance_are_the_gaussian_process_posterior
     assert np.max(np.abs(ph @ cov_V @ ph.T - gp_cov)) > 0.05 * a ** 2       # without the remainder: not it
 
 
-def test_predicted_covariance_matches_monte_carlo_on_the_models_own_prior():
+@CENTRED
+def test_predicted_covariance_matches_monte_carlo_on_the_models_own_prior(centred):
     """Fields drawn from the process itself at training and new readings, noisy values at the training
     ones: the weight-space prediction at the new readings with the remainder has NEES/dof 1 over 2000 draws;
     without it the prediction is overconfident."""
     rng = np.random.default_rng(4)
     n, m, length, s = 30, 10, 0.2, 0.3
     B, new = _readings(rng, n), _readings(rng, m, spread_m=0.45)     # the new readings partly outside
-    basis = make_basis(B, length, 0.0, kind="exact")
+    basis = make_basis(B, length, 0.0, kind="exact", centred=centred)
     phi, ph = basis.features(B), basis.features(new)
     both = np.concatenate([B, new])
-    L = np.linalg.cholesky(_kernel(both, both, length) + 1e-10 * np.eye(n + m))
+    L = np.linalg.cholesky(_kernel(both, both, length, B if centred else None) + 1e-10 * np.eye(n + m))
     cov_V = np.linalg.inv(phi.T @ phi / s ** 2 + np.eye(phi.shape[1]))
     P_with = ph @ cov_V @ ph.T + basis.remainder(new)
     P_without = ph @ cov_V @ ph.T
@@ -144,10 +175,14 @@ def test_predicted_covariance_matches_monte_carlo_on_the_models_own_prior():
     assert nees[1] > 1.5, nees
 
 
-def test_the_exact_basis_round_trips_through_its_dict():
+@CENTRED
+def test_the_exact_basis_round_trips_through_its_dict(centred):
+    """And a file written before the centred basis (no "centred" key) loads as the kernel it was made with."""
     B = _readings(np.random.default_rng(5), 12)
-    basis = make_basis(B, 0.3, 0.1, kind="exact")
+    basis = make_basis(B, 0.3, 0.1, kind="exact", centred=centred)
+    assert ("centred" in basis.to_dict()) == centred
     again = basis_from_dict(basis.to_dict())
+    assert again.centred == centred
     new = _readings(np.random.default_rng(6), 4)
     assert isinstance(again, KernelBasis)
     assert np.array_equal(again.features(new), basis.features(new))
@@ -194,7 +229,9 @@ def test_the_default_basis_is_the_exact_kernel_and_its_rank_at_most_the_captures
     assert field_basis.BASIS == "exact"
     B = _readings(np.random.default_rng(8), 15)
     basis = make_basis(B, 0.05, 0.0)
-    assert isinstance(basis, KernelBasis) and basis.features(B).shape == (15, 15)
+    # centred (the default): rank N - 1, the mean over the training readings gone (it is X's or Z's)
+    assert field_basis.CENTRED and basis.centred
+    assert isinstance(basis, KernelBasis) and basis.features(B).shape == (15, 14)
     assert math.isclose(float(se_kernel(np.zeros((1, 6)), np.zeros((1, 6)), 1.0)[0, 0]), 1.0)
 
 

@@ -39,6 +39,12 @@ import numpy as np
 BASIS = "exact"
 #: the exact basis keeps the training kernel's eigenvalues above this fraction of the largest
 RANK_RTOL = 1e-10
+#: the exact basis's process less its mean over the training readings: a field the same at every capture is
+#: a different X (eye-in-hand) or Z (eye-to-hand), which the data cannot tell apart from the field; with its
+#: mean in the field, X's and Z's covariances carried the field's prior variance of that mean (Tabb's demo:
+#: T_tool_camera's sigmas 5.7-11 mm), although an X that absorbs it is what a user applies to the robot's
+#: readings.  Centred, X and Z absorb it (flat priors) and every prediction is the same to first order.
+CENTRED = True
 #: random Fourier features of the "rff" basis (W has 6 * FEATURES components)
 FEATURES = 40
 SEED = 20261220
@@ -75,7 +81,8 @@ def se_kernel(u: np.ndarray, v: np.ndarray, length_m: float) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class KernelBasis:
-    """The exact kernel's basis at the training readings; see the module docstring."""
+    """The exact kernel's basis at the training readings; see the module docstring.  ``centred``: the kernel of
+    the process less its mean over the training readings (:func:`make_basis`'s; files written before it: not)."""
 
     center_m: np.ndarray            # (3,) mean tool position, base frame
     R_mean: np.ndarray              # (3, 3) mean tool orientation
@@ -84,12 +91,35 @@ class KernelBasis:
     inputs_m: np.ndarray            # (N, 6) kernel inputs of the training readings (kernel_inputs)
     U: np.ndarray                   # (N, M) eigenvectors of the training kernel kept
     lam: np.ndarray                 # (M,) their eigenvalues
+    centred: bool = False
 
     def _inputs(self, tool_poses) -> np.ndarray:
         return kernel_inputs(tool_poses, self.center_m, self.R_mean, self.lever_m)
 
+    def _means(self) -> tuple[np.ndarray, float]:
+        """(N,) each training reading's mean kernel over the training readings, and their mean."""
+        if "_m" not in self.__dict__:
+            m = se_kernel(self.inputs_m, self.inputs_m, self.length_m).mean(axis=1)
+            object.__setattr__(self, "_m", (m, float(m.mean())))
+        return self.__dict__["_m"]
+
+    def _cross(self, u: np.ndarray) -> np.ndarray:
+        """(n, N) the kernel between inputs ``u`` and the training readings (centred where the basis is)."""
+        k = se_kernel(u, self.inputs_m, self.length_m)
+        if not self.centred:
+            return k
+        m, mbar = self._means()
+        return k - k.mean(axis=1, keepdims=True) - m[None, :] + mbar
+
+    def _self(self, u: np.ndarray) -> np.ndarray:
+        """(n,) the kernel's value at each input with itself (centred where the basis is)."""
+        if not self.centred:
+            return np.ones(len(u))
+        _, mbar = self._means()
+        return 1.0 - 2.0 * se_kernel(u, self.inputs_m, self.length_m).mean(axis=1) + mbar
+
     def _phi(self, u: np.ndarray) -> np.ndarray:
-        return se_kernel(u, self.inputs_m, self.length_m) @ (self.U / np.sqrt(self.lam))
+        return self._cross(u) @ (self.U / np.sqrt(self.lam))
 
     def features(self, tool_poses) -> np.ndarray:
         """(n, M) basis values ``k(x, X) U_r diag(lam_r)^-1/2`` at readings ``tool_poses`` (n, 4, 4)."""
@@ -102,20 +132,27 @@ class KernelBasis:
         training readings, ``k(x, x) = 1`` far from them."""
         u = self._inputs(tool_poses)
         phi = self._phi(u)
-        R = se_kernel(u, u, self.length_m) - phi @ phi.T
+        k = se_kernel(u, u, self.length_m)
+        if self.centred:
+            m, mbar = self._means()
+            mu = se_kernel(u, self.inputs_m, self.length_m).mean(axis=1)
+            k = k - mu[:, None] - mu[None, :] + mbar
+        R = k - phi @ phi.T
         R = 0.5 * (R + R.T)
         s, V = np.linalg.eigh(R)
         return (V * np.clip(s, 0.0, None)) @ V.T
 
     def remainder_diag(self, tool_poses) -> np.ndarray:
         """(n,) the diagonal of :meth:`remainder` without its (n, n) matrix: each reading's own
-        ``max(0, k(x, x) - |phi(x)|^2)`` with ``k(x, x) = 1`` (what prediction reading by reading needs)."""
-        return np.clip(1.0 - np.sum(self.features(tool_poses) ** 2, axis=1), 0.0, None)
+        ``max(0, k(x, x) - |phi(x)|^2)`` (``k(x, x) = 1``, centred ``1 - 2 m(x) + mean m``; what prediction
+        reading by reading needs)."""
+        u = self._inputs(tool_poses)
+        return np.clip(self._self(u) - np.sum(self._phi(u) ** 2, axis=1), 0.0, None)
 
     def to_dict(self) -> dict:
         return {"kind": "exact", "center_m": self.center_m.tolist(), "R_mean": self.R_mean.tolist(),
                 "length_m": self.length_m, "lever_m": self.lever_m, "inputs_m": self.inputs_m.tolist(),
-                "U": self.U.tolist(), "lam": self.lam.tolist()}
+                "U": self.U.tolist(), "lam": self.lam.tolist(), **({"centred": True} if self.centred else {})}
 
 
 @dataclass(frozen=True, eq=False)
@@ -161,17 +198,19 @@ def basis_from_dict(d: dict) -> FieldBasis:
     kind = d.get("kind", "rff")
     if kind == "exact":
         return KernelBasis(*common, np.asarray(d["inputs_m"], float).reshape(-1, 6), np.asarray(d["U"], float),
-                           np.asarray(d["lam"], float))
+                           np.asarray(d["lam"], float), bool(d.get("centred", False)))
     if kind == "rff":
         return FourierBasis(*common, np.asarray(d["omega"], float), np.asarray(d["beta"], float))
     raise ValueError(f"robot_errors.basis: unknown kind {kind!r}; expected 'exact' or 'rff'")
 
 
 def make_basis(tool_poses, length_m: float, lever_m: float, features: int = FEATURES, seed: int = SEED,
-               ws: tuple | None = None, kind: str | None = None) -> FieldBasis:
+               ws: tuple | None = None, kind: str | None = None, centred: bool | None = None) -> FieldBasis:
     """The field's basis over the training readings ``tool_poses`` (n, 4, 4) of kind ``kind`` (default
     :data:`BASIS`); ``features``, ``seed``: the "rff" basis's.  ``ws``: :func:`workspace` of
-    ``tool_poses`` where the caller has it."""
+    ``tool_poses`` where the caller has it.  ``centred`` (default :data:`CENTRED`): the exact basis of the
+    process less its mean over ``tool_poses``, kernel ``k(x, x') - m(x) - m(x') + mean m`` with ``m(x)`` the
+    mean of ``k(x, X_j)`` over the training readings."""
     kind = kind or BASIS
     c, R, _, _ = ws or workspace(tool_poses)
     if kind == "rff":
@@ -181,9 +220,14 @@ def make_basis(tool_poses, length_m: float, lever_m: float, features: int = FEAT
     if kind != "exact":
         raise ValueError(f"unknown field basis {kind!r}; expected 'exact' or 'rff'")
     u = kernel_inputs(tool_poses, c, R, float(lever_m))
-    lam, U = np.linalg.eigh(se_kernel(u, u, float(length_m)))
+    centred = CENTRED if centred is None else bool(centred)
+    k = se_kernel(u, u, float(length_m))
+    if centred:
+        m = k.mean(axis=1)
+        k = k - m[:, None] - m[None, :] + m.mean()
+    lam, U = np.linalg.eigh(0.5 * (k + k.T))
     keep = lam > RANK_RTOL * lam[-1]
-    return KernelBasis(c, R, float(length_m), float(lever_m), u, U[:, keep], lam[keep])
+    return KernelBasis(c, R, float(length_m), float(lever_m), u, U[:, keep], lam[keep], centred)
 
 
 def remainder_covariance(basis: FieldBasis, field_sigmas: np.ndarray, tool_poses) -> np.ndarray:
@@ -200,5 +244,5 @@ def remainder_variances(basis: FieldBasis, field_sigmas: np.ndarray, tool_poses)
     return basis.remainder_diag(tool_poses)[:, None] * np.asarray(field_sigmas, float)[None, :] ** 2
 
 
-__all__ = ["BASIS", "FEATURES", "RANK_RTOL", "SEED", "FieldBasis", "FourierBasis", "KernelBasis", "basis_from_dict",
+__all__ = ["BASIS", "CENTRED", "FEATURES", "RANK_RTOL", "SEED", "FieldBasis", "FourierBasis", "KernelBasis", "basis_from_dict",
            "kernel_inputs", "make_basis", "remainder_covariance", "remainder_variances", "se_kernel", "workspace"]
