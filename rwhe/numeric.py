@@ -91,11 +91,20 @@ _BLAS_DEPTH = 0                 # blocks entered and not yet left, in every thre
 _BLAS_SAVED: list = []          # (set, get, count) of each OpenBLAS when a block first saw it
 
 
+def _address(fn) -> int:
+    """The address of a ctypes function: the same library's setter from two scans of the process's libraries
+    (:func:`_openblas_controls` scans again once scipy.linalg is imported) is two Python objects at one address."""
+    import ctypes
+
+    return int(ctypes.cast(fn, ctypes.c_void_p).value or 0)
+
+
 def _take_new_libraries() -> None:
-    """Under the lock, inside a block: every OpenBLAS loaded and not yet saved, its count saved and set to one."""
-    seen = {id(s) for s, _, _ in _BLAS_SAVED}
+    """Under the lock, inside a block: every OpenBLAS loaded and not yet saved, its count saved and set to one
+    (a library known by its setter's address: saved again, it would be restored to the one thread set here)."""
+    seen = {_address(s) for s, _, _ in _BLAS_SAVED}
     for s, g in _openblas_controls():
-        if id(s) not in seen:
+        if _address(s) not in seen:
             _BLAS_SAVED.append((s, g, g()))
             s(1)
 

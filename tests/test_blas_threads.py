@@ -76,3 +76,32 @@ def test_a_library_loaded_inside_a_block_is_taken_and_restored(controls):
         nm._openblas_controls = saved
     nm.single_thread_new_blas()                     # outside a block: nothing
     assert _counts(controls) == [2] * len(controls)
+
+
+def test_scipy_imported_inside_a_block_leaves_every_count_as_it_was():
+    """In a fresh process (numpy's OpenBLAS loaded, scipy's not): scipy.linalg imported inside the block, as the
+    field's solve does, rescans the libraries, which makes new ctypes objects for numpy's; it must not be saved
+    again at one thread (it was: numpy stayed on one thread after every solve that took the field)."""
+    import subprocess
+    import sys
+
+    code = """
+import numpy
+from rwhe.numeric import _openblas_controls, single_threaded_blas, single_thread_new_blas
+before = [g() for _, g in _openblas_controls()]
+for s, _ in _openblas_controls():
+    s(2)
+with single_threaded_blas():
+    import scipy.linalg
+    loaded = [g() for _, g in _openblas_controls()]
+    single_thread_new_blas()
+    inside = [g() for _, g in _openblas_controls()]
+after = [g() for _, g in _openblas_controls()]
+print(len(before), inside, after, [2] + loaded[1:])
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split(" ", 1)
+    if out[0] == "0":
+        pytest.skip("no OpenBLAS found in this process")
+    inside, after, expected = (eval(x) for x in out[1].replace("] [", "]|[").split("|"))
+    assert inside == [1] * len(inside) and len(inside) >= 2
+    assert after == expected                # numpy's as set before the block, scipy's as it was loaded
