@@ -157,6 +157,26 @@ def test_unknown_robot_error_model_is_named():
         SolveOptions(robot_errors="smooth")
 
 
+def test_where_only_the_independent_model_exists_auto_is_it_and_correlated_is_refused():
+    """The methods other than stochastic, SCARA setups and the motion-pairs formulation have no field: the
+    default (auto) solves as independent, correlated is refused by name."""
+    from rwhe.estimation.motion_pairs import as_motion_pairs
+
+    ds, _ = simulate(seed=3, n_captures=12)
+    scara, _ = simulate("scara_eye_in_hand", seed=3, n_captures=12)
+    for data, kw, msg in ((ds, dict(method="linear"), "robot_errors='correlated' needs the stochastic method "
+                           "(every robot pose a variable), not 'linear'"),
+                          (scara, {}, "robot_errors='correlated' is not available for SCARA setups (their robot "
+                           "poses are held to base-z rotations); use independent"),
+                          (as_motion_pairs(ds), {}, "robot_errors='correlated' needs the fixed-target formulation "
+                           "(a board seen by every capture), not motion_pairs")):
+        with pytest.raises(InputError) as e:
+            solve(data, robot_errors="correlated", **kw)
+        assert e.value.field == "robot_errors" and msg in str(e.value)
+        auto, ind = solve(data, **kw), solve(data, robot_errors="independent", **kw)
+        assert np.array_equal(auto.X, ind.X) and "robot_errors" not in (getattr(auto, "extra", None) or {})
+
+
 def test_reduces_to_the_independent_model_when_the_field_amplitude_vanishes(monkeypatch):
     ds, _ = simulate(seed=4)
     ref = solve(ds)

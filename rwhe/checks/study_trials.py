@@ -231,7 +231,7 @@ def run_trial(index: int, point: GridPoint, trial: int, seed: int, *, board: tup
                         failure=f"no bound: {type(e).__name__}: {e}"[:200])
     crb_row = {f"{b}_crb_{UNITS[b]}": v for b, v in _block_sigmas(crb).items()}
     try:
-        res = solve(ds, method, outliers=None)
+        res = solve(ds, method, outliers=None, robot_errors="independent")   # the model the bound is of
     except Exception as e:                       # a degenerate draw fails this trial, not the study
         msg = str(e).strip().splitlines()
         out = dict(nan, **crb_row)

@@ -74,12 +74,13 @@ def _solve(tool_poses: np.ndarray, board_poses: np.ndarray, init: str, noise: No
     ds = Dataset(setup=Setup.EYE_IN_HAND, noise=noise or Noise(), source="<opencv>",
                  captures=tuple(Capture(tool_pose=B, board_pose=A, name=str(i))
                                 for i, (B, A) in enumerate(zip(tool_poses, board_poses))))
+    # the independent model (docs/opencv.md): one X, as calibrateHandEye returns, not a field's
     try:
-        return solve(ds, "stochastic", init=init, outliers=None)
+        return solve(ds, "stochastic", init=init, outliers=None, robot_errors="independent")
     except InputError:
         raise
     except Exception:          # the named closed form broke down on this data (cv2.error, DegenerateError)
-        return solve(ds, "stochastic", init="auto", outliers=None)
+        return solve(ds, "stochastic", init="auto", outliers=None, robot_errors="independent")
 
 
 def _covariance(result) -> np.ndarray:

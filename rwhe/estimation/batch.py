@@ -118,6 +118,9 @@ def solve_as_given(dataset: Dataset, options: SolveOptions) -> Result:
         if options.calibrate_kinematics is not None:
             raise InputError("calibrate_kinematics needs the fixed-target formulation (a board seen by every "
                              "capture), not motion_pairs", file=dataset.source, field="calibrate_kinematics")
+        if options.robot_errors == "correlated":                    # auto: the independent model there
+            raise InputError("robot_errors='correlated' needs the fixed-target formulation (a board seen by every "
+                             "capture), not motion_pairs", file=dataset.source, field="robot_errors")
         return solve_motion_pairs(dataset, options=options)          # AX=XB between capture pairs, X alone
     if dataset.camera is None and dataset.has_corners:
         from rwhe.vision.intrinsics import with_estimated_camera

@@ -244,5 +244,6 @@ def remainder_variances(basis: FieldBasis, field_sigmas: np.ndarray, tool_poses)
     return basis.remainder_diag(tool_poses)[:, None] * np.asarray(field_sigmas, float)[None, :] ** 2
 
 
-__all__ = ["BASIS", "CENTRED", "FEATURES", "RANK_RTOL", "SEED", "FieldBasis", "FourierBasis", "KernelBasis", "basis_from_dict",
-           "kernel_inputs", "make_basis", "remainder_covariance", "remainder_variances", "se_kernel", "workspace"]
+__all__ = ["BASIS", "CENTRED", "FEATURES", "RANK_RTOL", "SEED", "FieldBasis", "FourierBasis", "KernelBasis",
+           "basis_from_dict", "kernel_inputs", "make_basis", "remainder_covariance", "remainder_variances", "se_kernel",
+           "workspace"]

@@ -49,6 +49,7 @@ def replay(session_class, dataset: Dataset, options=None, *, rrd: str | None = N
                              "factors; the error field couples every capture): robot_errors 'correlated' is not "
                              "available; solve in one batch (without --incremental)", file=dataset.source,
                              field="robot_errors")
+        asked = so
         so = replace(so, robot_errors="independent")   # auto: the session's model, in its outlier pass too
         if so.calibrate_kinematics is not None:
             raise InputError("--incremental does not calibrate the kinematics: which error parameters are free "
@@ -100,5 +101,5 @@ def replay(session_class, dataset: Dataset, options=None, *, rrd: str | None = N
     if decided:
         result = replace(result, warnings=decided + result.warnings)
     if so is not None:              # the options the user gave, not the replay's (outliers off after a drop)
-        result = replace(result, options=options_to_dict(so))
+        result = replace(result, options=options_to_dict(asked))
     return replace(result, extra={**result.extra, "incremental": inc})

@@ -17,8 +17,8 @@ Options (:class:`rwhe.estimation.options.SolveOptions`) as for one camera: the t
 ``init``, ``max_iterations``, ``min_error``, ``covariance``, ``refine_intrinsics`` (every
 camera's own), ``robust`` with ``robust_threshold``, ``estimate_noise`` with ``noise_rounds``,
 ``fix`` (``T_tool_left.tz`` or ``left.tz``), ``outliers`` with ``outlier_threshold``, ``start``.
-Not with several cameras (InputError naming the option): ``robot_errors`` other than
-``independent``, ``calibrate_kinematics``; SCARA setups are refused by the file reader.
+Not with several cameras (InputError naming the option): ``robot_errors="correlated"`` (``auto``, the
+default, is the independent model here), ``calibrate_kinematics``; SCARA setups are refused by the file reader.
 """
 
 from __future__ import annotations

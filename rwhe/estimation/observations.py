@@ -53,6 +53,13 @@ def validate(dataset: Dataset, options) -> None:
         raise InputError("refine_intrinsics is not available for SCARA setups: with the board nearly parallel "
                          "to the image in every view the intrinsics cannot be separated from the poses "
                          "(calibrate the camera beforehand, as HALCON requires)", file=src, field="refine_intrinsics")
+    if getattr(options, "robot_errors", None) == "correlated":       # auto: the independent model there
+        if options.method != "stochastic":
+            raise InputError(f"robot_errors='correlated' needs the stochastic method (every robot pose a variable), "
+                             f"not {options.method!r}", file=src, field="robot_errors")
+        if dataset.setup.scara:
+            raise InputError("robot_errors='correlated' is not available for SCARA setups (their robot poses are "
+                             "held to base-z rotations); use independent", file=src, field="robot_errors")
     names = set(dataset.setup.unknown_names)
     for k, T in options.start:
         if k not in names:
