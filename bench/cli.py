@@ -17,10 +17,12 @@ ratio moves less than the wall ratio.  Baselines:
 
 Commands: ``rwhe demo`` cold (its detection cache deleted before each run)
 and warm; ``rwhe calibrate`` of a 30-capture corners file written by
-``rwhe simulate``; ``rwhe calibrate`` of the demo's 88 Tabb captures (warm
+``rwhe simulate``, by default (``auto``) and with ``--robot-errors independent``;
+``rwhe calibrate`` of the demo's 88 Tabb captures (warm
 cache); ``rwhe compare`` of the same.  Then the in-process solve of
-``bench/speed.py`` (30 captures) against OpenCV's PnP + PARK.  ``--only`` runs some of
-these (``demo-cold``, ``demo-warm``, ``calibrate30``, ``calibrate88``, ``compare``, ``solve``;
+``bench/speed.py`` (30 captures) against OpenCV's PnP + PARK, by default and with the independent model.
+``--only`` runs some of these (``demo-cold``, ``demo-warm``, ``calibrate30``, ``calibrate30i``,
+``calibrate88``, ``compare``, ``solve``;
 comma-separated) and implies ``--no-write``.
 
 The processes run with ``PYTHONDONTWRITEBYTECODE`` removed and rwhe's
@@ -129,7 +131,7 @@ def _load() -> str:
         return "?"
 
 
-PARTS = ("demo-cold", "demo-warm", "calibrate30", "calibrate88", "compare", "solve")
+PARTS = ("demo-cold", "demo-warm", "calibrate30", "calibrate30i", "calibrate88", "compare", "solve")
 
 
 def main():
@@ -173,6 +175,11 @@ def main():
         if "calibrate30" in only:
             rows.append(("`rwhe calibrate sim30.yaml` (30 captures, 2,627 corners)", "bare Python: imports + YAML",
                          *_pair("calibrate 30", rwhe + ["calibrate", sim], bare(sim), env, cwd, args.repeats)))
+        if "calibrate30i" in only:
+            rows.append(("`rwhe calibrate sim30.yaml --robot-errors independent` (the model before auto)",
+                         "bare Python: imports + YAML",
+                         *_pair("calibrate 30 independent", rwhe + ["calibrate", sim, "--robot-errors", "independent"],
+                                bare(sim), env, cwd, args.repeats)))
         if "calibrate88" in only:
             rows.append(("`rwhe calibrate` demo dataset (88 Tabb captures, warm cache)", "bare Python: imports + YAML",
                          *_pair("calibrate 88", rwhe + ["calibrate", str(demo)], bare(demo), env, cwd, n_demo)))
@@ -195,10 +202,13 @@ def main():
         print(f"load average {load0} at the start, {_load()} at the end")
         return
     (ours, ours_cpu), (cv, cv_cpu) = timed_pair(lambda: rwhe_solve(ds), lambda: opencv_pipeline(ds), 15)
+    (ind, _), (cv_i, _) = timed_pair(lambda: rwhe_solve(ds, "independent"), lambda: opencv_pipeline(ds), 15)
     q = lambda xs, p: float(np.percentile(xs, p)) * 1e3  # noqa: E731
     solve_ratio = statistics.median(ours) / statistics.median(cv)
     cpu_ratio = statistics.median(ours_cpu) / statistics.median(cv_cpu)
-    print(f"solve: {q(ours, 50):.1f} ms vs {q(cv, 50):.1f} ms: {solve_ratio:.2f} (CPU {cpu_ratio:.2f})")
+    ind_ratio = statistics.median(ind) / statistics.median(cv_i)
+    print(f"solve: {q(ours, 50):.1f} ms vs {q(cv, 50):.1f} ms: {solve_ratio:.2f} (CPU {cpu_ratio:.2f}); "
+          f"independent {q(ind, 50):.1f} ms vs {q(cv_i, 50):.1f} ms: {ind_ratio:.2f}")
     load1 = _load()
     lines = [
         "## Whole commands (issue 16)", "",
@@ -216,7 +226,9 @@ def main():
     lines += ["", f"The solve alone (`bench/speed.py`'s data, 30 captures, 2,627 corners, in process, 15 repeats): "
               f"rwhe stochastic median {q(ours, 50):.1f} ms (p90 {q(ours, 90):.1f}), OpenCV solvePnP per capture + "
               f"calibrateHandEye PARK {q(cv, 50):.1f} ms (p90 {q(cv, 90):.1f}): ratio **{solve_ratio:.2f}**; CPU "
-              f"{q(ours_cpu, 50):.1f} / {q(cv_cpu, 50):.1f} ms: {cpu_ratio:.2f} (repeats interleaved)."]
+              f"{q(ours_cpu, 50):.1f} / {q(cv_cpu, 50):.1f} ms: {cpu_ratio:.2f} (repeats interleaved).  The "
+              f"independent model alone (`robot_errors=\"independent\"`, the default before auto), timed the same "
+              f"way beside OpenCV: {q(ind, 50):.1f} ms against {q(cv_i, 50):.1f} ms, ratio {ind_ratio:.2f}."]
     text = "\n".join(lines) + "\n"
     print(text)
     if not args.no_write:

@@ -36,12 +36,12 @@ def opencv_pipeline(ds):
     return cv2.calibrateHandEye(Rg, tg, Rt, tt, method=cv2.CALIB_HAND_EYE_PARK)
 
 
-def rwhe_solve(ds):
-    """rwhe's default stochastic solve of ``ds`` as a first solve of these data: the PnP poses a
-    process remembers (rwhe.vision.pnp) forgotten first, so every repeat pays for its PnP as
-    OpenCV's pipeline does."""
+def rwhe_solve(ds, robot_errors=None):
+    """rwhe's default stochastic solve of ``ds`` (``robot_errors``: that model instead of the default's) as a
+    first solve of these data: the PnP poses a process remembers (rwhe.vision.pnp) forgotten first, so every
+    repeat pays for its PnP as OpenCV's pipeline does."""
     clear_pnp_memo()
-    return solve(ds, "stochastic")
+    return solve(ds, "stochastic", **({} if robot_errors is None else {"robot_errors": robot_errors}))
 
 
 def timed(fn, repeats):
