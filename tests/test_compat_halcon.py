@@ -57,7 +57,8 @@ def _call(t, method, quality, **kw):
 def test_hand_eye_calibration_reproduces_solve(moving, method):
     ds, truth, t = moving
     cam_pose, cal_pose, quality = _call(t, method, "error_pose")
-    ref = solve(_reference(t, Setup.EYE_IN_HAND), method)
+    # HALCON's model, each reading's own noise, whatever rwhe's default (auto) would choose
+    ref = solve(_reference(t, Setup.EYE_IN_HAND), method, robot_errors="independent")
     assert len(cam_pose) == 7 and len(cal_pose) == 7 and cam_pose[6] == 2 and cal_pose[6] == 2
     np.testing.assert_allclose(halcon_to_matrix(cam_pose), invert(ref.X), atol=TOL)   # tool_in_cam
     np.testing.assert_allclose(halcon_to_matrix(cal_pose), ref.Z, atol=TOL)           # obj_in_base
@@ -65,6 +66,22 @@ def test_hand_eye_calibration_reproduces_solve(moving, method):
     np.testing.assert_allclose(quality, [e.translation_rms, e.rotation_rms_deg, e.translation_max,
                                          e.rotation_max_deg], rtol=1e-6, atol=1e-12)
     assert np.linalg.norm(ref.X[:3, 3] - truth.X[:3, 3]) < 2e-3
+
+
+def test_hand_eye_calibration_is_halcons_model_where_rwhe_would_take_a_field():
+    """A robot with a smooth error field: rwhe's default (auto) takes the field; the HALCON operator solves
+    HALCON's model, each reading's own noise, as rwhe does with robot_errors="independent"."""
+    from rwhe.datasets.synthetic import with_error_field
+
+    ds, truth = simulate("eye_in_hand", n_captures=30, seed=5, camera=CAMERA)
+    ds = with_error_field(ds, truth, np.random.default_rng(5), scale=0.01, tilt_deg=0.3)
+    t = H.to_halcon_tuples(ds, code=2)
+    cam_pose, _, _ = _call(t, "stochastic", "error_pose")
+    ref = _reference(t, Setup.EYE_IN_HAND)
+    default, independent = solve(ref, "stochastic"), solve(ref, "stochastic", robot_errors="independent")
+    assert default.extra["robot_errors"]["model"] == "correlated"
+    np.testing.assert_allclose(halcon_to_matrix(cam_pose), invert(independent.X), atol=TOL)
+    assert np.abs(halcon_to_matrix(cam_pose) - invert(default.X)).max() > 1e-4
 
 
 def test_quality_types_and_units(moving):

@@ -123,7 +123,7 @@ def hand_eye_calibration(X, Y, Z, Row, Col, NumPoints, RobotPoses, CameraParam, 
     pts = np.stack([arrays["X"], arrays["Y"], arrays["Z"]], axis=1)
     uv = hcam.pixels(arrays["Row"], arrays["Col"])
     ds = tuples_dataset(setup, pts, uv, counts, tool, hcam.camera, noise or Noise())
-    result = solve(ds, method)
+    result = solve(ds, method, robot_errors="independent")      # HALCON's model: each reading's own noise
     code = codes[0]
     camera_pose = matrix_to_halcon(invert(result.X), code)
     calibration_pose = matrix_to_halcon(result.Z, code)
@@ -272,7 +272,8 @@ class CalibData:
         from rwhe.estimation.batch import solve
 
         self.dataset = self.build_dataset()
-        self.result = solve(self.dataset, self.optimization_method)
+        # HALCON's model: each reading's own noise (rwhe's default, auto, may add a field HALCON has not)
+        self.result = solve(self.dataset, self.optimization_method, robot_errors="independent")
         return errors_tuple(self.result.errors)
 
     # -- get
