@@ -177,6 +177,22 @@ def test_where_only_the_independent_model_exists_auto_is_it_and_correlated_is_re
         assert np.array_equal(auto.X, ind.X) and "robot_errors" not in (getattr(auto, "extra", None) or {})
 
 
+def test_the_field_is_centred_unless_its_gauge_pose_is_held():
+    """A field the same at every capture is X's gauge (eye-in-hand): the field less its mean over the training
+    readings, X carrying the mean; with a component of X held (fix) the mean is no gauge, and the field keeps
+    it.  A held component of Z leaves X's gauge, and the centring, as they were."""
+    ds, truth = simulate(seed=5, n_captures=30)
+    ds = with_error_field(ds, truth, np.random.default_rng(5), scale=0.01, tilt_deg=0.3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        free = solve(ds, robot_errors="correlated", outliers=None)
+        x_held = solve(ds, robot_errors="correlated", outliers=None, fix={"T_tool_camera.tz": None})
+        z_held = solve(ds, robot_errors="correlated", outliers=None, fix={"T_base_board.tz": None})
+    assert free.extra["robot_errors"]["basis"].get("centred") is True
+    assert "centred" not in x_held.extra["robot_errors"]["basis"]
+    assert z_held.extra["robot_errors"]["basis"].get("centred") is True
+
+
 def test_reduces_to_the_independent_model_when_the_field_amplitude_vanishes(monkeypatch):
     ds, _ = simulate(seed=4)
     ref = solve(ds)

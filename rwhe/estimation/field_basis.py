@@ -19,7 +19,10 @@ basis values ``phi`` (n, M).  Two bases:
   process's conditional variance ``k(x, x) - phi(x) phi(x)^T`` is what the weights do not
   carry (:meth:`KernelBasis.remainder`; prediction adds it, times the field's variances; one
   reading at a time, its diagonal :meth:`KernelBasis.remainder_diag` without the (n, n) matrix).
-  Deterministic: no seed.
+  Deterministic: no seed.  By default (:data:`CENTRED`) ``k`` is the centred kernel
+  ``k(x, x') - m(x) - m(x') + mean m``, ``m(x)`` the mean of ``k(x, X_j)`` over the training readings: the
+  process less its mean there (rank M <= N - 1; far from the readings ``k(x, x) = 1 + mean m``), whose mean
+  X or Z carries (:func:`make_basis`).
 - :class:`FourierBasis` (``"rff"``): M random Fourier features
   ``sqrt(2/M) cos(omega_m . u(x) / length + beta_m)``, ``omega_m ~ N(0, I6)``,
   ``beta_m ~ U(0, 2 pi)`` (seeded).  The basis of result files written before the exact
@@ -122,19 +125,21 @@ class KernelBasis:
         return self._cross(u) @ (self.U / np.sqrt(self.lam))
 
     def features(self, tool_poses) -> np.ndarray:
-        """(n, M) basis values ``k(x, X) U_r diag(lam_r)^-1/2`` at readings ``tool_poses`` (n, 4, 4)."""
+        """(n, M) basis values ``k(x, X) U_r diag(lam_r)^-1/2`` (``k`` centred where the basis is) at readings
+        ``tool_poses`` (n, 4, 4)."""
         return self._phi(self._inputs(tool_poses))
 
     def remainder(self, tool_poses) -> np.ndarray:
         """(n, n) covariance of the unit-variance process at readings ``tool_poses`` that the weights do
         not carry: ``k(x_i, x_j) - phi(x_i) phi(x_j)^T`` (the process's covariance given its values at the
         training readings, up to the truncation), its eigenvalues' rounding clipped at 0: 0 at the
-        training readings, ``k(x, x) = 1`` far from them."""
+        training readings; far from them ``k(x, x) = 1`` (centred: the conditional variance of the process less
+        the training readings' mean, about ``1 + mean m``)."""
         u = self._inputs(tool_poses)
         phi = self._phi(u)
         k = se_kernel(u, u, self.length_m)
         if self.centred:
-            m, mbar = self._means()
+            _, mbar = self._means()
             mu = se_kernel(u, self.inputs_m, self.length_m).mean(axis=1)
             k = k - mu[:, None] - mu[None, :] + mbar
         R = k - phi @ phi.T

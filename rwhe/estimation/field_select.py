@@ -44,6 +44,19 @@ SELECTIONS = ("evidence", "cv", "tiebreak")
 #: ``"tiebreak"``: the models within this many log-units of the evidence's mode are the plausible ones
 #: (a Bayes factor of e^3, about 20: the same bar as ``auto``'s field against the independent model)
 TIE_WINDOW = 3.0
+#: the log-units below the best field model within which :func:`separable` asks whether the data separate field
+#: and noise (the evidence grid evaluates exactly the models that may lie within it)
+SEPARABLE_WINDOW = 2.0
+
+
+def separable(field_models: list[Choice], window: float = SEPARABLE_WINDOW) -> tuple[bool, float, float]:
+    """(separable, lowest, highest field share a^2 / (a^2 + s^2)) among the field models within
+    ``window`` log-units of the best."""
+    best = field_models[0].log_evidence
+    share = [c.amplitude ** 2 / (c.amplitude ** 2 + c.scale ** 2) for c in field_models
+             if c.log_evidence >= best - window]
+    lo, hi = min(share), max(share)
+    return not (lo < 0.3 and hi > 0.7), lo, hi
 
 
 def fold_log_densities(lin, tool_poses, choices: list[Choice], features: dict, k: int = 5,
@@ -109,4 +122,5 @@ def select(field_models: list[Choice], lin, tool_poses, features: dict, selectio
     return cands[j], float(scores[j])
 
 
-__all__ = ["SELECTIONS", "TIE_WINDOW", "cv_log_density", "fold_log_densities", "select"]
+__all__ = ["SELECTIONS", "SEPARABLE_WINDOW", "TIE_WINDOW", "cv_log_density", "fold_log_densities", "select",
+           "separable"]

@@ -69,7 +69,13 @@ from rwhe.estimation.field_evidence import (  # noqa: F401 - Linearised, lineari
     observation_floor,
     scale_terms,
 )
-from rwhe.estimation.field_select import SELECTIONS, TIE_WINDOW, select  # noqa: F401 - SELECTIONS re-exported
+from rwhe.estimation.field_select import (  # noqa: F401 - SELECTIONS, SEPARABLE_WINDOW re-exported
+    SELECTIONS,
+    SEPARABLE_WINDOW,
+    TIE_WINDOW,
+    select,
+    separable,
+)
 from rwhe.estimation.noise import pnp_pixel_sigma  # noqa: F401 - re-exported, and patched by the tests
 
 #: the independent noise's scale on the given robot sigmas; never below 1: a part of the workspace that
@@ -82,21 +88,17 @@ INDEPENDENT_SCALES = (1.0, 1.5, 2.0, 3.0, 4.5, 6.5, 10.0)
 GRID_AMPLITUDE = (0.3, 1.0, 3.0, 10.0, 30.0)
 #: length scales, in units of the workspace radius (RMS distance of the tool positions from their mean)
 GRID_LENGTH = (0.5, 1.0, 2.0, 4.0)
-#: orientation lever, in units of (workspace radius / RMS rotation angle about the mean orientation): the
-#: kernel over position alone (0) or over position and orientation (1; kinematic errors follow the joints,
-#: which set both).  Position only while the noise could go below the given sigmas (koide a 10 % worse
-#: with 1); with the floor, 1 predicts better held out (docs/benchmarks.md, "The orientation in the kernel, ...")
+#: orientation lever, in units of (workspace radius / RMS rotation angle about the mean orientation): the kernel
+#: over position alone (0) or position and orientation (1; kinematic errors follow the joints, which set both;
+#: docs/benchmarks.md, "The orientation in the kernel, ...")
 GRID_LEVER = (0.0, 1.0)
 #: scales of the board sigmas tried for pose-only data (no PnP residual to measure them); never below 1
 GRID_BOARD = (1.0, 3.0)
 #: log Bayes factor above which ``auto`` takes the field
 AUTO_LOG_BF = 3.0
-#: the log-units below the best field model within which :func:`separable` asks whether the data separate
-#: field and noise (the solve's grid evaluates exactly the models that may lie within it)
-SEPARABLE_WINDOW = 2.0
-#: how the field's hyperparameters are chosen among the grid's models (rwhe.estimation.field_select.SELECTIONS):
-#: "evidence" (the mode of the marginal likelihood), "cv" (the blocked cross-validated predictive log density),
-#: "tiebreak" (that density among the models within TIE_WINDOW log-units of the evidence's mode)
+#: how the field's hyperparameters are chosen (rwhe.estimation.field_select.SELECTIONS): "evidence" (the mode of
+#: the marginal likelihood), "cv" (the blocked CV predictive log density), "tiebreak" (that density among the
+#: models within TIE_WINDOW log-units of the evidence's mode)
 SELECTION = "evidence"
 #: how rwhe.estimation.degeneracy.systematic_robot_errors' warning starts
 SYSTEMATIC_WARNING = "the errors look systematic"
@@ -111,7 +113,8 @@ def weights_key() -> int:
 # --------------------------------------------------------------------------- evidence
 
 def evidence_grid(lin: Linearised, tool_poses, *, boards=(1.0,), window: float | None = None,
-                  eliminated: dict | None = None, features: dict | None = None) -> tuple[list[Choice], list[Choice]]:
+                  eliminated: dict | None = None, features: dict | None = None,
+                  centred: bool | None = None) -> tuple[list[Choice], list[Choice]]:
     """(independent models, field models) with their log evidence, each sorted best first.  Each basis's
     features (:func:`rwhe.estimation.field_evidence.field_features`) are made once and shared by every
     scale, each scale's elimination (:func:`eliminate`, :func:`scale_terms`) once and shared by every basis.
@@ -123,13 +126,13 @@ def evidence_grid(lin: Linearised, tool_poses, *, boards=(1.0,), window: float |
     A scale whose bound (:func:`rwhe.estimation.field_evidence.observation_floor`) keeps every field below
     the window is not set up for any basis.  ``eliminated`` (a dict, if given) receives each (board, scale)'s
     :func:`eliminate` (None where singular), which the field's start reuses; ``features`` likewise each
-    (length, lever)'s ``(basis, field_features)``."""
+    (length, lever)'s ``(basis, field_features)``; ``centred``: :func:`make_basis`'s."""
     ws = workspace(tool_poses)
     _, _, radius, angle = ws
     bases = {}
     for length in GRID_LENGTH:
         for lever in GRID_LEVER:
-            basis = make_basis(tool_poses, length * radius, lever * radius / angle, ws=ws)
+            basis = make_basis(tool_poses, length * radius, lever * radius / angle, ws=ws, centred=centred)
             bases[(length, lever)] = field_features(basis.features(tool_poses))
             if features is not None:
                 features[(length, lever)] = (basis, bases[(length, lever)])
@@ -166,16 +169,6 @@ def evidence_grid(lin: Linearised, tool_poses, *, boards=(1.0,), window: float |
                 if ev is not None and (window is None or ev >= best - window):
                     fld.append(Choice(s, a, length, lever, bd, ev))
     return (sorted(ind + between, key=lambda c: -c.log_evidence), sorted(fld, key=lambda c: -c.log_evidence))
-
-
-def separable(field_models: list[Choice], window: float = SEPARABLE_WINDOW) -> tuple[bool, float, float]:
-    """(separable, lowest, highest field share a^2 / (a^2 + s^2)) among the field models within
-    ``window`` log-units of the best."""
-    best = field_models[0].log_evidence
-    share = [c.amplitude ** 2 / (c.amplitude ** 2 + c.scale ** 2) for c in field_models
-             if c.log_evidence >= best - window]
-    lo, hi = min(share), max(share)
-    return not (lo < 0.3 and hi > 0.7), lo, hi
 
 
 # --------------------------------------------------------------------------- the graph
@@ -331,7 +324,10 @@ def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorM
     window = None if SELECTION == "cv" else max(SEPARABLE_WINDOW, TIE_WINDOW if SELECTION == "tiebreak" else 0.0)
     elim: dict = {}
     made: dict = {}
-    ind, fld = evidence_grid(lin, B, boards=boards, window=window, eliminated=elim, features=made)
+    # the field's mean is X's (eye-in-hand) or Z's (eye-to-hand) gauge only while none of that pose is held
+    gauge_held = any(f.unknown == ("X" if ds.setup.robot_sign < 0 else "Z") for f in pb.fixed)
+    ind, fld = evidence_grid(lin, B, boards=boards, window=window, eliminated=elim, features=made,
+                             centred=False if gauge_held else None)
     unchanged = RobotErrorModel("independent", graph, values, noise, robot_sigmas, None, ind[0],
                                 pixel_estimated=pixel, best_field=fld[0])
     if options.robot_errors == "auto" and not fld[0].log_evidence > ind[0].log_evidence + AUTO_LOG_BF:
