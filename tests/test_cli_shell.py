@@ -230,11 +230,18 @@ def _umask():
     return m
 
 
+def _sigint_default():
+    """In the child before exec: SIGINT as a terminal gives it. A shell without job control starts background
+    commands with SIGINT ignored, and a process inherits that (CPython then installs no KeyboardInterrupt
+    handler): under such a harness the study below ran its 400 trials to the end."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_ctrl_c_is_one_line_and_exit_130(tmp_path):
     p = subprocess.Popen(RWHE + ["study", "--workers", "0", "--trials", "400", "--captures", "8", "--plans",
                                  "random", "--no-plots", "--out", str(tmp_path / "study")],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
-                         env={**os.environ, "PYTHONUNBUFFERED": "1"})
+                         env={**os.environ, "PYTHONUNBUFFERED": "1"}, preexec_fn=_sigint_default)
     try:
         first = p.stdout.readline()          # the study's header: the trials are about to run
         assert first.startswith("rwhe study: "), first
@@ -481,7 +488,8 @@ def test_ctrl_c_at_the_terminal_with_dask_workers(tmp_path):
     p = subprocess.Popen(RWHE + ["study", "--workers", "1", "--trials", "400", "--captures", "8", "--plans", "random",
                                  "--no-plots", "--out", str(tmp_path / "study")],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
-                         start_new_session=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+                         start_new_session=True, env={**os.environ, "PYTHONUNBUFFERED": "1"},
+                         preexec_fn=_sigint_default)
     try:
         assert p.stdout.readline().startswith("rwhe study: ")
         time.sleep(8)                         # the cluster is up and running trials
