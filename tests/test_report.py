@@ -111,3 +111,14 @@ def test_the_robot_error_model_is_named_with_its_evidence():
                     f"field above +3); pixel sigma from the captures' own PnP {rec['pixel_px_pnp']:.3f} px"]
     plain = replace(r, extra={})
     assert not [ln for ln in format_result(plain).splitlines() if ln.startswith("robot errors:")]
+
+
+def test_the_robot_error_line_says_what_the_field_is_over_and_its_noise():
+    from rwhe.cli.report import _robot_errors_line
+
+    rec = {"model": "correlated", "amplitude": 10.0, "length_radius": 1.0, "scale": 3.0, "lever": 0.0,
+           "log_evidence_independent": -10.0, "log_evidence_field": 5.0}
+    assert _robot_errors_line(rec).startswith(
+        "robot errors: correlated (a field over tool position, amplitude x10, length 1 workspace radii, plus "
+        "independent noise x3; of the given robot sigmas); log evidence field - independent +15.0")
+    assert "a field over tool position and orientation, amplitude" in _robot_errors_line({**rec, "lever": 1.0})

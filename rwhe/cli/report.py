@@ -72,8 +72,10 @@ def _robot_errors_line(rec: dict) -> str:
     from rwhe.estimation.robot_field import AUTO_LOG_BF
     line = f"robot errors: {rec['model']}"
     if rec["model"] == "correlated":
-        line += (f" (a field over tool position, amplitude x{rec.get('amplitude', float('nan')):.3g}, length "
-                 f"{rec.get('length_radius', float('nan')):.3g} workspace radii, plus independent noise)")
+        over = "tool position and orientation" if rec.get("lever") else "tool position"
+        line += (f" (a field over {over}, amplitude x{rec.get('amplitude', float('nan')):.3g}, length "
+                 f"{rec.get('length_radius', float('nan')):.3g} workspace radii, plus independent noise "
+                 f"x{rec.get('scale', float('nan')):.3g}; of the given robot sigmas)")
     li, lf = rec.get("log_evidence_independent"), rec.get("log_evidence_field")
     if li is not None and lf is not None:
         line += f"; log evidence field - independent {lf - li:+.1f} (auto takes the field above +{AUTO_LOG_BF:g})"
