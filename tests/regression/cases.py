@@ -90,10 +90,25 @@ def _shared(name, **kw):
 
 # The default (robot_errors="auto") takes the robot-error field on these three; the ``_independent`` cases are
 # the results stored before that default, by the independent model (their files renamed, not written again).
+# The field's results are compared to FIELD_RTOL without the weights' arrays (FIELD_ARRAYS): the weights'
+# information has a condition of 1e9 and more, whose rounding differs with the CPU's BLAS kernels and threads
+# (tests/test_field_reference.py: X moved 7.5e-9, the weights 7.7e-7), and the basis's eigenvectors have a sign
+# each LAPACK may choose; tests/test_field_reference.py holds the field's own numbers.
+FIELD_RTOL = 1e-6
+FIELD_ARRAYS = ("covariance_xzw", "weights", "basis")
+
+
+def _field_solve(ds, **options):
+    d = _solve(ds, **options)
+    rec = d.get("robot_errors")
+    if isinstance(rec, dict):
+        d["robot_errors"] = {k: v for k, v in rec.items() if k not in FIELD_ARRAYS}
+    return d
+
 
 def case_kuka1_corners():
     ds = _shared("rwhe_calib_kuka_1", source="corners")
-    return None if ds is None else _solve(ds)
+    return None if ds is None else _field_solve(ds)
 
 
 def case_kuka1_corners_independent():
@@ -103,7 +118,7 @@ def case_kuka1_corners_independent():
 
 def case_ethz_poses():
     ds = _shared("ethz_robot_arm_real")
-    return None if ds is None else _solve(ds)
+    return None if ds is None else _field_solve(ds)
 
 
 def case_ethz_poses_independent():
@@ -113,7 +128,7 @@ def case_ethz_poses_independent():
 
 def case_tabb_poses_estimate_noise():
     ds = _shared("tabb_ds1", source="poses")
-    return None if ds is None else _solve(ds, estimate_noise=True)
+    return None if ds is None else _field_solve(ds, estimate_noise=True)
 
 
 def case_tabb_poses_estimate_noise_independent():
@@ -124,6 +139,8 @@ def case_tabb_poses_estimate_noise_independent():
 CASES = {name[5:]: fn for name, fn in sorted(globals().items()) if name.startswith("case_")}
 SHARED_CASES = {"kuka1_corners", "ethz_poses", "tabb_poses_estimate_noise", "kuka1_corners_independent",
                 "ethz_poses_independent", "tabb_poses_estimate_noise_independent"}
+#: the cases whose results take the field: compared to FIELD_RTOL
+RTOL = {name: FIELD_RTOL for name in ("kuka1_corners", "ethz_poses", "tabb_poses_estimate_noise")}
 
 
 def normalise(d):
