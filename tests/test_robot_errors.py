@@ -193,6 +193,38 @@ def test_the_field_is_centred_unless_its_gauge_pose_is_held():
     assert z_held.extra["robot_errors"]["basis"].get("centred") is True
 
 
+def test_auto_keeping_the_given_sigmas_says_what_the_evidence_found():
+    """Robot errors 5x the given sigmas, independent: auto keeps the independent model with the given sigmas
+    (the noise is not estimated unless asked) and says that the evidence puts the noise 4.5-6.5x higher; with
+    estimate_noise it says nothing (the variance components estimate it).  A smooth field on 8 captures: the
+    evidence favours it, but the blocked check cannot be made (7 captures), which the result says."""
+    true = Noise(robot_rotation_rad=math.radians(0.25), robot_translation_m=0.001, pixel_px=0.3)
+    given = Noise(robot_rotation_rad=math.radians(0.05), robot_translation_m=0.0002, pixel_px=0.3)
+    ds, _ = simulate("eye_in_hand", n_captures=20, seed=3, noise=true)
+    ds = ds.replace(noise=given)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = solve(ds, robot_errors="auto", outliers=None)
+        est = solve(ds, robot_errors="auto", outliers=None, estimate_noise=True)
+    rec = res.extra["robot_errors"]
+    assert rec["model"] == "independent" and rec["independent_scale"] in (4.5, 6.5)
+    said = [w for w in res.warnings if "puts the robot's independent noise at" in w]
+    assert len(said) == 1 and said[0].startswith(f"robot errors: the evidence puts the robot's independent noise at "
+                                                 f"{rec['independent_scale']:g}x the given sigmas (log Bayes factor ")
+    assert not any("puts the robot's independent noise" in w for w in est.warnings)
+    ds, truth = simulate(seed=5, n_captures=7)
+    ds = with_error_field(ds, truth, np.random.default_rng(5), scale=0.01, tilt_deg=0.3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        few = solve(ds, robot_errors="auto", outliers=None)
+    assert few.extra["robot_errors"]["model"] == "independent"
+    assert [w for w in few.warnings if "blocked check that must confirm it cannot be made" in w] == [
+        f"robot errors: the evidence favours a correlated robot error (log Bayes factor "
+        f"{few.extra['robot_errors']['log_evidence_field'] - few.extra['robot_errors']['log_evidence_independent']:.1f}"
+        "), but with 7 captures the blocked check that must confirm it cannot be made (each of its 5 folds needs 6 "
+        "training captures): the independent model is kept, and its sigmas may be optimistic"]
+
+
 def test_reduces_to_the_independent_model_when_the_field_amplitude_vanishes(monkeypatch):
     ds, _ = simulate(seed=4)
     ref = solve(ds)

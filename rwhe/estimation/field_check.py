@@ -179,5 +179,28 @@ def accepts_field(check: PredictiveCheck | None) -> bool:
     return check is not None and check.t < REFUSE_T
 
 
+def kept_independent_notes(ind: list, best_field, check: PredictiveCheck | None, n: int, bar: float,
+                           estimate_noise: bool) -> list[str]:
+    """The warnings of ``auto`` keeping the independent model with the given sigmas (``ind``: the independent
+    models' evidence, best first; ``best_field``: the best field model's; ``bar``: the log Bayes factor above
+    which auto takes the field): where the evidence favours the field but the blocked check could not be made
+    (too few captures for its folds), and where it puts the independent robot noise well above the given
+    sigmas (by the same bar) while the noise is not estimated.  The covariance then assumes the given sigmas."""
+    out = []
+    if best_field is not None and check is None and best_field.log_evidence > ind[0].log_evidence + bar:
+        out.append(f"robot errors: the evidence favours a correlated robot error (log Bayes factor "
+                   f"{best_field.log_evidence - ind[0].log_evidence:.1f}), but with {n} captures the blocked check "
+                   f"that must confirm it cannot be made (each of its {CHECK_FOLDS} folds needs {MIN_TRAINING} "
+                   "training captures): the independent model is kept, and its sigmas may be optimistic")
+    given = [c for c in ind if c.scale == 1.0 and c.board == ind[0].board]
+    if (not estimate_noise and given and ind[0].scale > 1.0
+            and ind[0].log_evidence > given[0].log_evidence + bar):
+        out.append(f"robot errors: the evidence puts the robot's independent noise at {ind[0].scale:g}x the given "
+                   f"sigmas (log Bayes factor {ind[0].log_evidence - given[0].log_evidence:.1f}); the covariance "
+                   "assumes the given ones and understates the uncertainty (give larger robot sigmas, or "
+                   "--estimate-noise)")
+    return out
+
+
 __all__ = ["CHECK_FOLDS", "MIN_TRAINING", "REFUSE_T", "PredictiveCheck", "accepts_field", "held_out_squared_error",
-           "posterior_mean", "predictive_check", "reduced_system"]
+           "kept_independent_notes", "posterior_mean", "predictive_check", "reduced_system"]

@@ -56,6 +56,7 @@ from rwhe.estimation.field_basis import (  # noqa: F401 - FEATURES, SEED re-expo
     workspace,
 )
 from rwhe.estimation.field_check import PredictiveCheck, accepts_field, posterior_mean, predictive_check
+from rwhe.estimation.field_check import kept_independent_notes as _kept_notes
 from rwhe.estimation.field_evidence import (  # noqa: F401 - Linearised, linearise, log_evidence(s) re-exported
     Choice,
     Linearised,
@@ -330,7 +331,9 @@ def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorM
                              centred=False if gauge_held else None)
     unchanged = RobotErrorModel("independent", graph, values, noise, robot_sigmas, None, ind[0],
                                 pixel_estimated=pixel, best_field=fld[0])
+    notes = lambda: _kept_notes(ind, fld[0], unchanged.check, n, AUTO_LOG_BF, options.estimate_noise)  # noqa: E731
     if options.robot_errors == "auto" and not fld[0].log_evidence > ind[0].log_evidence + AUTO_LOG_BF:
+        unchanged.warnings = notes()
         return unchanged
     cv = None
     if SELECTION == "evidence":
@@ -343,6 +346,7 @@ def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorM
         # the check compares the field with what auto returns otherwise: the given sigmas (scale 1, board 1)
         unchanged.check = predictive_check(lin, B, Choice(1.0, 0.0, 0.0, 0.0, 1.0, math.nan), c, phi)
         if not accepts_field(unchanged.check):
+            unchanged.warnings = notes()
             return unchanged
     import scipy.linalg  # noqa: F401 - the field is taken: its start, solve, covariance use scipy's LAPACK
 
