@@ -103,5 +103,7 @@ print(len(before), inside, after, [2] + loaded[1:])
     if out[0] == "0":
         pytest.skip("no OpenBLAS found in this process")
     inside, after, expected = (eval(x) for x in out[1].replace("] [", "]|[").split("|"))
-    assert inside == [1] * len(inside) and len(inside) >= 2
+    if len(inside) < 2:
+        pytest.skip("numpy and scipy share one OpenBLAS here: no library is loaded inside the block")
+    assert inside == [1] * len(inside)
     assert after == expected                # numpy's as set before the block, scipy's as it was loaded
