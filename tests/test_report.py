@@ -122,3 +122,16 @@ def test_the_robot_error_line_says_what_the_field_is_over_and_its_noise():
         "robot errors: correlated (a field over tool position, amplitude x10, length 1 workspace radii, plus "
         "independent noise x3; of the given robot sigmas); log evidence field - independent +15.0")
     assert "a field over tool position and orientation, amplitude" in _robot_errors_line({**rec, "lever": 1.0})
+
+
+def test_the_noise_line_gives_the_fields_sigma_beside_the_independent_part():
+    """With the field taken the robot noise the solve used is its independent part; the field's prior sigma
+    is said beside it, so that the line does not read as the robot's whole error."""
+    from rwhe.cli.report import _noise_line
+
+    est = {"robot_rotation_deg": 0.1, "robot_translation_m": 0.001, "pixel_px": 0.066}
+    assert _noise_line(est) == ("noise estimated from the residuals (sigma per axis): robot 0.1 deg, 1 mm; "
+                                "pixel 0.066 px")
+    fs = [math.radians(1.0)] * 3 + [0.01] * 3
+    assert _noise_line(est, fs) == ("noise estimated from the residuals (sigma per axis): robot 0.1 deg, 1 mm "
+                                    "independent, plus a field of prior sigma 1 deg, 10 mm; pixel 0.066 px")

@@ -52,10 +52,17 @@ def _held_lines(result: Result) -> list[str]:
     return lines
 
 
-def _noise_line(est: dict) -> str:
+def _noise_line(est: dict, field_sigmas=None) -> str:
+    """``field_sigmas``: the robot-error field's (6,) prior sigmas (rad, m), where the solve took the field: the
+    robot's noise is then its independent part, and the field's is said beside it."""
     parts = []
     if est.get("robot_rotation_deg") is not None:
-        parts.append(f"robot {est['robot_rotation_deg']:.4g} deg, {est['robot_translation_m'] * 1e3:.4g} mm")
+        robot = f"robot {est['robot_rotation_deg']:.4g} deg, {est['robot_translation_m'] * 1e3:.4g} mm"
+        if field_sigmas is not None:
+            fs = np.asarray(field_sigmas, float)
+            robot += (f" independent, plus a field of prior sigma {math.degrees(float(np.mean(fs[:3]))):.4g} deg, "
+                      f"{float(np.mean(fs[3:])) * 1e3:.4g} mm")
+        parts.append(robot)
     if est.get("joints_deg") is not None:
         parts.append(f"joints {est['joints_deg']:.4g} deg ({est['joints_m'] * 1e3:.4g} mm prismatic)")
     if est.get("pixel_px") is not None:
@@ -131,9 +138,9 @@ def format_result(result: Result) -> str:
             lines.append(sig[name])
     lines += _held_lines(result)
     est = getattr(result, "noise_estimated", None)            # a motion-pair result has none
-    if est is not None:
-        lines.append(_noise_line(est))
     rec = (getattr(result, "extra", None) or {}).get("robot_errors")
+    if est is not None:
+        lines.append(_noise_line(est, rec.get("field_sigmas") if rec and rec.get("model") == "correlated" else None))
     if rec:
         lines.append(_robot_errors_line(rec))
     if getattr(result, "kinematics", None) is not None:
