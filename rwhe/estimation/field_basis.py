@@ -82,6 +82,12 @@ def se_kernel(u: np.ndarray, v: np.ndarray, length_m: float) -> np.ndarray:
     return np.exp(-0.5 * np.clip(d2, 0.0, None) / length_m ** 2)
 
 
+def _centred(k: np.ndarray, row_mean: np.ndarray, col_mean: np.ndarray, mean: float) -> np.ndarray:
+    """The centred kernel ``k(x, x') - m(x) - m(x') + mean m`` from ``k`` and the means of its two arguments'
+    kernels over the training readings."""
+    return k - row_mean[:, None] - col_mean[None, :] + mean
+
+
 @dataclass(frozen=True, eq=False)
 class KernelBasis:
     """The exact kernel's basis at the training readings; see the module docstring.  ``centred``: the kernel of
@@ -106,28 +112,23 @@ class KernelBasis:
             object.__setattr__(self, "_m", (m, float(m.mean())))
         return self.__dict__["_m"]
 
-    def _cross(self, u: np.ndarray) -> np.ndarray:
-        """(n, N) the kernel between inputs ``u`` and the training readings (centred where the basis is)."""
+    def _cross(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """((n, N) the kernel between inputs ``u`` and the training readings, centred where the basis is;
+        (n,) each input's mean kernel over the training readings, which the centring took off)."""
         k = se_kernel(u, self.inputs_m, self.length_m)
+        mu = k.mean(axis=1)
         if not self.centred:
-            return k
+            return k, mu
         m, mbar = self._means()
-        return k - k.mean(axis=1, keepdims=True) - m[None, :] + mbar
+        return _centred(k, mu, m, mbar), mu
 
-    def _self(self, u: np.ndarray) -> np.ndarray:
-        """(n,) the kernel's value at each input with itself (centred where the basis is)."""
-        if not self.centred:
-            return np.ones(len(u))
-        _, mbar = self._means()
-        return 1.0 - 2.0 * se_kernel(u, self.inputs_m, self.length_m).mean(axis=1) + mbar
-
-    def _phi(self, u: np.ndarray) -> np.ndarray:
-        return self._cross(u) @ (self.U / np.sqrt(self.lam))
+    def _phi(self, cross: np.ndarray) -> np.ndarray:
+        return cross @ (self.U / np.sqrt(self.lam))
 
     def features(self, tool_poses) -> np.ndarray:
         """(n, M) basis values ``k(x, X) U_r diag(lam_r)^-1/2`` (``k`` centred where the basis is) at readings
         ``tool_poses`` (n, 4, 4)."""
-        return self._phi(self._inputs(tool_poses))
+        return self._phi(self._cross(self._inputs(tool_poses))[0])
 
     def remainder(self, tool_poses) -> np.ndarray:
         """(n, n) covariance of the unit-variance process at readings ``tool_poses`` that the weights do
@@ -136,12 +137,11 @@ class KernelBasis:
         training readings; far from them ``k(x, x) = 1`` (centred: the conditional variance of the process less
         the training readings' mean, about ``1 + mean m``)."""
         u = self._inputs(tool_poses)
-        phi = self._phi(u)
+        cross, mu = self._cross(u)
+        phi = self._phi(cross)
         k = se_kernel(u, u, self.length_m)
         if self.centred:
-            _, mbar = self._means()
-            mu = se_kernel(u, self.inputs_m, self.length_m).mean(axis=1)
-            k = k - mu[:, None] - mu[None, :] + mbar
+            k = _centred(k, mu, mu, self._means()[1])
         R = k - phi @ phi.T
         R = 0.5 * (R + R.T)
         s, V = np.linalg.eigh(R)
@@ -151,8 +151,9 @@ class KernelBasis:
         """(n,) the diagonal of :meth:`remainder` without its (n, n) matrix: each reading's own
         ``max(0, k(x, x) - |phi(x)|^2)`` (``k(x, x) = 1``, centred ``1 - 2 m(x) + mean m``; what prediction
         reading by reading needs)."""
-        u = self._inputs(tool_poses)
-        return np.clip(self._self(u) - np.sum(self._phi(u) ** 2, axis=1), 0.0, None)
+        cross, mu = self._cross(self._inputs(tool_poses))
+        own = 1.0 - 2.0 * mu + self._means()[1] if self.centred else np.ones(len(mu))
+        return np.clip(own - np.sum(self._phi(cross) ** 2, axis=1), 0.0, None)
 
     def to_dict(self) -> dict:
         return {"kind": "exact", "center_m": self.center_m.tolist(), "R_mean": self.R_mean.tolist(),
@@ -229,7 +230,7 @@ def make_basis(tool_poses, length_m: float, lever_m: float, features: int = FEAT
     k = se_kernel(u, u, float(length_m))
     if centred:
         m = k.mean(axis=1)
-        k = k - m[:, None] - m[None, :] + m.mean()
+        k = _centred(k, m, m, m.mean())
     lam, U = np.linalg.eigh(0.5 * (k + k.T))
     keep = lam > RANK_RTOL * lam[-1]
     return KernelBasis(c, R, float(length_m), float(lever_m), u, U[:, keep], lam[keep], centred)
