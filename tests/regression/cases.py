@@ -78,6 +78,18 @@ def case_motion_pairs():
     return solve_motion_pairs(ds).to_dict()
 
 
+def _portable(d):
+    """``d`` with its source (the dataset's folder, wherever ``../shared`` sits on this machine)
+    written relative to the shared datasets' folder: ``<shared>/rwhe_calib_kuka_1``."""
+    from support.shared_data import SHARED_DATASETS
+    src = d.get("source")
+    if isinstance(src, str) and SHARED_DATASETS is not None:
+        p = Path(src).resolve()
+        if p.is_relative_to(SHARED_DATASETS):
+            d["source"] = "<shared>/" + p.relative_to(SHARED_DATASETS).as_posix()
+    return d
+
+
 def _shared(name, **kw):
     from support.shared_data import SHARED_DATASETS
     if SHARED_DATASETS is None:
@@ -99,7 +111,7 @@ FIELD_ARRAYS = ("covariance_xzw", "weights", "basis")
 
 
 def _field_solve(ds, **options):
-    d = _solve(ds, **options)
+    d = _portable(_solve(ds, **options))
     rec = d.get("robot_errors")
     if isinstance(rec, dict):
         d["robot_errors"] = {k: v for k, v in rec.items() if k not in FIELD_ARRAYS}
