@@ -186,3 +186,100 @@ def test_fr3_folder_with_auto_takes_its_kinematics_and_predicts_from_joints(tmp_
     err = [1e3 * np.linalg.norm(np.asarray(c["T_camera_board"])[:3, 3] - d.board_pose[:3, 3])
            for c, d in zip(doc["captures"], ds.captures)]
     assert np.sqrt(np.mean(np.square(err))) < 3.0
+
+
+def _tool_poses_only(ds):
+    from dataclasses import replace
+    return ds.replace(captures=tuple(replace(c, joints=None) for c in ds.captures))
+
+
+def test_auto_recovers_the_readings_of_a_named_universal_robots_model():
+    """The chain off nominal of the test above, its captures' joints left out (tool poses as the controller
+    reports them, the model named): auto recovers the readings on each branch of the UR5e's inverse kinematics,
+    calibrates the branch whose chain fits the corrected tool poses best, which is the readings' (its factor
+    less log 4 for the four branches tried), and X is as near the truth as from the readings themselves (0.66
+    mm from the nominal chain's tool poses).  The result predicts from tool poses: through the recovered
+    readings on its branch."""
+    from rwhe.estimation.validation import predict
+    from rwhe.robot.ik import joints_from_tool_poses
+
+    ds, tr = simulate_kinematic("UR5e", "eye_in_hand", n_captures=25, seed=11)
+    tools = _tool_poses_only(ds)
+    assert auto_kinematics_applies(tools, SolveOptions(robot_errors="auto"))
+    r = solve(tools, robot_errors="auto")
+    rec = r.extra["robot_errors"]
+    assert rec["model"] == "kinematics" and r.kinematics is not None
+    ik = rec["joints_from_tool_poses"]
+    misfit = ik["joint_chi2_per_dof_branches"]
+    assert ik["branches"] == len(misfit) == len(ik["log_bayes_factor_branches"]) == 4
+    assert misfit[ik["branch"]] == min(misfit.values())
+    Q_true = np.stack([c.joints for c in ds.captures])
+    T = np.stack([c.tool_pose for c in ds.captures])
+    Q = joints_from_tool_poses(ds.kinematics, T, tuple(ik["signs"]))
+    assert np.abs(np.angle(np.exp(1j * (Q - Q_true)))).max() < 1e-9          # the readings' own branch
+    assert rec["log_bayes_factor_kinematics"] == pytest.approx(
+        ik["log_bayes_factor_branches"][ik["branch"]] - math.log(4), abs=1e-6)
+    assert rec["log_bayes_factor_kinematics"] > AUTO_LOG_BF
+
+    def err(res):
+        return np.linalg.norm(se3_log(inverse(tr.X) @ res.X)[3:])
+    assert err(r) < 0.2 * err(solve(ds, robot_errors="independent"))
+    assert err(r) == pytest.approx(err(solve(ds, robot_errors="auto")), rel=1e-6)     # as from the readings
+    by_pose, by_joints = predict(r, T), predict(r, None, joints=Q)
+    assert np.abs(by_pose.T_camera_board - by_joints.T_camera_board).max() < 1e-12
+    assert np.abs(by_pose.covariance - by_joints.covariance).max() < 1e-15
+    far = np.eye(4)
+    far[:3, 3] = [3.0, 0.0, 0.5]
+    with pytest.raises(ValueError, match=r"tool pose 1: no joint readings on the result's branch \(shoulder"):
+        predict(r, np.stack([T[0], far]))
+
+
+def test_auto_keeps_the_nominal_chain_of_tool_poses_where_it_is_right():
+    """The exact chain, tool poses only: no branch's calibrated chain is worth its prior volume, the nominal
+    chain's tool poses are solved as without a model (the same X), and the record says what was tried."""
+    ds, _ = simulate_kinematic("UR5e", "eye_in_hand", n_captures=25, seed=12, rotation_deg=0.0, translation_m=0.0,
+                               noise=Noise(pixel_px=0.3, joint_rad=math.radians(0.005)))
+    tools = _tool_poses_only(ds)
+    r = solve(tools, robot_errors="auto")
+    rec = r.extra["robot_errors"]
+    assert rec["model"] in ("independent", "correlated") and r.kinematics is None
+    assert rec["log_bayes_factor_kinematics"] < AUTO_LOG_BF and rec["joints_from_tool_poses"]["branches"] == 4
+    plain = solve(tools.replace(kinematics=None), robot_errors="auto")
+    assert np.array_equal(r.X, plain.X)
+
+
+def test_tool_poses_and_a_model_without_inverse_kinematics_keep_the_tool_poses():
+    """An FR3 (seven joints: no readings from a tool pose) or some captures with joints: auto does not try."""
+    ds, _ = simulate_kinematic("FR3", "eye_in_hand", n_captures=8, seed=13)
+    assert not auto_kinematics_applies(_tool_poses_only(ds), SolveOptions(robot_errors="auto"))
+    ur, _ = simulate_kinematic("UR5e", "eye_in_hand", n_captures=8, seed=13)
+    assert auto_kinematics_applies(_tool_poses_only(ur), SolveOptions(robot_errors="auto"))
+    assert not auto_kinematics_applies(_tool_poses_only(ur), SolveOptions(robot_errors="independent"))
+
+
+def test_cli_calibrates_and_predicts_tool_poses_of_a_named_model(tmp_path, capsys):
+    """`rwhe calibrate` of a file with tool poses and `kinematics: {model: UR5e}` says where the joints came
+    from; `rwhe predict` of the same file predicts each capture from its tool pose through the calibrated
+    chain, nearer the true board pose than the nominal chain's tool poses put it."""
+    import json
+
+    from rwhe.cli import main
+    from rwhe.datasets.format import write_dataset
+
+    ds, tr = simulate_kinematic("UR5e", "eye_in_hand", n_captures=25, seed=11)
+    path, out, pred = tmp_path / "tools.yaml", tmp_path / "r.json", tmp_path / "p.json"
+    write_dataset(_tool_poses_only(ds), path)
+    with open(path, "a") as f:
+        f.write("kinematics: {model: UR5e}\n")
+    assert main(["calibrate", str(path), "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "; joint readings recovered from the tool poses by the model's inverse kinematics, branch shoulder " in text
+    assert "(the data's best of 4 reaching every capture)" in text
+    assert main(["predict", str(out), str(path), "--out", str(pred)]) == 0
+    got = np.stack([np.asarray(c["T_camera_board"]) for c in json.loads(pred.read_text())["captures"]])
+    true = np.stack([inverse(tr.X) @ inverse(F) @ tr.Z for F in tr.nominal.forward(tr.joints, tr.params)])
+    nominal = np.stack([inverse(tr.X) @ inverse(c.tool_pose) @ tr.Z for c in ds.captures])
+
+    def rms_mm(T):
+        return 1e3 * np.sqrt(np.mean(np.sum((T[:, :3, 3] - true[:, :3, 3]) ** 2, axis=1)))
+    assert rms_mm(got) < 0.3 * rms_mm(nominal)

@@ -117,9 +117,13 @@ def cross_prediction(result, dataset, indices) -> CrossPrediction | None:
     setup = Setup.parse(result.setup)
     if getattr(result, "kinematics", None) is not None:
         from rwhe.estimation.kinematic_predict import kinematic_prediction_parts
+        from rwhe.estimation.validation import recovered_readings
 
-        Ts, G, C, D = kinematic_prediction_parts(result.kinematics, setup, result.X, result.Z,
-                                                 np.stack([c.joints for c in caps]))
+        Q = (np.stack([c.joints for c in caps]) if all(c.joints is not None for c in caps)
+             else recovered_readings(result, np.stack([c.tool_pose for c in caps])))
+        if Q is None or not np.all(np.isfinite(Q)):
+            return None
+        Ts, G, C, D = kinematic_prediction_parts(result.kinematics, setup, result.X, result.Z, Q)
         if C is None:
             return None
         D = block_diag(*D)

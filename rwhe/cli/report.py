@@ -98,6 +98,10 @@ def _robot_errors_line(rec: dict) -> str:
         line += (f"; log Bayes factor of the calibrated kinematics against the nominal chain {bk:+.1f} ("
                  + ("above" if rec["model"] == "kinematics" else "not above") + f" +{AUTO_LOG_BF:g}: "
                  + ("calibrated" if rec["model"] == "kinematics" else "the nominal chain kept") + ")")
+    ik = rec.get("joints_from_tool_poses")
+    if ik:
+        line += (f"; joint readings recovered from the tool poses by the model's inverse kinematics, branch "
+                 f"{ik['branch']} (the data's best of {ik['branches']} reaching every capture)")
     if rec.get("joint_noise_scale", 1.0) != 1.0:
         line += f"; joint noise raised {rec['joint_noise_scale']:.3g}x to the kinematic fit's"
     if rec.get("kinematics_refused"):

@@ -49,13 +49,34 @@ JOINT_NOISE_ROUNDS = 2
 
 def auto_kinematics_applies(dataset, options) -> bool:
     """``auto`` chooses between the kinematics and the nominal chain: a stochastic single-board solve
-    without a kinematic calibration asked for, on a non-SCARA dataset whose every capture has joints and
-    which has the nominal chain."""
-    return (options.robot_errors == "auto" and options.calibrate_kinematics is None
+    without a kinematic calibration asked for, on a non-SCARA dataset which has the nominal chain and
+    whose every capture has joints, or none has and the chain is a Universal Robots model whose
+    inverse kinematics recovers them (:func:`readings_from_tool_poses`)."""
+    if not (options.robot_errors == "auto" and options.calibrate_kinematics is None
             and options.method == "stochastic" and not dataset.setup.scara
             and getattr(dataset, "formulation", "fixed_target") == "fixed_target"
-            and getattr(dataset, "kinematics", None) is not None and len(dataset.captures) > 0
-            and all(c.joints is not None for c in dataset.captures))
+            and getattr(dataset, "kinematics", None) is not None and len(dataset.captures) > 0):
+        return False
+    if all(c.joints is not None for c in dataset.captures):
+        return True
+    from rwhe.robot.ik import ur_table
+    return all(c.joints is None for c in dataset.captures) and ur_table(dataset.kinematics) is not None
+
+
+def readings_from_tool_poses(dataset) -> list[tuple[tuple[int, int, int], object]]:
+    """``[(branch, the dataset with each capture's joints on that branch)]`` of a dataset whose
+    captures have tool poses only and whose chain is a Universal Robots model: the joint readings the
+    controller's forward kinematics turned into those tool poses (:mod:`rwhe.robot.ik`), for each of
+    the eight branches on which every capture has a solution."""
+    from rwhe.robot.ik import BRANCHES, joints_from_tool_poses
+
+    T = np.stack([c.tool_pose for c in dataset.captures])
+    out = []
+    for b in BRANCHES:
+        Q = joints_from_tool_poses(dataset.kinematics, T, b)
+        if Q is not None and np.all(np.isfinite(Q)):
+            out.append((b, dataset.replace(captures=tuple(replace(c, joints=q) for c, q in zip(dataset.captures, Q)))))
+    return out
 
 
 def log_bayes_factor(kin) -> float | None:
@@ -102,17 +123,59 @@ def joint_fit(result, dataset) -> tuple[float, int] | None:
     return float(d @ d), max(1, 6 * len(T) - 12 - int(np.sum(k.free)))
 
 
+def _first_fit(dataset, kin_options, solve_one):
+    """(the kinematic result at the given joint noise or None, why not)."""
+    try:
+        return solve_one(dataset, kin_options), None
+    except (InputError, DegenerateError) as e:
+        return None, f"the kinematics could not be calibrated: {e}"
+
+
+def _choose_branch(candidates, kin_options, solve_one):
+    """(branch, its dataset, its first kinematic fit, why not, the record) of the branch whose calibrated
+    chain reproduces the captures' corrected tool poses best: the smallest chi-square per degree of freedom
+    of the kinematic fit's robot rows (:func:`joint_fit`), at the given joint noise.
+
+    Not the largest Bayes factor: the branches of a UR arm fit the data nearly alike (their final graph
+    errors within a few units), and the factor, the posterior's Gaussian carried from its mode to the nominal
+    chain, differed between them by 4-100 where the fits did not, preferring the elbow opposite to the
+    readings' on every synthetic set tried; the robot rows' misfit, what the branch's chain must explain,
+    found the readings' branch on each (docs/benchmarks.md, "Tool poses and a named model")."""
+    fits = [(b, ds) + _first_fit(ds, kin_options, solve_one) for b, ds in candidates]
+    misfit = [None if f[2] is None else joint_fit(f[2], f[1]) for f in fits]
+    scored = [i for i, m in enumerate(misfit) if m is not None]
+    best = min(scored, key=lambda i: misfit[i][0] / misfit[i][1]) if scored else 0
+    from rwhe.robot.ik import branch_name
+    factors = [log_bayes_factor(None if f[2] is None else f[2].kinematics) for f in fits]
+    rec = {"branch": branch_name(fits[best][0]), "signs": [int(v) for v in fits[best][0]], "branches": len(candidates),
+           "joint_chi2_per_dof_branches": {branch_name(f[0]): None if m is None else m[0] / m[1]
+                                           for f, m in zip(fits, misfit)},
+           "log_bayes_factor_branches": {branch_name(f[0]): None if v is None else float(v)
+                                         for f, v in zip(fits, factors)}}
+    return fits[best] + (rec,)
+
+
 def auto_with_kinematics(dataset, options, solve_one):
     """:func:`rwhe.estimation.batch.solve` under ``auto`` with joints (module docstring); ``solve_one`` is
-    the solve for given options (no choice again)."""
+    the solve for given options (no choice again).  Where the captures have tool poses only, each
+    branch of the chain's inverse kinematics gives joint readings (:func:`readings_from_tool_poses`); the
+    branch whose chain fits best is calibrated (:func:`_choose_branch`), and its factor is taken less
+    ``log K`` over the ``K`` branches tried (each equally likely before the data, the factor of "some
+    branch" is the mean of theirs, which is at least any one's over ``K``)."""
     kin_options = replace(options, robot_errors="independent", calibrate_kinematics=AUTO_KINEMATICS_MODE,
                           covariance=True)
-    why = None
     scale = 1.0
-    try:
-        kin_result = solve_one(dataset, kin_options)
-    except (InputError, DegenerateError) as e:
-        kin_result, why = None, f"the kinematics could not be calibrated: {e}"
+    ik_rec, penalty, nominal = None, 0.0, dataset
+    if all(c.joints is not None for c in dataset.captures):
+        kin_result, why = _first_fit(dataset, kin_options, solve_one)
+    else:
+        candidates = readings_from_tool_poses(dataset)
+        if candidates:
+            _, dataset, kin_result, why, ik_rec = _choose_branch(candidates, kin_options, solve_one)
+            penalty = math.log(len(candidates))
+        else:
+            kin_result, why = None, ("the joint readings could not be recovered from the tool poses: no branch of "
+                                     "the chain's inverse kinematics reaches every capture's tool pose")
     for _ in range(JOINT_NOISE_ROUNDS if kin_result is not None and not options.estimate_noise else 0):
         fitted = joint_fit(kin_result, dataset)
         if fitted is None or fitted[0] / fitted[1] <= 1.0 + 3.0 * math.sqrt(2.0 / fitted[1]):
@@ -126,6 +189,8 @@ def auto_with_kinematics(dataset, options, solve_one):
     bf = None
     if kin_result is not None:
         bf = log_bayes_factor(kin_result.kinematics)
+        if bf is not None:
+            bf -= penalty
         if bf is None:
             free = np.any(kin_result.kinematics.free)
             why = ("the kinematic calibration gave no covariance of its parameters" if free
@@ -135,13 +200,17 @@ def auto_with_kinematics(dataset, options, solve_one):
     if bf is not None and bf > AUTO_LOG_BF:
         rec = {"model": "kinematics", "kinematics_mode": AUTO_KINEMATICS_MODE,
                "log_bayes_factor_kinematics": float(bf), "joint_noise_scale": scale}
+        if ik_rec is not None:
+            rec["joints_from_tool_poses"] = ik_rec
         out = replace(kin_result, options=options_to_dict(options))        # what was asked: auto
         if not options.covariance:                   # as a kinematic solve without its covariance
             out = replace(out, covariance=None,
                           kinematics=replace(out.kinematics, covariance=None, covariance_xzp=None))
         return replace(out, extra={**out.extra, "robot_errors": rec})
-    result = solve_one(dataset, options)
+    result = solve_one(nominal, options)
     rec = dict(result.extra.get("robot_errors") or {"model": "independent"})
+    if ik_rec is not None:
+        rec["joints_from_tool_poses"] = ik_rec
     rec["log_bayes_factor_kinematics"] = None if bf is None else float(bf)
     if bf is not None:
         rec["joint_noise_scale"] = scale                 # the joint noise the factor was made with
@@ -151,4 +220,4 @@ def auto_with_kinematics(dataset, options, solve_one):
 
 
 __all__ = ["AUTO_KINEMATICS_MODE", "auto_kinematics_applies", "auto_with_kinematics", "joint_fit",
-           "log_bayes_factor", "JOINT_NOISE_ROUNDS"]
+           "log_bayes_factor", "readings_from_tool_poses", "JOINT_NOISE_ROUNDS"]

@@ -83,6 +83,33 @@ def robot_sigmas(result, noise: Noise | None = None) -> np.ndarray:
     return model_robot_sigmas(result.setup, used, held=0.0)
 
 
+def recovered_readings(result, tool_poses) -> np.ndarray | None:
+    """The joint readings (n, dof; NaN rows where the branch has none) of ``tool_poses`` (n, 4, 4) on the
+    branch a result recovered its own readings from (``auto`` on tool poses and a Universal Robots
+    model: ``extra["robot_errors"]["joints_from_tool_poses"]``, :mod:`rwhe.robot.ik`); None where the
+    result did not."""
+    rec = ((getattr(result, "extra", None) or {}).get("robot_errors") or {}).get("joints_from_tool_poses")
+    kin = getattr(result, "kinematics", None)
+    if not rec or kin is None or tool_poses is None:
+        return None
+    from rwhe.robot.ik import joints_from_tool_poses
+    return joints_from_tool_poses(kin.nominal, np.asarray(tool_poses, dtype=float).reshape(-1, 4, 4),
+                                  tuple(rec["signs"]))
+
+
+def _readings(result, tool_poses) -> np.ndarray:
+    """:func:`recovered_readings`, or the ValueError that the result predicts from joint readings."""
+    Q = recovered_readings(result, tool_poses)
+    if Q is None:
+        raise ValueError("the result calibrated the robot's kinematics: predict from joint readings")
+    bad = np.flatnonzero(~np.all(np.isfinite(Q), axis=1))
+    if bad.size:
+        branch = result.extra["robot_errors"]["joints_from_tool_poses"]["branch"]
+        raise ValueError(f"tool pose {int(bad[0])}: no joint readings on the result's branch ({branch}) "
+                         "give it; predict from joint readings")
+    return Q
+
+
 def predict(result, tool_poses, camera: Camera | None = None, *, noise: Noise | None = None,
             joints=None) -> Prediction:
     """Predicted ``T_camera_board`` and its covariance at each robot reading.
@@ -94,12 +121,14 @@ def predict(result, tool_poses, camera: Camera | None = None, *, noise: Noise | 
     A result that calibrated the kinematics (``result.kinematics``) predicts from
     the joint readings ``joints`` (dof,) or (n, dof) (SI) through its calibrated
     chain, with the parameters' covariance (:func:`rwhe.estimation.kinematic_predict.predict_kinematic`);
-    ``tool_poses`` are then ignored (may be None).
+    ``tool_poses`` are then ignored (may be None), unless the result recovered its joint readings from
+    tool poses (``auto`` on a Universal Robots model, :mod:`rwhe.robot.ik`): without ``joints``, each tool
+    pose's readings are recovered on the result's branch.
     """
     kin = getattr(result, "kinematics", None)
     if kin is not None:
         if joints is None:
-            raise ValueError("the result calibrated the robot's kinematics: predict from joint readings")
+            joints = _readings(result, tool_poses)
         from rwhe.estimation.kinematic_predict import predict_kinematic
         Ts, covs = predict_kinematic(kin, Setup.parse(result.setup), result.X, result.Z, joints)
         return Prediction(Ts, covs, getattr(result, "camera_refined", None) or camera)
@@ -212,8 +241,8 @@ def held_out_errors(result, dataset: Dataset, indices, fold: int = 0) -> list[He
     idx = [int(i) for i in indices]
     caps = [dataset.captures[i] for i in idx]
     joints = None
-    if getattr(result, "kinematics", None) is not None:      # calibrated kinematics: from the joint readings
-        joints = np.stack([c.joints for c in caps])
+    if getattr(result, "kinematics", None) is not None and all(c.joints is not None for c in caps):
+        joints = np.stack([c.joints for c in caps])          # calibrated kinematics: from the joint readings
     pred = predict(result, np.stack([c.tool_pose for c in caps]), dataset.camera,
                    noise=None if getattr(result, "noise", None) is not None else dataset.noise, joints=joints)
     cam = pred.camera
