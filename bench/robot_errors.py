@@ -1,8 +1,9 @@
 """Held-out prediction with the robot-error models (issue 14, items 1 and 2).
 
     OPENBLAS_NUM_THREADS=1 nice -n 10 python bench/robot_errors.py --sets kuka_1 tabb_ds1 ... [--opencv]
-    OPENBLAS_NUM_THREADS=1 nice -n 10 python bench/robot_errors.py --synthetic ur5e --seeds 3 --opencv
+    OPENBLAS_NUM_THREADS=1 nice -n 10 python bench/robot_errors.py --synthetic ur5e --seeds 3 --opencv [--joints]
     OPENBLAS_NUM_THREADS=1 nice -n 10 python bench/robot_errors.py --synthetic independent --seeds 20
+    OPENBLAS_NUM_THREADS=1 nice -n 10 python bench/robot_errors.py --synthetic ur5e --seeds 3 --opencv --model
 
 Per dataset, random and spatially blocked 5-fold held-out RMS (rwhe.estimation.validation.cross_validate,
 seed 0): ``robot_errors="independent"`` (the previous default solve), with and without
@@ -19,9 +20,12 @@ predicted-vs-observed 3D distance; the board origin for pose-only sets), and the
 each JSON line.
 
 Synthetic sets: ``ur5e``: a UR5e (eye-in-hand, the views of the hemisphere plan at 0.3 m that its
-inverse kinematics reaches on one elbow / wrist branch, of 40) whose DH a, d are
+inverse kinematics reaches on one branch, shoulder, wrist and elbow, of 40) whose DH a, d are
 off by +-0.5 mm and alpha, theta by +-0.05 deg (signs seeded), the tool poses reported by the nominal
-model (plus 0.05 mm / 0.005 deg independent noise), the solve given rwhe's default priors; ``independent``:
+model (plus 0.05 mm / 0.005 deg independent noise), the solve given rwhe's default priors (``--joints``: the
+captures carry their joint readings, 0.005 deg of noise each, the tool poses their nominal forward kinematics,
+and the dataset the nominal chain; ``--model``: the same tool poses and chain without the readings);
+``independent``:
 simulate()'s data (independent robot noise only, 25 captures): how often ``auto`` picks the field.
 """
 
@@ -50,36 +54,31 @@ CLOSED_FORMS = ("tsai", "park", "horaud", "andreff", "daniilidis")
 
 # --------------------------------------------------------------------------- synthetic UR5e
 
-#: the UR5e's IK branch every capture keeps: (sign of sin q3, the elbow; sign of sin q5, the wrist).
-#: A robot program does not flip branches between neighbouring views; a DH error is smooth over
-#: the tool poses only within one branch.
-BRANCH = (-1.0, 1.0)
+#: the UR5e's IK branch every capture keeps (rwhe.robot.ik.BRANCHES: shoulder, wrist, elbow signs). A robot
+#: program does not flip branches between neighbouring views; a DH error is smooth over the tool poses only
+#: within one branch.  (Before 2026-12-21 only the elbow and wrist were held, by a numerical IK from the
+#: previous view, and 2 of seed 0's 29 views took the other shoulder.)
+BRANCH = (-1, 1, -1)
 
 
-def _ik(kin, T_target, q0, rng):
-    """Joint values on :data:`BRANCH` whose forward kinematics is ``T_target`` (numerical, several
-    starts) or None."""
-    from scipy.optimize import least_squares
+def _ik(kin, T_target):
+    """Joint values on :data:`BRANCH` whose forward kinematics through ``kin`` (the true table, near
+    the UR5e's) is ``T_target``, or None."""
+    from rwhe.robot import ik
+    from rwhe.robot.kinematics import MODELS
 
-    from rwhe.poses import se3_log
-    from rwhe.setups import invert
-
-    def res(q):
-        return se3_log(invert(T_target) @ kin.forward(q)) * np.r_[1.0, 1.0, 1.0, 10.0, 10.0, 10.0]
-
-    for k in range(16):
-        start = q0 if k == 0 else rng.uniform(-math.pi, math.pi, 6)
-        sol = least_squares(res, start, xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=100)
-        if np.linalg.norm(res(sol.x)) < 1e-8 and (np.sign(np.sin(sol.x[2])), np.sign(np.sin(sol.x[4]))) == BRANCH:
-            return sol.x
-    return None
+    q = ik.joints_from_tool_poses(kin.chain, T_target[None], BRANCH, table=MODELS["UR5e"])[0]
+    return q if np.all(np.isfinite(q)) else None
 
 
-def ur5e_dataset(seed: int = 0, n: int = 40, dh_m: float = 0.5e-3, dh_deg: float = 0.05, joints: bool = False):
+def ur5e_dataset(seed: int = 0, n: int = 40, dh_m: float = 0.5e-3, dh_deg: float = 0.05, joints: bool = False,
+                 model: bool = False):
     """(dataset, truth, (rms tool error mm, deg)): see the module docstring.  ``joints``: the captures
     carry their joint readings (the true joint values plus 0.005 deg of noise per joint) and the dataset
     the nominal chain; the tool poses are the nominal forward kinematics of those readings (for
-    bench/kinematic_holdout.py: the same robot, calibrated from its joints)."""
+    bench/kinematic_holdout.py: the same robot, calibrated from its joints).  ``model``: the same
+    tool poses and the nominal chain named, the joint readings left out (what a controller's tool
+    poses are, with the robot's model: rwhe.robot.ik recovers the readings)."""
     from rwhe.datasets.synthetic import simulate
     from rwhe.poses import se3_exp, se3_log
     from rwhe.robot.kinematics import Joint, Kinematics, robot
@@ -94,16 +93,14 @@ def ur5e_dataset(seed: int = 0, n: int = 40, dh_m: float = 0.5e-3, dh_deg: float
     Z[:3, 3] = [0.3, 0.0, -0.05]                   # the board on the table in front of the robot, within reach
     gen = Noise(robot_rotation_rad=math.radians(0.005), robot_translation_m=5e-5, pixel_px=0.3)
     ds, truth = simulate("eye_in_hand", n_captures=n, seed=seed, noise=gen, Z=Z, distance_m=0.3)
-    q_seed = np.array([0.0, -1.6, -1.6, -1.6, 1.6, 0.0])
     caps, Ts = [], []
     for cap, T_true in zip(ds.captures, truth.tool_poses):
-        q = _ik(true, T_true, q_seed, rng)
+        q = _ik(true, T_true)
         if q is None:
             continue
-        q_seed = q                                  # the next view is near: start from this one
-        if joints:
+        if joints or model:
             q_read = q + rng.normal(0.0, math.radians(0.005), 6)
-            caps.append(replace(cap, tool_pose=nominal.forward(q_read), joints=q_read))
+            caps.append(replace(cap, tool_pose=nominal.forward(q_read), joints=None if model else q_read))
         else:
             noise = se3_log(invert(T_true) @ cap.tool_pose)          # the generator's independent noise
             caps.append(replace(cap, tool_pose=nominal.forward(q) @ se3_exp(noise)))
@@ -111,7 +108,7 @@ def ur5e_dataset(seed: int = 0, n: int = 40, dh_m: float = 0.5e-3, dh_deg: float
     d = np.stack([se3_log(invert(c.tool_pose) @ T) for c, T in zip(caps, Ts)])
     rms = np.sqrt(np.mean(np.sum(d ** 2 * np.r_[0, 0, 0, 1, 1, 1], 1))), np.sqrt(np.mean(np.sum(d[:, :3] ** 2, 1)))
     err = (1e3 * float(rms[0]), math.degrees(float(rms[1])))
-    if joints:
+    if joints or model:
         return ds.replace(captures=tuple(caps), noise=Noise(), kinematics=nominal.chain), truth, err
     return ds.replace(captures=tuple(caps), noise=Noise()), truth, err
 
@@ -364,6 +361,8 @@ def main():
                     help="with --split-only: only these of " + ", ".join(SPLIT_MODELS))
     ap.add_argument("--joints", action="store_true", help="--synthetic ur5e: the captures carry their joint "
                     "readings and the dataset the nominal chain (auto may then calibrate the kinematics)")
+    ap.add_argument("--model", action="store_true", help="--synthetic ur5e: tool poses only, and the dataset "
+                    "names the nominal chain (auto recovers the joint readings by its inverse kinematics)")
     for name, (attr, what) in GRIDS.items():
         ap.add_argument(f"--{name}-grid", default=None, help=f"comma-separated {what} the evidence tries "
                         f"(rwhe.estimation.robot_field.{attr}; default rwhe's)")
@@ -385,8 +384,8 @@ def main():
     results = []
     if args.synthetic == "ur5e":
         for s in range(args.seeds):
-            ds, _, err = ur5e_dataset(s, joints=args.joints)
-            tag = ", joints" if args.joints else ""
+            ds, _, err = ur5e_dataset(s, joints=args.joints, model=args.model)
+            tag = ", joints" if args.joints else ", tool poses and the model" if args.model else ""
             if args.split_only:
                 r = {**split_only(f"UR5e DH errors seed {s}{tag}", ds), "basis": field_basis.BASIS,
                      "selection": robot_field.SELECTION}
