@@ -283,3 +283,24 @@ def test_cli_calibrates_and_predicts_tool_poses_of_a_named_model(tmp_path, capsy
     def rms_mm(T):
         return 1e3 * np.sqrt(np.mean(np.sum((T[:, :3, 3] - true[:, :3, 3]) ** 2, axis=1)))
     assert rms_mm(got) < 0.3 * rms_mm(nominal)
+
+
+@pytest.mark.parametrize("mode", ["geometric", "offsets"])
+def test_calibrate_kinematics_of_tool_poses_is_that_of_the_readings(mode):
+    """calibrate_kinematics asked for on tool poses and a UR model: the readings recovered on the branch whose
+    chain fits best (the readings' own) give the result of the readings themselves, to rounding."""
+    ds, _ = simulate_kinematic("UR5e", "eye_in_hand", n_captures=25, seed=11)
+    a, b = solve(ds, calibrate_kinematics=mode), solve(_tool_poses_only(ds), calibrate_kinematics=mode)
+    assert np.abs(a.X - b.X).max() < 1e-12 and np.abs(a.kinematics.params - b.kinematics.params).max() < 1e-12
+    rec = b.extra["robot_errors"]
+    assert rec["model"] == "independent" and rec["joints_from_tool_poses"]["branches"] == 4
+
+
+def test_calibrate_kinematics_of_tool_poses_of_another_arm_needs_the_readings():
+    from rwhe.errors import InputError
+
+    ds, _ = simulate_kinematic("FR3", "eye_in_hand", n_captures=8, seed=13)
+    with pytest.raises(InputError, match=r"^<synthetic kinematics>: capture 0: joints: calibrate_kinematics needs "
+                                         r"joint readings on every capture and the robot's kinematics \(capture 000 "
+                                         r"has no joints; 8 of 8 captures lack them\)$"):
+        solve(_tool_poses_only(ds), calibrate_kinematics="geometric")

@@ -155,6 +155,34 @@ def _choose_branch(candidates, kin_options, solve_one):
     return fits[best] + (rec,)
 
 
+def kinematics_from_tool_poses_applies(dataset, options) -> bool:
+    """``calibrate_kinematics`` asked for on captures with tool poses only and a Universal Robots chain."""
+    from rwhe.robot.ik import ur_table
+    return (options.calibrate_kinematics is not None and getattr(dataset, "kinematics", None) is not None
+            and len(dataset.captures) > 0 and all(c.joints is None for c in dataset.captures)
+            and getattr(dataset, "formulation", "fixed_target") == "fixed_target"
+            and ur_table(dataset.kinematics) is not None)
+
+
+def kinematics_from_tool_poses(dataset, options, solve_one):
+    """``calibrate_kinematics`` on tool poses and a Universal Robots chain: the readings recovered on each
+    branch that reaches every capture (:func:`readings_from_tool_poses`), each calibrated as asked, the
+    branch whose chain fits the corrected tool poses best returned (:func:`_choose_branch`), its record
+    in ``extra["robot_errors"]["joints_from_tool_poses"]`` (so it predicts tool poses through them)."""
+    candidates = readings_from_tool_poses(dataset)
+    if not candidates:
+        raise InputError("calibrate_kinematics needs joint readings: none were given, and no branch of the "
+                         "chain's inverse kinematics reaches every capture's tool pose", file=dataset.source,
+                         field="joints")
+    _, ds, result, why, ik_rec = _choose_branch(candidates, options, solve_one)
+    if result is None:
+        raise InputError(f"calibrate_kinematics on the joint readings recovered from the tool poses: {why}",
+                         file=dataset.source, field="joints")
+    rec = dict(result.extra.get("robot_errors") or {"model": "independent"})    # with the kinematics: that model
+    rec["joints_from_tool_poses"] = ik_rec
+    return replace(result, extra={**result.extra, "robot_errors": rec})
+
+
 def auto_with_kinematics(dataset, options, solve_one):
     """:func:`rwhe.estimation.batch.solve` under ``auto`` with joints (module docstring); ``solve_one`` is
     the solve for given options (no choice again).  Where the captures have tool poses only, each
@@ -220,4 +248,5 @@ def auto_with_kinematics(dataset, options, solve_one):
 
 
 __all__ = ["AUTO_KINEMATICS_MODE", "auto_kinematics_applies", "auto_with_kinematics", "joint_fit",
-           "log_bayes_factor", "readings_from_tool_poses", "JOINT_NOISE_ROUNDS"]
+           "kinematics_from_tool_poses", "kinematics_from_tool_poses_applies", "log_bayes_factor",
+           "readings_from_tool_poses", "JOINT_NOISE_ROUNDS"]

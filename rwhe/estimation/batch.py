@@ -37,7 +37,12 @@ from __future__ import annotations
 from dataclasses import replace
 
 from rwhe.errors import DegenerateError, InputError
-from rwhe.estimation.auto_kinematics import auto_kinematics_applies, auto_with_kinematics
+from rwhe.estimation.auto_kinematics import (
+    auto_kinematics_applies,
+    auto_with_kinematics,
+    kinematics_from_tool_poses,
+    kinematics_from_tool_poses_applies,
+)
 from rwhe.estimation.closed_form import Initial, initialise, motion_advice
 from rwhe.estimation.fit import (
     ABSURD_REPROJECTION_PX,
@@ -108,6 +113,8 @@ def solve(dataset: Dataset, method: str | None = None, *, options: SolveOptions 
         options = replace(options, **overrides)
     if auto_kinematics_applies(dataset, options):
         return auto_with_kinematics(dataset, options, solve_as_given)
+    if kinematics_from_tool_poses_applies(dataset, options):
+        return kinematics_from_tool_poses(dataset, options, solve_as_given)
     return solve_as_given(dataset, options)
 
 
