@@ -78,6 +78,7 @@ from rwhe.estimation.field_select import (  # noqa: F401 - SELECTIONS, SEPARABLE
     separable,
 )
 from rwhe.estimation.noise import pnp_pixel_sigma  # noqa: F401 - re-exported, and patched by the tests
+from rwhe.result.packed import pack_symmetric, unpack_symmetric
 
 #: the independent noise's scale on the given robot sigmas; never below 1: a part of the workspace that
 #: scatters less does not show that the rest does (docs/robot-errors.md, "Never below the given sigmas")
@@ -272,7 +273,7 @@ class RobotErrorModel:
             out["field_sigmas"] = self.field_sigmas.tolist()
             if values is not None:
                 out["weights"] = values.atVector(weights_key()).tolist()
-            out["covariance_xzw"] = None if joint_cov is None else np.asarray(joint_cov).tolist()
+            out["covariance_xzw"] = None if joint_cov is None else pack_symmetric(joint_cov)
         return out
 
     def apply(self, result, values, full_cov: np.ndarray | None, with_intrinsics: bool):
@@ -429,8 +430,7 @@ def _chains(record: dict, setup, X, Z, B: np.ndarray):
 
     basis = basis_from_dict(record["basis"])
     W = np.asarray(record["weights"], float)
-    C = record.get("covariance_xzw")
-    C = None if C is None else np.asarray(C, float)
+    C = unpack_symmetric(record.get("covariance_xzw"), "robot_errors.covariance_xzw")
     Ts, Gs, J_Bs = [], [], []
     for Bi, ph in zip(B, basis.features(B)):
         Phi = field_matrix(ph)

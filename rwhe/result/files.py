@@ -35,7 +35,15 @@ def result_from_file_dict(d: dict, *, source: str | None = None):
     if "scara_z_correction" in d:
         res = replace(res, extra={"scara_z_correction": d["scara_z_correction"]})
     if "robot_errors" in d:              # the robot-error field: prediction needs it (rwhe.estimation.robot_field)
-        res = replace(res, extra={**res.extra, "robot_errors": d["robot_errors"]})
+        rec = d["robot_errors"]
+        if isinstance(rec, dict) and rec.get("covariance_xzw") is not None:    # checked here, named with the file
+            from rwhe.errors import InputError
+            from rwhe.result.packed import unpack_symmetric
+            try:
+                unpack_symmetric(rec["covariance_xzw"], "robot_errors.covariance_xzw")
+            except InputError as e:
+                raise InputError(e.reason, file=source, field=e.field) from None
+        res = replace(res, extra={**res.extra, "robot_errors": rec})
     return res
 
 
