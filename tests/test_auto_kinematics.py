@@ -255,6 +255,9 @@ def test_tool_poses_and_a_model_without_inverse_kinematics_keep_the_tool_poses()
     ur, _ = simulate_kinematic("UR5e", "eye_in_hand", n_captures=8, seed=13)
     assert auto_kinematics_applies(_tool_poses_only(ur), SolveOptions(robot_errors="auto"))
     assert not auto_kinematics_applies(_tool_poses_only(ur), SolveOptions(robot_errors="independent"))
+    from dataclasses import replace
+    mixed = ur.replace(captures=(replace(ur.captures[0], joints=None),) + ur.captures[1:])
+    assert not auto_kinematics_applies(mixed, SolveOptions(robot_errors="auto"))
 
 
 def test_cli_calibrates_and_predicts_tool_poses_of_a_named_model(tmp_path, capsys):
@@ -304,3 +307,101 @@ def test_calibrate_kinematics_of_tool_poses_of_another_arm_needs_the_readings():
                                          r"joint readings on every capture and the robot's kinematics \(capture 000 "
                                          r"has no joints; 8 of 8 captures lack them\)$"):
         solve(_tool_poses_only(ds), calibrate_kinematics="geometric")
+
+
+@pytest.mark.parametrize("names", ["unique", "empty"])
+def test_branch_choice_with_an_outlier_dropped_is_the_readings(names):
+    """One capture's tool pose 8 mm off, joints left out, the captures named or all "" (as built through the API):
+    the outlier test drops captures, so every branch is scored on all captures (without the test) and the
+    readings' branch is chosen; the chosen branch's fit is the one with the test (the bad capture dropped)."""
+    from dataclasses import replace
+
+    from rwhe.robot.ik import joints_from_tool_poses
+
+    ds, tr = simulate_kinematic("UR5e", "eye_in_hand", n_captures=25, seed=11)
+    caps = list(_tool_poses_only(ds).captures)
+    T = caps[7].tool_pose.copy()
+    T[:3, 3] += [0.008, 0.0, 0.0]
+    caps[7] = replace(caps[7], tool_pose=T)
+    if names == "empty":
+        caps = [replace(c, name="") for c in caps]
+    bad = ds.replace(captures=tuple(caps))
+    r = solve(bad, robot_errors="auto")
+    ik = r.extra["robot_errors"]["joints_from_tool_poses"]
+    Q_true = np.stack([c.joints for c in ds.captures])
+    Q = joints_from_tool_poses(ds.kinematics, np.stack([c.tool_pose for c in ds.captures]), tuple(ik["signs"]))
+    assert np.abs(np.angle(np.exp(1j * (Q - Q_true))))[np.arange(25) != 7].max() < 1e-9
+    assert r.extra["robot_errors"]["model"] == "kinematics" and len(r.captures) < 25
+    assert np.linalg.norm(se3_log(inverse(tr.X) @ r.X)[3:]) < 2e-4
+
+
+def test_calibration_predicts_and_locates_tool_poses_through_the_recovered_readings():
+    from rwhe.estimation.locate import Calibration
+    from rwhe.estimation.validation import predict, recovered_readings
+
+    ds, _ = simulate_kinematic("UR5e", "eye_in_hand", n_captures=25, seed=11)
+    r = solve(_tool_poses_only(ds), robot_errors="auto")
+    cal = Calibration(r)
+    T = np.stack([c.tool_pose for c in ds.captures[:3]])
+    Tp, P = cal.predict(tool_pose=T)
+    ref = predict(r, T)
+    assert np.array_equal(Tp, ref.T_camera_board) and np.array_equal(P, ref.covariance)
+    T1, P1 = cal.predict(tool_pose=T[0])
+    assert np.array_equal(T1, Tp[0])
+    q = recovered_readings(r, T[:1])[0]
+    T_co = inverse(r.X) @ inverse(T[0]) @ r.Z
+    by_pose = cal.locate(T[0], T_camera_object=T_co)
+    by_joints = cal.locate(T_camera_object=T_co, joints=q)
+    assert np.array_equal(by_pose[0], by_joints[0]) and np.array_equal(by_pose[1], by_joints[1])
+    far = np.eye(4)
+    far[:3, 3] = [3.0, 0.0, 0.5]
+    from rwhe.errors import InputError
+    with pytest.raises(InputError, match=r"^tool_pose: no joint readings on the result's branch \(shoulder .*\) "
+                                         r"give this tool pose$"):
+        cal.predict(tool_pose=far)
+
+
+def test_a_held_out_capture_out_of_the_branch_fails_its_fold_by_name():
+    """A capture whose tool pose the training solve's branch does not reach cannot be predicted through the
+    chain: its fold fails, naming it, and the other folds are scored."""
+    from rwhe.errors import InputError
+    from rwhe.estimation.validation import held_out_errors
+
+    ds, _ = simulate_kinematic("UR5e", "eye_in_hand", n_captures=25, seed=11)
+    tools = _tool_poses_only(ds)
+    r = solve(tools, robot_errors="auto")
+    caps = list(tools.captures)
+    far = np.eye(4)
+    far[:3, 3] = [3.0, 0.0, 0.5]
+    from dataclasses import replace
+    caps[1] = replace(caps[1], tool_pose=far)
+    broken = tools.replace(captures=tuple(caps))
+    with pytest.raises(InputError, match=r"capture 1: tool_pose: no joint readings on the training solve's branch"):
+        held_out_errors(r, broken, [0, 1])
+    from rwhe.estimation.validation import fold_rows
+    parts = [np.array([0, 1]), np.array([2, 3])]
+    rows, failed = fold_rows(broken, None, parts, lambda train, options: r, held_out_errors)
+    assert [f for f, _ in failed] == [0] and "capture 1: tool_pose: no joint readings" in failed[0][1]
+    assert sorted(row.name for row in rows) == sorted(c.name for c in tools.captures[2:4])
+
+
+def test_no_branch_reaching_every_capture_names_the_capture():
+    from dataclasses import replace
+
+    from rwhe.errors import InputError
+
+    ds, _ = simulate_kinematic("UR5e", "eye_in_hand", n_captures=12, seed=11)
+    caps = list(_tool_poses_only(ds).captures)
+    far = np.eye(4)
+    far[:3, 3] = [3.0, 0.0, 0.5]
+    caps[4] = replace(caps[4], tool_pose=far)
+    bad = ds.replace(captures=tuple(caps))
+    with pytest.raises(InputError) as e:
+        solve(bad, calibrate_kinematics="geometric")
+    assert e.value.capture == 4 and e.value.field == "tool_pose"
+    assert e.value.reason.startswith("no branch of the chain's inverse kinematics reaches every capture's tool pose "
+                                     "(the one reaching most, shoulder ")
+    assert e.value.reason.endswith(", reaches 11 of 12; not this one): give the captures' joints, or the TCP the tool "
+                                   "poses are of as flange_to_tool")
+    from rwhe.estimation.auto_kinematics import readings_from_tool_poses
+    assert readings_from_tool_poses(bad) == []

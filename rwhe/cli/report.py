@@ -99,7 +99,7 @@ def _robot_errors_line(rec: dict) -> str:
                  + ("above" if rec["model"] == "kinematics" else "not above") + f" +{AUTO_LOG_BF:g}: "
                  + ("calibrated" if rec["model"] == "kinematics" else "the nominal chain kept") + ")")
     ik = rec.get("joints_from_tool_poses")
-    if ik:
+    if ik and ik.get("branch"):
         line += (f"; joint readings recovered from the tool poses by the model's inverse kinematics, branch "
                  f"{ik['branch']} (the data's best of {ik['branches']} reaching every capture)")
     if rec.get("joint_noise_scale", 1.0) != 1.0:

@@ -68,15 +68,30 @@ def readings_from_tool_poses(dataset) -> list[tuple[tuple[int, int, int], object
     captures have tool poses only and whose chain is a Universal Robots model: the joint readings the
     controller's forward kinematics turned into those tool poses (:mod:`rwhe.robot.ik`), for each of
     the eight branches on which every capture has a solution."""
-    from rwhe.robot.ik import BRANCHES, joints_from_tool_poses
+    return _branches(dataset)[0]
+
+
+def _branches(dataset):
+    """(:func:`readings_from_tool_poses`, the InputError naming the first capture that the branch reaching
+    most captures misses, or None where some branch reaches every one)."""
+    from rwhe.robot.ik import BRANCHES, branch_name, joints_from_tool_poses
 
     T = np.stack([c.tool_pose for c in dataset.captures])
-    out = []
+    out, reached = [], []
     for b in BRANCHES:
         Q = joints_from_tool_poses(dataset.kinematics, T, b)
-        if Q is not None and np.all(np.isfinite(Q)):
+        ok = np.zeros(len(T), bool) if Q is None else np.all(np.isfinite(Q), axis=1)
+        reached.append((int(ok.sum()), b, ok))
+        if ok.all():
             out.append((b, dataset.replace(captures=tuple(replace(c, joints=q) for c, q in zip(dataset.captures, Q)))))
-    return out
+    if out:
+        return out, None
+    n, b, ok = max(reached, key=lambda r: r[0])
+    i = int(np.flatnonzero(~ok)[0])
+    return out, InputError(f"no branch of the chain's inverse kinematics reaches every capture's tool pose (the one "
+                           f"reaching most, {branch_name(b)}, reaches {n} of {len(T)}; not this one): give the "
+                           "captures' joints, or the TCP the tool poses are of as flange_to_tool",
+                           file=dataset.source, capture=i, field="tool_pose")
 
 
 def log_bayes_factor(kin) -> float | None:
@@ -134,25 +149,36 @@ def _first_fit(dataset, kin_options, solve_one):
 def _choose_branch(candidates, kin_options, solve_one):
     """(branch, its dataset, its first kinematic fit, why not, the record) of the branch whose calibrated
     chain reproduces the captures' corrected tool poses best: the smallest chi-square per degree of freedom
-    of the kinematic fit's robot rows (:func:`joint_fit`), at the given joint noise.
+    of the kinematic fit's robot rows (:func:`joint_fit`), at the given joint noise, over the same captures
+    on every branch (where a fit dropped captures as outliers, or they cannot be told apart, the branches
+    are scored again without the outlier test, and the chosen one's fit is that with it); branch None where
+    no branch could be calibrated.
 
     Not the largest Bayes factor: the branches of a UR arm fit the data nearly alike (their final graph
     errors within a few units), and the factor, the posterior's Gaussian carried from its mode to the nominal
     chain, differed between them by 4-100 where the fits did not, preferring the elbow opposite to the
     readings' on every synthetic set tried; the robot rows' misfit, what the branch's chain must explain,
     found the readings' branch on each (docs/benchmarks.md, "Tool poses and a named model")."""
-    fits = [(b, ds) + _first_fit(ds, kin_options, solve_one) for b, ds in candidates]
-    misfit = [None if f[2] is None else joint_fit(f[2], f[1]) for f in fits]
-    scored = [i for i, m in enumerate(misfit) if m is not None]
-    best = min(scored, key=lambda i: misfit[i][0] / misfit[i][1]) if scored else 0
     from rwhe.robot.ik import branch_name
+
+    fits = [(b, ds) + _first_fit(ds, kin_options, solve_one) for b, ds in candidates]
+    scoring = fits
+    if any(f[2] is not None and len(f[2].captures) != len(f[1].captures) for f in fits):
+        plain = replace(kin_options, outliers=None)              # every branch on all captures
+        scoring = [(b, ds) + _first_fit(ds, plain, solve_one) for b, ds in candidates]
+    misfit = [None if f[2] is None else joint_fit(f[2], f[1]) for f in scoring]
+    scored = [i for i, m in enumerate(misfit) if m is not None and fits[i][2] is not None]
     factors = [log_bayes_factor(None if f[2] is None else f[2].kinematics) for f in fits]
-    rec = {"branch": branch_name(fits[best][0]), "signs": [int(v) for v in fits[best][0]], "branches": len(candidates),
+    rec = {"branches": len(candidates),
            "joint_chi2_per_dof_branches": {branch_name(f[0]): None if m is None else m[0] / m[1]
                                            for f, m in zip(fits, misfit)},
            "log_bayes_factor_branches": {branch_name(f[0]): None if v is None else float(v)
                                          for f, v in zip(fits, factors)}}
-    return fits[best] + (rec,)
+    if not scored:
+        return None, None, None, next((f[3] for f in fits if f[3]), "no branch could be calibrated"), \
+            {"branch": None, "signs": None, **rec}
+    best = min(scored, key=lambda i: misfit[i][0] / misfit[i][1])
+    return fits[best] + ({"branch": branch_name(fits[best][0]), "signs": [int(v) for v in fits[best][0]], **rec},)
 
 
 def kinematics_from_tool_poses_applies(dataset, options) -> bool:
@@ -169,11 +195,9 @@ def kinematics_from_tool_poses(dataset, options, solve_one):
     branch that reaches every capture (:func:`readings_from_tool_poses`), each calibrated as asked, the
     branch whose chain fits the corrected tool poses best returned (:func:`_choose_branch`), its record
     in ``extra["robot_errors"]["joints_from_tool_poses"]`` (so it predicts tool poses through them)."""
-    candidates = readings_from_tool_poses(dataset)
+    candidates, unreached = _branches(dataset)
     if not candidates:
-        raise InputError("calibrate_kinematics needs joint readings: none were given, and no branch of the "
-                         "chain's inverse kinematics reaches every capture's tool pose", file=dataset.source,
-                         field="joints")
+        raise unreached
     _, ds, result, why, ik_rec = _choose_branch(candidates, options, solve_one)
     if result is None:
         raise InputError(f"calibrate_kinematics on the joint readings recovered from the tool poses: {why}",
@@ -197,13 +221,12 @@ def auto_with_kinematics(dataset, options, solve_one):
     if all(c.joints is not None for c in dataset.captures):
         kin_result, why = _first_fit(dataset, kin_options, solve_one)
     else:
-        candidates = readings_from_tool_poses(dataset)
+        candidates, unreached = _branches(dataset)
         if candidates:
             _, dataset, kin_result, why, ik_rec = _choose_branch(candidates, kin_options, solve_one)
             penalty = math.log(len(candidates))
         else:
-            kin_result, why = None, ("the joint readings could not be recovered from the tool poses: no branch of "
-                                     "the chain's inverse kinematics reaches every capture's tool pose")
+            kin_result, why = None, f"the joint readings could not be recovered from the tool poses: {unreached}"
     for _ in range(JOINT_NOISE_ROUNDS if kin_result is not None and not options.estimate_noise else 0):
         fitted = joint_fit(kin_result, dataset)
         if fitted is None or fitted[0] / fitted[1] <= 1.0 + 3.0 * math.sqrt(2.0 / fitted[1]):

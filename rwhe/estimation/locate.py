@@ -113,7 +113,9 @@ class Calibration:
         records none).  The same prediction as ``rwhe predict`` (:func:`rwhe.estimation.validation.predict`).
         A result that calibrated the kinematics (``result.kinematics``) predicts from ``joints`` alone,
         through its calibrated chain, with the parameters' covariance carried into the prediction
-        (``kinematics`` is then not needed, and a different one is refused).
+        (``kinematics`` is then not needed, and a different one is refused); one that recovered its readings
+        from tool poses (a Universal Robots model, :mod:`rwhe.robot.ik`) predicts ``tool_pose`` through its
+        readings on the result's branch.
         """
         from rwhe.estimation.validation import predict
 
@@ -124,7 +126,7 @@ class Calibration:
                              "T_camera_board with", file=self.result.source, field="covariance")
         kin = getattr(self.result, "kinematics", None)
         if kin is not None:
-            return self._predict_calibrated(kin, joints, kinematics, joint_unit)
+            return self._predict_calibrated(kin, joints, kinematics, joint_unit, tool_pose)
         if joints is not None:
             if kinematics is None:
                 raise InputError("joints need kinematics (a model name such as 'UR5e', or a Kinematics)",
@@ -141,14 +143,13 @@ class Calibration:
             return p.T_camera_board[0], p.covariance[0]
         return p.T_camera_board, p.covariance
 
-    def _predict_calibrated(self, kin, joints, kinematics, joint_unit: str):
+    def _predict_calibrated(self, kin, joints, kinematics, joint_unit: str, tool_pose=None):
         """:meth:`predict` of a result with calibrated kinematics (``kin``)."""
         from rwhe.estimation.validation import predict
         from rwhe.robot.kinematics import JOINT_UNITS
 
-        if joints is None:
-            raise InputError("the result calibrated the robot's kinematics: give joints, not tool poses",
-                             file=self.result.source, field="joints")
+        if joints is None:              # from tool poses where the result recovered its readings from them
+            joints, joint_unit = self._recovered(tool_pose), "rad"
         if kinematics is not None:
             raise InputError("the result carries its calibrated kinematics: give joints without kinematics",
                              field="kinematics")
@@ -163,6 +164,24 @@ class Calibration:
         if q.ndim == 1:
             return p.T_camera_board[0], p.covariance[0]
         return p.T_camera_board, p.covariance
+
+    def _recovered(self, tool_pose) -> np.ndarray:
+        """The joint readings (SI) of ``tool_pose`` (4, 4) or (n, 4, 4) on the branch the result recovered
+        its own from (:func:`rwhe.estimation.validation.recovered_readings`); InputError where it did not, or
+        where no readings on that branch give a pose."""
+        from rwhe.estimation.validation import recovered_readings
+
+        B = np.asarray(tool_pose, float)
+        Q = recovered_readings(self.result, B)
+        if Q is None:
+            raise InputError("the result calibrated the robot's kinematics: give joints, not tool poses",
+                             file=self.result.source, field="joints")
+        bad = np.flatnonzero(~np.all(np.isfinite(Q), axis=1))
+        if bad.size:
+            branch = self.result.extra["robot_errors"]["joints_from_tool_poses"]["branch"]
+            raise InputError(f"no joint readings on the result's branch ({branch}) give this tool pose"
+                             + (f" (pose {int(bad[0])})" if B.ndim == 3 else ""), field="tool_pose")
+        return Q[0] if B.ndim == 2 else Q
 
     def _locate_from_joints(self, joints, T_co, S_obs, J_B, J_X):
         """:meth:`locate` from joint readings through the calibrated kinematics."""
@@ -220,6 +239,10 @@ class Calibration:
             S_c = np.zeros((6, 6)) if object_cov is None else _cov6(object_cov, "object_cov")
         J_B, J_X, J_C = self.jacobians(T_co)
         cov = J_X @ self.X_cov @ J_X.T + J_C @ S_c @ J_C.T
+        if joints is None and T_base_tool is not None and self.setup.moving_camera and \
+                getattr(self.result, "kinematics", None) is not None and \
+                ((getattr(self.result, "extra", None) or {}).get("robot_errors") or {}).get("joints_from_tool_poses"):
+            joints = self._recovered(T_base_tool)       # the result predicts tool poses through their readings
         if joints is not None:
             return self._locate_from_joints(joints, T_co, cov - J_X @ self.X_cov @ J_X.T, J_B, J_X)
         if self.setup.moving_camera:

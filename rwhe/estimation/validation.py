@@ -43,7 +43,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from rwhe.errors import RwheError
+from rwhe.errors import InputError, RwheError
 from rwhe.estimation.folds import FOLD_KINDS, make_folds
 from rwhe.estimation.model import chain_jacobians
 from rwhe.estimation.model import robot_sigmas as model_robot_sigmas
@@ -243,6 +243,13 @@ def held_out_errors(result, dataset: Dataset, indices, fold: int = 0) -> list[He
     joints = None
     if getattr(result, "kinematics", None) is not None and all(c.joints is not None for c in caps):
         joints = np.stack([c.joints for c in caps])          # calibrated kinematics: from the joint readings
+    elif getattr(result, "kinematics", None) is not None:    # or through readings recovered from the tool poses
+        joints = recovered_readings(result, np.stack([c.tool_pose for c in caps]))
+        bad = [] if joints is None else np.flatnonzero(~np.all(np.isfinite(joints), axis=1))
+        if len(bad):
+            branch = result.extra["robot_errors"]["joints_from_tool_poses"]["branch"]
+            raise InputError(f"no joint readings on the training solve's branch ({branch}) give this tool pose",
+                             file=dataset.source, capture=idx[int(bad[0])], field="tool_pose")
     pred = predict(result, np.stack([c.tool_pose for c in caps]), dataset.camera,
                    noise=None if getattr(result, "noise", None) is not None else dataset.noise, joints=joints)
     cam = pred.camera
@@ -314,7 +321,10 @@ def fold_rows(dataset, options, parts, solve, score, exclude=()) -> tuple[list, 
         except RwheError as e:
             failed.append((f, str(e)))
             continue
-        rows += [r for r in score(res, dataset, test, f) if r.name not in skip]
+        try:
+            rows += [r for r in score(res, dataset, test, f) if r.name not in skip]
+        except RwheError as e:                  # a held-out capture the fold's model cannot predict
+            failed.append((f, str(e)))
     return rows, failed
 
 
