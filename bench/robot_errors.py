@@ -72,7 +72,7 @@ def _ik(kin, T_target):
 
 
 def ur5e_dataset(seed: int = 0, n: int = 40, dh_m: float = 0.5e-3, dh_deg: float = 0.05, joints: bool = False,
-                 model: bool = False):
+                 model: bool = False, true_priors: bool = False):
     """(dataset, truth, (rms tool error mm, deg)): see the module docstring.  ``joints``: the captures
     carry their joint readings (the true joint values plus 0.005 deg of noise per joint) and the dataset
     the nominal chain; the tool poses are the nominal forward kinematics of those readings (for
@@ -108,9 +108,13 @@ def ur5e_dataset(seed: int = 0, n: int = 40, dh_m: float = 0.5e-3, dh_deg: float
     d = np.stack([se3_log(invert(c.tool_pose) @ T) for c, T in zip(caps, Ts)])
     rms = np.sqrt(np.mean(np.sum(d ** 2 * np.r_[0, 0, 0, 1, 1, 1], 1))), np.sqrt(np.mean(np.sum(d[:, :3] ** 2, 1)))
     err = (1e3 * float(rms[0]), math.degrees(float(rms[1])))
+    priors = Noise()
+    if true_priors:
+        priors = Noise(robot_rotation_rad=gen.robot_rotation_rad, robot_translation_m=gen.robot_translation_m,
+                       pixel_px=gen.pixel_px, joint_rad=math.radians(0.005))
     if joints or model:
-        return ds.replace(captures=tuple(caps), noise=Noise(), kinematics=nominal.chain), truth, err
-    return ds.replace(captures=tuple(caps), noise=Noise()), truth, err
+        return ds.replace(captures=tuple(caps), noise=priors, kinematics=nominal.chain), truth, err
+    return ds.replace(captures=tuple(caps), noise=priors), truth, err
 
 
 # --------------------------------------------------------------------------- runs
@@ -361,6 +365,8 @@ def main():
                     help="with --split-only: only these of " + ", ".join(SPLIT_MODELS))
     ap.add_argument("--joints", action="store_true", help="--synthetic ur5e: the captures carry their joint "
                     "readings and the dataset the nominal chain (auto may then calibrate the kinematics)")
+    ap.add_argument("--true-priors", action="store_true", help="--synthetic ur5e: the dataset's priors the "
+                    "generator's noise instead of rwhe's defaults")
     ap.add_argument("--model", action="store_true", help="--synthetic ur5e: tool poses only, and the dataset "
                     "names the nominal chain (auto recovers the joint readings by its inverse kinematics)")
     for name, (attr, what) in GRIDS.items():
@@ -384,8 +390,9 @@ def main():
     results = []
     if args.synthetic == "ur5e":
         for s in range(args.seeds):
-            ds, _, err = ur5e_dataset(s, joints=args.joints, model=args.model)
-            tag = ", joints" if args.joints else ", tool poses and the model" if args.model else ""
+            ds, _, err = ur5e_dataset(s, joints=args.joints, model=args.model, true_priors=args.true_priors)
+            tag = (", joints" if args.joints else ", tool poses and the model" if args.model else "") + \
+                (", true priors" if args.true_priors else "")
             if args.split_only:
                 r = {**split_only(f"UR5e DH errors seed {s}{tag}", ds), "basis": field_basis.BASIS,
                      "selection": robot_field.SELECTION}
