@@ -296,7 +296,8 @@ def test_calibrate_kinematics_of_tool_poses_is_that_of_the_readings(mode):
     a, b = solve(ds, calibrate_kinematics=mode), solve(_tool_poses_only(ds), calibrate_kinematics=mode)
     assert np.abs(a.X - b.X).max() < 1e-12 and np.abs(a.kinematics.params - b.kinematics.params).max() < 1e-12
     rec = b.extra["robot_errors"]
-    assert rec["model"] == "independent" and rec["joints_from_tool_poses"]["branches"] == 4
+    assert rec["model"] == "kinematics" and rec["kinematics_mode"] == mode
+    assert rec["joints_from_tool_poses"]["branches"] == 4
 
 
 def test_calibrate_kinematics_of_tool_poses_of_another_arm_needs_the_readings():
@@ -405,3 +406,62 @@ def test_no_branch_reaching_every_capture_names_the_capture():
                                    "poses are of as flange_to_tool")
     from rwhe.estimation.auto_kinematics import readings_from_tool_poses
     assert readings_from_tool_poses(bad) == []
+
+
+def test_calibrate_kinematics_offsets_of_a_file_takes_the_readings_branch(tmp_path):
+    """A user's file (simulate_kinematic's tool poses written out, `kinematics: {model: UR5e}` added, the default
+    joint prior): scored by the joint offsets alone the opposite elbow fitted better, so the branch is chosen by
+    the geometric chain whatever mode is asked, and the offsets are then calibrated on the readings' branch."""
+    from rwhe.datasets.format import read_dataset, write_dataset
+    from rwhe.robot.ik import joints_from_tool_poses
+
+    ds, _ = simulate_kinematic("UR5e", "eye_in_hand", n_captures=25, seed=11)
+    path = tmp_path / "ur5e.yaml"
+    write_dataset(_tool_poses_only(ds), path)
+    with open(path, "a") as f:
+        f.write("kinematics: {model: UR5e}\n")
+    r = solve(read_dataset(path), calibrate_kinematics="offsets")
+    rec = r.extra["robot_errors"]
+    assert rec["model"] == "kinematics" and rec["kinematics_mode"] == "offsets" and r.kinematics.mode == "offsets"
+    Q = joints_from_tool_poses(ds.kinematics, np.stack([c.tool_pose for c in ds.captures]),
+                               tuple(rec["joints_from_tool_poses"]["signs"]))
+    assert np.abs(np.angle(np.exp(1j * (Q - np.stack([c.joints for c in ds.captures]))))).max() < 1e-9
+
+
+def test_auto_says_when_the_kinematics_section_is_not_used():
+    from dataclasses import replace
+
+    from rwhe.estimation.auto_kinematics import KINEMATICS_UNUSED
+
+    ur, _ = simulate_kinematic("UR5e", "eye_in_hand", n_captures=12, seed=13)
+    mixed = ur.replace(captures=tuple(replace(c, joints=None) if i in (2, 5) else c for i, c in enumerate(ur.captures)))
+    notes = [n for n in solve(mixed).notes if n.code == KINEMATICS_UNUSED]
+    assert [str(n) for n in notes] == [
+        f"the kinematics section is not used (the tool poses as read): 2 of 12 captures give tool poses, not joints "
+        f"(capture {ur.captures[2].name} the first); the kinematics are calibrated where every capture gives joints"]
+    fr3, _ = simulate_kinematic("FR3", "eye_in_hand", n_captures=12, seed=13)
+    notes = [n for n in solve(_tool_poses_only(fr3)).notes if n.code == KINEMATICS_UNUSED]
+    assert [str(n) for n in notes] == [
+        "the kinematics section is not used (the tool poses as read): the captures give tool poses, and joint "
+        "readings are recovered from tool poses for Universal Robots arms only; give the captures' joints"]
+    assert not [n for n in solve(ur).notes if n.code == KINEMATICS_UNUSED]
+    assert not [n for n in solve(mixed, robot_errors="independent").notes if n.code == KINEMATICS_UNUSED]
+
+
+def test_auto_warns_where_the_readings_cannot_be_recovered():
+    """Flange poses with a TCP 15 cm out given as flange_to_tool: no branch reaches every capture; auto solves the
+    tool poses as read and says why in a warning (and the record), naming the capture."""
+    from rwhe.estimation.auto_kinematics import KINEMATICS_UNUSED
+    from rwhe.geometry import se3_exp
+    from rwhe.robot.kinematics import robot
+
+    ds, _ = simulate_kinematic("UR5e", "eye_in_hand", n_captures=25, seed=11)
+    TCP = se3_exp(np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.15]))
+    bad = _tool_poses_only(ds).replace(kinematics=robot("UR5e", T_flange_tool=TCP).chain)
+    r = solve(bad)
+    notes = [str(n) for n in r.notes if n.code == KINEMATICS_UNUSED]
+    assert len(notes) == 1 and notes[0].startswith(
+        "the kinematics section is not used (the tool poses as read): the joint readings could not be recovered "
+        "from the tool poses: <synthetic kinematics>: capture ")
+    assert "no branch of the chain's inverse kinematics reaches every capture's tool pose" in notes[0]
+    assert r.extra["robot_errors"]["kinematics_refused"] in notes[0]

@@ -73,3 +73,19 @@ def test_tabb_is_flagged():
     r = solve(ds, robot_errors="independent")
     w = [w for w in r.warnings if SYSTEMATIC in w]
     assert len(w) == 1, r.warnings
+
+
+def test_the_advice_under_auto_points_past_it():
+    """Where auto kept the independent model, its warning does not advise auto again: the record says why, and
+    joint readings with the kinematics are what would model the arm's own error."""
+    ds, truth = simulate("eye_in_hand", n_captures=40, seed=0)
+    bad = with_error_field(ds, truth, np.random.default_rng(0))
+    r = solve(bad, robot_errors="independent")
+    args = (*_corrections(bad, r), bad.noise.robot_sigmas())
+    plain, under_auto = systematic_robot_errors(*args), systematic_robot_errors(*args, auto=True)
+    assert plain.endswith("; --split-check measures it (docs/design.md); --robot-errors auto models it "
+                          "(docs/robot-errors.md)")
+    assert under_auto == plain.replace(
+        "--robot-errors auto models it (docs/robot-errors.md)",
+        "auto kept the independent model (the robot errors line says why, docs/robot-errors.md); joint readings "
+        "with the robot's kinematics let it calibrate the arm itself (docs/kinematic-calibration.md)")

@@ -64,8 +64,10 @@ def prediction_document(result, dataset) -> dict:
             bad = [i for i in missing if not np.all(np.isfinite(Q[i]))]
             if bad:
                 branch = result.extra["robot_errors"]["joints_from_tool_poses"]["branch"]
-                raise InputError(f"no joint readings on the result's branch ({branch}) give this tool pose: "
-                                 "give the capture's joints", file=dataset.source, capture=bad[0], field="tool_pose")
+                raise InputError(f"no joint readings on the result's branch ({branch}) give this tool pose (out "
+                                 "of the arm's reach, on another branch, or not in the chain's frames: check its "
+                                 "units); give the capture's joints", file=dataset.source, capture=bad[0],
+                                 field="tool_pose")
             missing = []
         if missing:
             raise InputError("the result calibrated the robot's kinematics: every capture needs joints",
@@ -125,8 +127,17 @@ def cmd_predict(args) -> int:
     doc = {**prediction_document(result, dataset), **names}
     write_atomic(args.out, json.dumps(doc, indent=1) + "\n")
     worst = max(float(np.sqrt(np.max(np.diag(np.asarray(c["covariance"])[3:, 3:])))) for c in doc["captures"])
+    rec = (getattr(result, "extra", None) or {}).get("robot_errors") or {}
+    how = ""
+    if getattr(result, "kinematics", None) is not None:
+        ik = rec.get("joints_from_tool_poses") or {}
+        how = "; through the calibrated kinematics" + (
+            f", tool poses through their joint readings on branch {ik['branch']}"
+            if ik.get("branch") and any(c.joints is None for c in dataset.captures) else "")
+    elif rec.get("model") == "correlated":
+        how = "; through the robot-error field"
     print(f"predicted T_camera_board at {len(doc['captures'])} robot poses of {args.dataset} "
-          f"(largest translation sigma {worst * 1e3:.3f} mm)")
+          f"(largest translation sigma {worst * 1e3:.3f} mm{how})")
     print(f"wrote {args.out}")
     return 0
 

@@ -40,11 +40,14 @@ from dataclasses import replace
 import numpy as np
 
 from rwhe.errors import DegenerateError, InputError
+from rwhe.result.base import Note
 
 #: the kinematic calibration ``auto`` tries (rwhe.estimation.kinematic.MODES)
 AUTO_KINEMATICS_MODE = "geometric"
 #: how often the joint noise may be raised to what the kinematic fit's robot rows show (:func:`joint_fit`)
 JOINT_NOISE_ROUNDS = 2
+#: the Note code of the warning that a dataset's kinematics section was not used (:func:`kinematics_unused`)
+KINEMATICS_UNUSED = "kinematics_unused"
 
 
 def auto_kinematics_applies(dataset, options) -> bool:
@@ -61,6 +64,26 @@ def auto_kinematics_applies(dataset, options) -> bool:
         return True
     from rwhe.robot.ik import ur_table
     return all(c.joints is None for c in dataset.captures) and ur_table(dataset.kinematics) is not None
+
+
+def kinematics_unused(dataset, options) -> Note | None:
+    """The warning that ``auto`` leaves a dataset's kinematics section unused: some captures have joints and
+    others not, or none has and the chain is not a Universal Robots arm's (no readings from a tool pose);
+    None where it is used or not asked about."""
+    if options.robot_errors != "auto" or options.calibrate_kinematics is not None \
+            or getattr(dataset, "kinematics", None) is None or not dataset.captures:
+        return None
+    missing = [i for i, c in enumerate(dataset.captures) if c.joints is None]
+    if not missing or auto_kinematics_applies(dataset, options):
+        return None
+    if len(missing) < len(dataset.captures):
+        why = (f"{len(missing)} of {len(dataset.captures)} captures give tool poses, not joints (capture "
+               f"{dataset.captures[missing[0]].name or missing[0]} the first); the kinematics are calibrated where "
+               "every capture gives joints")
+    else:
+        why = ("the captures give tool poses, and joint readings are recovered from tool poses for Universal "
+               "Robots arms only; give the captures' joints")
+    return Note(KINEMATICS_UNUSED, None, f"the kinematics section is not used (the tool poses as read): {why}")
 
 
 def readings_from_tool_poses(dataset) -> list[tuple[tuple[int, int, int], object]]:
@@ -198,12 +221,20 @@ def kinematics_from_tool_poses(dataset, options, solve_one):
     candidates, unreached = _branches(dataset)
     if not candidates:
         raise unreached
-    _, ds, result, why, ik_rec = _choose_branch(candidates, options, solve_one)
+    # the branch by the geometric chain whatever mode is asked: a chain that can describe the arm's error tells
+    # the branches apart (the joint offsets alone chose the opposite elbow, measured), then the mode asked for
+    geometric = replace(options, calibrate_kinematics=AUTO_KINEMATICS_MODE)
+    b, ds, result, why, ik_rec = _choose_branch(candidates, geometric, solve_one)
+    if result is not None and options.calibrate_kinematics != AUTO_KINEMATICS_MODE:
+        try:
+            result = solve_one(ds, options)
+        except (InputError, DegenerateError) as e:
+            result, why = None, f"the kinematics could not be calibrated: {e}"
     if result is None:
         raise InputError(f"calibrate_kinematics on the joint readings recovered from the tool poses: {why}",
                          file=dataset.source, field="joints")
-    rec = dict(result.extra.get("robot_errors") or {"model": "independent"})    # with the kinematics: that model
-    rec["joints_from_tool_poses"] = ik_rec
+    rec = dict(result.extra.get("robot_errors") or {})
+    rec.update(model="kinematics", kinematics_mode=options.calibrate_kinematics, joints_from_tool_poses=ik_rec)
     return replace(result, extra={**result.extra, "robot_errors": rec})
 
 
@@ -259,6 +290,9 @@ def auto_with_kinematics(dataset, options, solve_one):
                           kinematics=replace(out.kinematics, covariance=None, covariance_xzp=None))
         return replace(out, extra={**out.extra, "robot_errors": rec})
     result = solve_one(nominal, options)
+    if why:
+        result = replace(result, warnings=result.warnings + (Note(KINEMATICS_UNUSED, None, f"the kinematics section is "
+                                                                  f"not used (the tool poses as read): {why}"),))
     rec = dict(result.extra.get("robot_errors") or {"model": "independent"})
     if ik_rec is not None:
         rec["joints_from_tool_poses"] = ik_rec
@@ -271,5 +305,6 @@ def auto_with_kinematics(dataset, options, solve_one):
 
 
 __all__ = ["AUTO_KINEMATICS_MODE", "auto_kinematics_applies", "auto_with_kinematics", "joint_fit",
-           "kinematics_from_tool_poses", "kinematics_from_tool_poses_applies", "log_bayes_factor",
+           "kinematics_from_tool_poses", "kinematics_from_tool_poses_applies", "kinematics_unused", "log_bayes_factor",
+           "KINEMATICS_UNUSED",
            "readings_from_tool_poses", "JOINT_NOISE_ROUNDS"]

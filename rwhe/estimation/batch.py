@@ -42,6 +42,7 @@ from rwhe.estimation.auto_kinematics import (
     auto_with_kinematics,
     kinematics_from_tool_poses,
     kinematics_from_tool_poses_applies,
+    kinematics_unused,
 )
 from rwhe.estimation.closed_form import Initial, initialise, motion_advice
 from rwhe.estimation.fit import (
@@ -115,7 +116,9 @@ def solve(dataset: Dataset, method: str | None = None, *, options: SolveOptions 
         return auto_with_kinematics(dataset, options, solve_as_given)
     if kinematics_from_tool_poses_applies(dataset, options):
         return kinematics_from_tool_poses(dataset, options, solve_as_given)
-    return solve_as_given(dataset, options)
+    result = solve_as_given(dataset, options)
+    unused = kinematics_unused(dataset, options)
+    return result if unused is None else replace(result, warnings=result.warnings + (unused,))
 
 
 def solve_as_given(dataset: Dataset, options: SolveOptions) -> Result:
