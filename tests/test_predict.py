@@ -166,6 +166,17 @@ def test_predict_cli_bad_inputs_one_line_exit_2(trained):
                        capture_output=True, text=True)
     assert r.returncode == 2
     assert r.stderr == f"rwhe: error: {f}: capture 0: tool_pose: missing key 'tool_pose'\n"
+    from dataclasses import replace
+    caps = list(ds.captures[:6])
+    T = caps[2].tool_pose.copy()
+    T[:3, 3] *= 1000.0                                      # one reading written in mm in a metre file
+    caps[2] = replace(caps[2], tool_pose=T)
+    f = _robot_file(tmp / "mm.yaml", ds.replace(captures=tuple(caps)))
+    r = subprocess.run(RWHE + ["predict", str(tmp / "r.json"), str(f), "--out", str(tmp / "x.json")],
+                       capture_output=True, text=True)
+    assert r.returncode == 2
+    assert r.stderr.startswith(f"rwhe: error: {f}: capture 2: tool_pose: its translation is ")
+    assert "it looks written in mm while units.length is m; divide this capture's translation by 1000" in r.stderr
     assert not (tmp / "x.json").exists()
 
 
