@@ -358,3 +358,23 @@ def test_warnings_only_fits_the_alternatives_only_where_they_can_be_reported(tmp
     assert len(quick.hypotheses) == (1 if fits_alone else len(full.hypotheses)) and len(full.hypotheses) > 1
     # a uniform unit mistake fits the chain as well as the truth: the plausibility test finds it, not a fit
     assert fits_alone == (mistake in (None, "mm declared as m"))
+
+
+def test_a_file_of_joints_is_noted_as_such(tmp_path):
+    """A file whose captures give joints: the check tests their forward kinematics, and says so (it had said the
+    capture names were not the document's)."""
+    from rwhe.datasets.synthetic_kinematics import simulate_kinematic
+
+    ds, _ = simulate_kinematic("UR5e", "eye_in_hand", n_captures=8, seed=13)
+    path = tmp_path / "joints.yaml"
+    write_dataset(ds, path)
+    doc = yaml.safe_load(path.read_text())
+    doc["kinematics"] = {"model": "UR5e", "joint_unit": "rad"}
+    for c, cap in zip(doc["captures"], ds.captures):
+        del c["tool_pose"]
+        c["joints"] = cap.joints.tolist()
+    path.write_text(yaml.safe_dump(doc))
+    rep = check_conventions(path)
+    assert "the captures give joints: their tool poses (the kinematics' forward kinematics) are tested as written " \
+           "in the dataset's pose format" in rep.notes
+    assert not any("capture names are not the document's" in n for n in rep.notes)

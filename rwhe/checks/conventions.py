@@ -242,8 +242,13 @@ def check_conventions(source: str | Path | dict | Dataset, *, dataset: Dataset |
             raw = raw_from_document(doc, ds)
         except (KeyError, TypeError, AttributeError):  # the dataset given is not this document's
             raw = raw_from_dataset(ds)
-            notes.append("the dataset's capture names are not the document's: the readings are tested on "
-                         "the poses written back in its pose format")
+            caps = doc.get("captures") if isinstance(doc, dict) else None
+            if isinstance(caps, list) and any(isinstance(c, dict) and c.get("joints") is not None for c in caps):
+                notes.append("the captures give joints: their tool poses (the kinematics' forward kinematics) are "
+                             "tested as written in the dataset's pose format")
+            else:
+                notes.append("the dataset's capture names are not the document's: the readings are tested on "
+                             "the poses written back in its pose format")
     else:
         raw = raw_from_dataset(ds)
         notes.append("no file: the readings are tested on the poses written back in the dataset's "
