@@ -279,6 +279,8 @@ def test_cli_calibrates_and_predicts_tool_poses_of_a_named_model(tmp_path, capsy
     assert "; joint readings recovered from the tool poses by the model's inverse kinematics, branch shoulder " in text
     assert "(the data's best of 4 reaching every capture)" in text
     assert main(["predict", str(out), str(path), "--out", str(pred)]) == 0
+    assert "; through the calibrated kinematics, tool poses through their joint readings on branch shoulder " \
+        in capsys.readouterr().out
     got = np.stack([np.asarray(c["T_camera_board"]) for c in json.loads(pred.read_text())["captures"]])
     true = np.stack([inverse(tr.X) @ inverse(F) @ tr.Z for F in tr.nominal.forward(tr.joints, tr.params)])
     nominal = np.stack([inverse(tr.X) @ inverse(c.tool_pose) @ tr.Z for c in ds.captures])
@@ -437,12 +439,13 @@ def test_auto_says_when_the_kinematics_section_is_not_used():
     mixed = ur.replace(captures=tuple(replace(c, joints=None) if i in (2, 5) else c for i, c in enumerate(ur.captures)))
     notes = [n for n in solve(mixed).notes if n.code == KINEMATICS_UNUSED]
     assert [str(n) for n in notes] == [
-        f"the kinematics section is not used (the tool poses as read): 2 of 12 captures give tool poses, not joints "
+        f"the kinematics are not calibrated (the captures with joints through the nominal chain, the others' tool "
+        f"poses as read): 2 of 12 captures give tool poses, not joints "
         f"(capture {ur.captures[2].name} the first); the kinematics are calibrated where every capture gives joints"]
     fr3, _ = simulate_kinematic("FR3", "eye_in_hand", n_captures=12, seed=13)
     notes = [n for n in solve(_tool_poses_only(fr3)).notes if n.code == KINEMATICS_UNUSED]
     assert [str(n) for n in notes] == [
-        "the kinematics section is not used (the tool poses as read): the captures give tool poses, and joint "
+        "the kinematics are not calibrated (the tool poses as read): the captures give tool poses, and joint "
         "readings are recovered from tool poses for Universal Robots arms only; give the captures' joints"]
     assert not [n for n in solve(ur).notes if n.code == KINEMATICS_UNUSED]
     assert not [n for n in solve(mixed, robot_errors="independent").notes if n.code == KINEMATICS_UNUSED]
@@ -461,7 +464,47 @@ def test_auto_warns_where_the_readings_cannot_be_recovered():
     r = solve(bad)
     notes = [str(n) for n in r.notes if n.code == KINEMATICS_UNUSED]
     assert len(notes) == 1 and notes[0].startswith(
-        "the kinematics section is not used (the tool poses as read): the joint readings could not be recovered "
+        "the kinematics are not calibrated (the tool poses as read): the joint readings could not be recovered "
         "from the tool poses: <synthetic kinematics>: capture ")
     assert "no branch of the chain's inverse kinematics reaches every capture's tool pose" in notes[0]
     assert r.extra["robot_errors"]["kinematics_refused"] in notes[0]
+
+
+def test_the_kinematics_warning_only_where_auto_could_calibrate_and_in_the_words_of_the_case():
+    """No warning where auto would not calibrate the kinematics anyway (another method, SCARA, motion pairs); the
+    mixed file's reason is kept in the record too; a file of joints whose calibration fails says its captures were
+    solved through the nominal chain, not "as read"."""
+    from dataclasses import replace
+
+    from rwhe.errors import DegenerateError
+    from rwhe.estimation.auto_kinematics import KINEMATICS_UNUSED, auto_with_kinematics
+    from rwhe.estimation.batch import solve_as_given
+
+    ur, _ = simulate_kinematic("UR5e", "eye_in_hand", n_captures=12, seed=13)
+    fr3, _ = simulate_kinematic("FR3", "eye_in_hand", n_captures=12, seed=13)
+    tools = _tool_poses_only(fr3)
+    assert not [n for n in solve(tools, method="nonlinear").notes if n.code == KINEMATICS_UNUSED]
+    mixed = ur.replace(captures=tuple(replace(c, joints=None) if i == 3 else c for i, c in enumerate(ur.captures)))
+    r = solve(mixed)
+    assert r.extra["robot_errors"]["kinematics_refused"].startswith("1 of 12 captures give tool poses, not joints")
+
+    def failing(d, o):
+        if o.calibrate_kinematics is not None:
+            raise DegenerateError("simulated: too few captures")
+        return solve_as_given(d, o)
+    notes = [str(n) for n in auto_with_kinematics(ur, SolveOptions(), failing).notes if n.code == KINEMATICS_UNUSED]
+    assert notes == ["the kinematics are not calibrated (the nominal chain's forward kinematics of the joints): the "
+                     "kinematics could not be calibrated: simulated: too few captures"]
+
+
+def test_the_report_says_where_the_next_branch_fits_nearly_as_well():
+    from rwhe.cli.report import _robot_errors_line
+
+    ik = {"branch": "shoulder -, wrist -, elbow -", "branches": 4, "next_branch": "shoulder -, wrist -, elbow +",
+          "next_misfit_ratio": 1.0176}
+    line = _robot_errors_line({"model": "kinematics", "joints_from_tool_poses": ik})
+    assert line.endswith("branch shoulder -, wrist -, elbow - (the data's best of 4 reaching every capture; the next, "
+                         "shoulder -, wrist -, elbow +, fits within 1.8 %: the data hardly tell them apart (more "
+                         "captures, or the joints, decide))")
+    clear = _robot_errors_line({"model": "kinematics", "joints_from_tool_poses": {**ik, "next_misfit_ratio": 1.9}})
+    assert clear.endswith("(the data's best of 4 reaching every capture)")

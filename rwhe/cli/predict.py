@@ -110,7 +110,7 @@ def robot_readings(dataset, result):
         return dataset
     return Dataset(setup=result.setup, captures=tuple(Capture(tool_pose=c.tool_pose, name=c.name)
                                                       for c in dataset.captures),
-                   noise=dataset.noise, source=dataset.source)
+                   noise=dataset.noise, source=dataset.source, units=dataset.units)
 
 
 def cmd_predict(args) -> int:

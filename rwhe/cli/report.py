@@ -74,6 +74,10 @@ def _noise_line(est: dict, field_sigmas=None) -> str:
             + "; ".join(parts))
 
 
+#: below this ratio of the next branch's misfit to the best's, the report says the branches are hardly told apart
+NEAR_BRANCH = 1.05
+
+
 def _robot_errors_line(rec: dict) -> str:
     """Which robot-error model the solve used and why (``Result.extra["robot_errors"]``)."""
     from rwhe.estimation.robot_field import AUTO_LOG_BF
@@ -101,7 +105,12 @@ def _robot_errors_line(rec: dict) -> str:
     ik = rec.get("joints_from_tool_poses")
     if ik and ik.get("branch"):
         line += (f"; joint readings recovered from the tool poses by the model's inverse kinematics, branch "
-                 f"{ik['branch']} (the data's best of {ik['branches']} reaching every capture)")
+                 f"{ik['branch']} (the data's best of {ik['branches']} reaching every capture")
+        ratio = ik.get("next_misfit_ratio")
+        if ratio is not None and ratio < NEAR_BRANCH:
+            line += (f"; the next, {ik['next_branch']}, fits within {100 * (ratio - 1):.1f} %: the data hardly tell "
+                     "them apart (more captures, or the joints, decide)")
+        line += ")"
     if rec.get("joint_noise_scale", 1.0) != 1.0:
         line += f"; joint noise raised {rec['joint_noise_scale']:.3g}x to the kinematic fit's"
     if rec.get("kinematics_refused"):

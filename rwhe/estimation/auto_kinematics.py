@@ -50,15 +50,21 @@ JOINT_NOISE_ROUNDS = 2
 KINEMATICS_UNUSED = "kinematics_unused"
 
 
+def _auto_could(dataset, options) -> bool:
+    """``auto`` could calibrate the kinematics of this solve: stochastic, single board, not SCARA, no
+    kinematic calibration asked for, the dataset with its nominal chain and captures."""
+    return (options.robot_errors == "auto" and options.calibrate_kinematics is None
+            and options.method == "stochastic" and not dataset.setup.scara
+            and getattr(dataset, "formulation", "fixed_target") == "fixed_target"
+            and getattr(dataset, "kinematics", None) is not None and len(dataset.captures) > 0)
+
+
 def auto_kinematics_applies(dataset, options) -> bool:
     """``auto`` chooses between the kinematics and the nominal chain: a stochastic single-board solve
     without a kinematic calibration asked for, on a non-SCARA dataset which has the nominal chain and
     whose every capture has joints, or none has and the chain is a Universal Robots model whose
     inverse kinematics recovers them (:func:`readings_from_tool_poses`)."""
-    if not (options.robot_errors == "auto" and options.calibrate_kinematics is None
-            and options.method == "stochastic" and not dataset.setup.scara
-            and getattr(dataset, "formulation", "fixed_target") == "fixed_target"
-            and getattr(dataset, "kinematics", None) is not None and len(dataset.captures) > 0):
+    if not _auto_could(dataset, options):
         return False
     if all(c.joints is not None for c in dataset.captures):
         return True
@@ -66,24 +72,23 @@ def auto_kinematics_applies(dataset, options) -> bool:
     return all(c.joints is None for c in dataset.captures) and ur_table(dataset.kinematics) is not None
 
 
-def kinematics_unused(dataset, options) -> Note | None:
-    """The warning that ``auto`` leaves a dataset's kinematics section unused: some captures have joints and
-    others not, or none has and the chain is not a Universal Robots arm's (no readings from a tool pose);
-    None where it is used or not asked about."""
-    if options.robot_errors != "auto" or options.calibrate_kinematics is not None \
-            or getattr(dataset, "kinematics", None) is None or not dataset.captures:
+def kinematics_unused(dataset, options) -> tuple[Note, str] | None:
+    """(the warning, its reason) where ``auto`` could calibrate a dataset's kinematics (:func:`_auto_could`)
+    but its captures do not allow it: some have joints and others not, or none has and the chain is not a
+    Universal Robots arm's (no readings from a tool pose); None otherwise."""
+    if not _auto_could(dataset, options) or auto_kinematics_applies(dataset, options):
         return None
     missing = [i for i, c in enumerate(dataset.captures) if c.joints is None]
-    if not missing or auto_kinematics_applies(dataset, options):
-        return None
     if len(missing) < len(dataset.captures):
         why = (f"{len(missing)} of {len(dataset.captures)} captures give tool poses, not joints (capture "
                f"{dataset.captures[missing[0]].name or missing[0]} the first); the kinematics are calibrated where "
                "every capture gives joints")
+        how = "the captures with joints through the nominal chain, the others' tool poses as read"
     else:
         why = ("the captures give tool poses, and joint readings are recovered from tool poses for Universal "
                "Robots arms only; give the captures' joints")
-    return Note(KINEMATICS_UNUSED, None, f"the kinematics section is not used (the tool poses as read): {why}")
+        how = "the tool poses as read"
+    return Note(KINEMATICS_UNUSED, None, f"the kinematics are not calibrated ({how}): {why}"), why
 
 
 def readings_from_tool_poses(dataset) -> list[tuple[tuple[int, int, int], object]]:
@@ -200,7 +205,12 @@ def _choose_branch(candidates, kin_options, solve_one):
     if not scored:
         return None, None, None, next((f[3] for f in fits if f[3]), "no branch could be calibrated"), \
             {"branch": None, "signs": None, **rec}
-    best = min(scored, key=lambda i: misfit[i][0] / misfit[i][1])
+    order = sorted(scored, key=lambda i: misfit[i][0] / misfit[i][1])
+    best = order[0]
+    rec["scored_by"] = kin_options.calibrate_kinematics
+    if len(order) > 1:                       # how clearly the data tell the best branch from the next
+        rec["next_branch"] = branch_name(fits[order[1]][0])
+        rec["next_misfit_ratio"] = (misfit[order[1]][0] / misfit[order[1]][1]) / (misfit[best][0] / misfit[best][1])
     return fits[best] + ({"branch": branch_name(fits[best][0]), "signs": [int(v) for v in fits[best][0]], **rec},)
 
 
@@ -224,7 +234,7 @@ def kinematics_from_tool_poses(dataset, options, solve_one):
     # the branch by the geometric chain whatever mode is asked: a chain that can describe the arm's error tells
     # the branches apart (the joint offsets alone chose the opposite elbow, measured), then the mode asked for
     geometric = replace(options, calibrate_kinematics=AUTO_KINEMATICS_MODE)
-    b, ds, result, why, ik_rec = _choose_branch(candidates, geometric, solve_one)
+    _, ds, result, why, ik_rec = _choose_branch(candidates, geometric, solve_one)
     if result is not None and options.calibrate_kinematics != AUTO_KINEMATICS_MODE:
         try:
             result = solve_one(ds, options)
@@ -291,8 +301,10 @@ def auto_with_kinematics(dataset, options, solve_one):
         return replace(out, extra={**out.extra, "robot_errors": rec})
     result = solve_one(nominal, options)
     if why:
-        result = replace(result, warnings=result.warnings + (Note(KINEMATICS_UNUSED, None, f"the kinematics section is "
-                                                                  f"not used (the tool poses as read): {why}"),))
+        how = ("the nominal chain's forward kinematics of the joints"
+               if all(c.joints is not None for c in nominal.captures) else "the tool poses as read")
+        result = replace(result, warnings=result.warnings + (Note(KINEMATICS_UNUSED, None, f"the kinematics are "
+                                                                  f"not calibrated ({how}): {why}"),))
     rec = dict(result.extra.get("robot_errors") or {"model": "independent"})
     if ik_rec is not None:
         rec["joints_from_tool_poses"] = ik_rec

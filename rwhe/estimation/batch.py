@@ -118,7 +118,11 @@ def solve(dataset: Dataset, method: str | None = None, *, options: SolveOptions 
         return kinematics_from_tool_poses(dataset, options, solve_as_given)
     result = solve_as_given(dataset, options)
     unused = kinematics_unused(dataset, options)
-    return result if unused is None else replace(result, warnings=result.warnings + (unused,))
+    if unused is None:
+        return result
+    note, why = unused                      # said in a warning, and kept in the record as auto's refusals are
+    rec = {**(result.extra.get("robot_errors") or {"model": "independent"}), "kinematics_refused": why}
+    return replace(result, warnings=result.warnings + (note,), extra={**result.extra, "robot_errors": rec})
 
 
 def solve_as_given(dataset: Dataset, options: SolveOptions) -> Result:

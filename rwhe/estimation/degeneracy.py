@@ -269,7 +269,7 @@ def robot_corrections(tool_poses: np.ndarray, corrected: np.ndarray, robot_sigma
     return np.concatenate([np.einsum("nij,nj->ni", R, xi[:, :3]), np.einsum("nij,nj->ni", R, xi[:, 3:])], axis=1)
 
 
-def systematic_robot_errors(tool_poses, corrected, robot_sigmas, auto: bool = False) -> str:
+def systematic_robot_errors(tool_poses, corrected, robot_sigmas, auto: bool = False, joints: bool = False) -> str:
     """A warning when the robot's errors look systematic, else "".
 
     Flags when the pooled correlation of :func:`neighbour_correlation` exceeds
@@ -277,7 +277,8 @@ def systematic_robot_errors(tool_poses, corrected, robot_sigmas, auto: bool = Fa
     below 0.24 in 320 synthetic solves of 12 to 88 captures, bench/systematic.py):
     the covariance of the stochastic model assumes independent errors per
     capture and then understates the uncertainty.  ``auto``: the solve is ``robot_errors="auto"``'s, which
-    weighed the field and kept the independent model (the advice then points past it).
+    weighed the field and kept the independent model (the advice then points past it); ``joints``: the
+    captures already give joint readings and the kinematics (no advice to give them).
     """
     n = len(tool_poses)
     if n < SYSTEMATIC_MIN_CAPTURES:
@@ -291,7 +292,8 @@ def systematic_robot_errors(tool_poses, corrected, robot_sigmas, auto: bool = Fa
             "about 0): they depend on where the robot is (its kinematics, or the camera model), so the covariance, "
             "which assumes independent errors, understates the uncertainty and the result may be biased; "
             "--split-check measures it (docs/design.md); "
-            + ("auto kept the independent model (the robot errors line says why, docs/robot-errors.md); joint "
-               "readings with the robot's kinematics let it calibrate the arm itself (docs/kinematic-calibration.md)"
+            + ("auto kept the independent model (the robot errors line says why, docs/robot-errors.md)"
+               + ("" if joints else "; joint readings with the robot's kinematics let it calibrate the arm itself "
+                  "(docs/kinematic-calibration.md)")
                if auto else "--robot-errors auto models it (docs/robot-errors.md)"))
 

@@ -319,7 +319,8 @@ def make_result(pb: Problem, X, Z, B_used, cov, history, *, diagnosis: Diagnosis
         warnings.append(Note(MOTION_ADVICE, None, pb.advice))
     if options.method == "stochastic" and not setup.scara and kinematics is None:
         sigmas = robot_sigmas if robot_sigmas is not None else dataset.noise.robot_sigmas()
-        w = systematic_robot_errors(B_rep, B_used, sigmas, auto=options.robot_errors == "auto")
+        joints = dataset.kinematics is not None and all(c.joints is not None for c in dataset.captures)
+        w = systematic_robot_errors(B_rep, B_used, sigmas, auto=options.robot_errors == "auto", joints=joints)
         if w:
             warnings.append(Note(SYSTEMATIC_ROBOT_ERRORS, None, w))
     used = noise_used(dataset.noise, noise_estimated, robot_sigmas)
