@@ -276,7 +276,8 @@ def test_command_line_calibrates_the_kinematics(ur5e, tmp_path, capsys):
     assert main(["calibrate", str(f), "--calibrate-kinematics", "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert "kinematics (geometric): 18 parameter(s) calibrated, 24 held at nominal" in text
-    assert "joint 1 offset (absorbed by T_base_board)" in text
+    assert ("\n  held, absorbed by T_base_board: joint 1 origin rotation x, y, z, origin translation x, y, z, "
+            "offset") in text
     assert json.loads(out.read_text())["kinematics"]["mode"] == "geometric"
     assert main(["calibrate", str(f), "--calibrate-kinematics", "offsets", "--out", str(tmp_path / "o.json")]) == 0
     assert "kinematics (offsets): 4 parameter(s) calibrated, 2 held at nominal" in capsys.readouterr().out

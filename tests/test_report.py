@@ -135,3 +135,16 @@ def test_the_noise_line_gives_the_fields_sigma_beside_the_independent_part():
     fs = [math.radians(1.0)] * 3 + [0.01] * 3
     assert _noise_line(est, fs) == ("noise estimated from the residuals (sigma per axis): robot 0.1 deg, 1 mm "
                                     "independent, plus a field of prior sigma 1 deg, 10 mm; pixel 0.066 px")
+
+
+def test_held_kinematic_parameters_one_line_per_reason():
+    from rwhe.cli.report import held_by_reason
+
+    held = [("joint 1 origin rotation x", "absorbed by T_base_board"), ("joint 1 origin rotation y", "absorbed by "
+            "T_base_board"), ("joint 1 offset", "absorbed by T_base_board"), ("joint 3 origin rotation z",
+            "indistinguishable from joint 3 offset"), ("joint 2 origin translation y", "absorbed by T_base_board"),
+            ("joint 6 offset", "absorbed by T_tool_camera")]
+    assert held_by_reason(held) == [
+        "absorbed by T_base_board: joint 1 origin rotation x, y, offset; joint 2 origin translation y",
+        "indistinguishable from joint 3 offset: joint 3 origin rotation z",
+        "absorbed by T_tool_camera: joint 6 offset"]

@@ -118,6 +118,34 @@ def _robot_errors_line(rec: dict) -> str:
     return line
 
 
+def held_by_reason(held) -> list[str]:
+    """The held parameters ``(name, reason)`` one line per reason, in the order met, each joint's named once:
+    ``absorbed by T_base_board: joint 1 origin rotation x, y, z, origin translation x, y, offset; joint 2 ...``."""
+    import re
+
+    groups: dict[str, dict[str, list[str]]] = {}
+    for name, reason in held:
+        m = re.fullmatch(r"(joint \d+) (.+)", name)
+        joint, what = (m.group(1), m.group(2)) if m else (name, "")
+        groups.setdefault(reason, {}).setdefault(joint, []).append(what)
+    lines = []
+    for reason, joints in groups.items():
+        parts = []
+        for joint, whats in joints.items():
+            words, last = [], None
+            for w in whats:                   # "origin rotation x, y, z": the shared words once
+                head, _, axis = w.rpartition(" ")
+                if head and head == last and len(axis) == 1:
+                    words.append(axis)
+                else:
+                    words.append(w)
+                    last = head if len(axis) == 1 else None
+            named = ", ".join(w for w in words if w)
+            parts.append(f"{joint} {named}" if named else joint)
+        lines.append(f"{reason}: " + "; ".join(parts))
+    return lines
+
+
 def kinematics_lines(kin) -> list[str]:
     """The calibrated kinematics (``Result.kinematics``) in a few lines: how many parameters were
     calibrated, the largest changes with their sigmas, the held ones with why, the weak ones."""
@@ -134,7 +162,7 @@ def kinematics_lines(kin) -> list[str]:
     lines = [f"kinematics ({kin.mode}): {len(free)} parameter(s) calibrated, {len(kin.held)} held at nominal"
              + ("; largest changes: " + ", ".join(fmt(i) for i in big[:3]) if len(free) else "")]
     if kin.held:
-        lines.append("  held: " + "; ".join(f"{n} ({r})" for n, r in kin.held))
+        lines += ["  held, " + line for line in held_by_reason(kin.held)]
     if kin.weak:
         lines.append("  weak (the data alone determine them worse than their prior tolerance): " + ", ".join(kin.weak))
     return lines
