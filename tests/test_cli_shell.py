@@ -485,8 +485,9 @@ def test_every_output_option_is_checked():
 def test_ctrl_c_at_the_terminal_with_dask_workers(tmp_path):
     """A terminal's Ctrl-C reaches the whole process group: the workers must not print tracebacks."""
     pytest.importorskip("distributed")
-    p = subprocess.Popen(RWHE + ["study", "--workers", "1", "--trials", "400", "--captures", "8", "--plans", "random",
-                                 "--no-plots", "--out", str(tmp_path / "study")],
+    # trials enough that the study still runs 8 s in on a fast machine (400 had finished by then: exit 0)
+    p = subprocess.Popen(RWHE + ["study", "--workers", "1", "--trials", "100000", "--captures", "8", "--plans",
+                                 "random", "--no-plots", "--out", str(tmp_path / "study")],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
                          start_new_session=True, env={**os.environ, "PYTHONUNBUFFERED": "1"},
                          preexec_fn=_sigint_default)
