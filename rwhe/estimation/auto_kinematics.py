@@ -72,23 +72,29 @@ def auto_kinematics_applies(dataset, options) -> bool:
     return all(c.joints is None for c in dataset.captures) and ur_table(dataset.kinematics) is not None
 
 
-def kinematics_unused(dataset, options) -> tuple[Note, str] | None:
-    """(the warning, its reason) where ``auto`` could calibrate a dataset's kinematics (:func:`_auto_could`)
-    but its captures do not allow it: some have joints and others not, or none has and the chain is not a
-    Universal Robots arm's (no readings from a tool pose); None otherwise."""
+def kinematics_unused(dataset, options) -> tuple[str, str] | None:
+    """(how the captures were solved, why) where ``auto`` could calibrate a dataset's kinematics
+    (:func:`_auto_could`) but its captures do not allow it: some have joints and others not, or none has and
+    the chain is not a Universal Robots arm's (no readings from a tool pose); None otherwise
+    (:func:`with_kinematics_unused` says it)."""
     if not _auto_could(dataset, options) or auto_kinematics_applies(dataset, options):
         return None
     missing = [i for i, c in enumerate(dataset.captures) if c.joints is None]
     if len(missing) < len(dataset.captures):
-        why = (f"{len(missing)} of {len(dataset.captures)} captures give tool poses, not joints (capture "
-               f"{dataset.captures[missing[0]].name or missing[0]} the first); the kinematics are calibrated where "
-               "every capture gives joints")
-        how = "the captures with joints through the nominal chain, the others' tool poses as read"
-    else:
-        why = ("the captures give tool poses, and joint readings are recovered from tool poses for Universal "
-               "Robots arms only; give the captures' joints")
-        how = "the tool poses as read"
-    return Note(KINEMATICS_UNUSED, None, f"the kinematics are not calibrated ({how}): {why}"), why
+        return ("the captures with joints through the nominal chain, the others' tool poses as read",
+                f"{len(missing)} of {len(dataset.captures)} captures give tool poses, not joints (capture "
+                f"{dataset.captures[missing[0]].name or missing[0]} the first); the kinematics are calibrated where "
+                "every capture gives joints")
+    return ("the tool poses as read", "the captures give tool poses, and joint readings are recovered from tool "
+            "poses for Universal Robots arms only; give the captures' joints")
+
+
+def with_kinematics_unused(result, how: str, why: str):
+    """``result`` with the warning that its kinematics were not calibrated (``how`` its captures were solved
+    instead, ``why``) and the reason in its record (``kinematics_refused``)."""
+    rec = {**(result.extra.get("robot_errors") or {"model": "independent"}), "kinematics_refused": why}
+    note = Note(KINEMATICS_UNUSED, None, f"the kinematics are not calibrated ({how}): {why}")
+    return replace(result, warnings=result.warnings + (note,), extra={**result.extra, "robot_errors": rec})
 
 
 def readings_from_tool_poses(dataset) -> list[tuple[tuple[int, int, int], object]]:
@@ -301,22 +307,18 @@ def auto_with_kinematics(dataset, options, solve_one):
         return replace(out, extra={**out.extra, "robot_errors": rec})
     result = solve_one(nominal, options)
     if why:
-        how = ("the nominal chain's forward kinematics of the joints"
-               if all(c.joints is not None for c in nominal.captures) else "the tool poses as read")
-        result = replace(result, warnings=result.warnings + (Note(KINEMATICS_UNUSED, None, f"the kinematics are "
-                                                                  f"not calibrated ({how}): {why}"),))
+        result = with_kinematics_unused(result, "the nominal chain's forward kinematics of the joints" if all(
+            c.joints is not None for c in nominal.captures) else "the tool poses as read", why)
     rec = dict(result.extra.get("robot_errors") or {"model": "independent"})
     if ik_rec is not None:
         rec["joints_from_tool_poses"] = ik_rec
     rec["log_bayes_factor_kinematics"] = None if bf is None else float(bf)
     if bf is not None:
         rec["joint_noise_scale"] = scale                 # the joint noise the factor was made with
-    if why:
-        rec["kinematics_refused"] = why
     return replace(result, extra={**result.extra, "robot_errors": rec})
 
 
 __all__ = ["AUTO_KINEMATICS_MODE", "auto_kinematics_applies", "auto_with_kinematics", "joint_fit",
            "kinematics_from_tool_poses", "kinematics_from_tool_poses_applies", "kinematics_unused", "log_bayes_factor",
-           "KINEMATICS_UNUSED",
+           "with_kinematics_unused", "KINEMATICS_UNUSED",
            "readings_from_tool_poses", "JOINT_NOISE_ROUNDS"]

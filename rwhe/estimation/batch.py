@@ -43,6 +43,7 @@ from rwhe.estimation.auto_kinematics import (
     kinematics_from_tool_poses,
     kinematics_from_tool_poses_applies,
     kinematics_unused,
+    with_kinematics_unused,
 )
 from rwhe.estimation.closed_form import Initial, initialise, motion_advice
 from rwhe.estimation.fit import (
@@ -118,11 +119,7 @@ def solve(dataset: Dataset, method: str | None = None, *, options: SolveOptions 
         return kinematics_from_tool_poses(dataset, options, solve_as_given)
     result = solve_as_given(dataset, options)
     unused = kinematics_unused(dataset, options)
-    if unused is None:
-        return result
-    note, why = unused                      # said in a warning, and kept in the record as auto's refusals are
-    rec = {**(result.extra.get("robot_errors") or {"model": "independent"}), "kinematics_refused": why}
-    return replace(result, warnings=result.warnings + (note,), extra={**result.extra, "robot_errors": rec})
+    return result if unused is None else with_kinematics_unused(result, *unused)
 
 
 def solve_as_given(dataset: Dataset, options: SolveOptions) -> Result:
