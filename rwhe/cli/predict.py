@@ -56,24 +56,23 @@ def prediction_document(result, dataset) -> dict:
     noise = None if getattr(result, "noise", None) is not None else dataset.noise
     joints = None
     if getattr(result, "kinematics", None) is not None:       # calibrated kinematics: through the joints
-        from rwhe.estimation.validation import recovered_readings
+        from rwhe.estimation.validation import recovered_readings, unreached
 
         missing = [i for i, c in enumerate(dataset.captures) if c.joints is None]
-        Q = recovered_readings(result, dataset.tool_poses) if missing else None
-        if Q is not None:                     # the result recovered its readings from tool poses: these too
-            bad = [i for i in missing if not np.all(np.isfinite(Q[i]))]
-            if bad:
-                branch = result.extra["robot_errors"]["joints_from_tool_poses"]["branch"]
-                raise InputError(f"no joint readings on the result's branch ({branch}) give this tool pose (out "
+        readings = {}
+        if missing:                           # where the result recovered its readings from tool poses: these too
+            Q = recovered_readings(result, dataset.tool_poses[missing])
+            if Q is None:
+                raise InputError("the result calibrated the robot's kinematics: every capture needs joints",
+                                 file=dataset.source, capture=missing[0], field="joints")
+            miss = unreached(result, Q)
+            if miss:
+                raise InputError(f"no joint readings on the result's branch ({miss[1]}) give this tool pose (out "
                                  "of the arm's reach, on another branch, or not in the chain's frames: check its "
-                                 "units); give the capture's joints", file=dataset.source, capture=bad[0],
+                                 "units); give the capture's joints", file=dataset.source, capture=missing[miss[0]],
                                  field="tool_pose")
-            missing = []
-        if missing:
-            raise InputError("the result calibrated the robot's kinematics: every capture needs joints",
-                             file=dataset.source, capture=missing[0], field="joints")
-        joints = np.stack([c.joints if c.joints is not None else q for c, q in
-                           zip(dataset.captures, Q if Q is not None else [None] * len(dataset.captures))])
+            readings = dict(zip(missing, Q))
+        joints = np.stack([readings[i] if c.joints is None else c.joints for i, c in enumerate(dataset.captures)])
     pred = predict(result, dataset.tool_poses, dataset.camera, noise=noise, joints=joints)
     cam = pred.camera
     return {"format": FORMAT,

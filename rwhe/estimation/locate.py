@@ -169,18 +169,17 @@ class Calibration:
         """The joint readings (SI) of ``tool_pose`` (4, 4) or (n, 4, 4) on the branch the result recovered
         its own from (:func:`rwhe.estimation.validation.recovered_readings`); InputError where it did not, or
         where no readings on that branch give a pose."""
-        from rwhe.estimation.validation import recovered_readings
+        from rwhe.estimation.validation import recovered_readings, unreached
 
         B = np.asarray(tool_pose, float)
         Q = recovered_readings(self.result, B)
         if Q is None:
             raise InputError("the result calibrated the robot's kinematics: give joints, not tool poses",
                              file=self.result.source, field="joints")
-        bad = np.flatnonzero(~np.all(np.isfinite(Q), axis=1))
-        if bad.size:
-            branch = self.result.extra["robot_errors"]["joints_from_tool_poses"]["branch"]
-            raise InputError(f"no joint readings on the result's branch ({branch}) give this tool pose"
-                             + (f" (pose {int(bad[0])})" if B.ndim == 3 else ""), field="tool_pose")
+        miss = unreached(self.result, Q)
+        if miss:
+            raise InputError(f"no joint readings on the result's branch ({miss[1]}) give this tool pose"
+                             + (f" (pose {miss[0]})" if B.ndim == 3 else ""), field="tool_pose")
         return Q[0] if B.ndim == 2 else Q
 
     def _locate_from_joints(self, joints, T_co, S_obs, J_B, J_X):

@@ -97,15 +97,22 @@ def recovered_readings(result, tool_poses) -> np.ndarray | None:
                                   tuple(rec["signs"]))
 
 
+def unreached(result, Q: np.ndarray) -> tuple[int, str] | None:
+    """(the first row of :func:`recovered_readings`' ``Q`` that no readings give, the result's branch), or None."""
+    bad = np.flatnonzero(~np.all(np.isfinite(Q), axis=1))
+    if not bad.size:
+        return None
+    return int(bad[0]), result.extra["robot_errors"]["joints_from_tool_poses"]["branch"]
+
+
 def _readings(result, tool_poses) -> np.ndarray:
     """:func:`recovered_readings`, or the ValueError that the result predicts from joint readings."""
     Q = recovered_readings(result, tool_poses)
     if Q is None:
         raise ValueError("the result calibrated the robot's kinematics: predict from joint readings")
-    bad = np.flatnonzero(~np.all(np.isfinite(Q), axis=1))
-    if bad.size:
-        branch = result.extra["robot_errors"]["joints_from_tool_poses"]["branch"]
-        raise ValueError(f"tool pose {int(bad[0])}: no joint readings on the result's branch ({branch}) "
+    miss = unreached(result, Q)
+    if miss:
+        raise ValueError(f"tool pose {miss[0]}: no joint readings on the result's branch ({miss[1]}) "
                          "give it; predict from joint readings")
     return Q
 
@@ -245,11 +252,10 @@ def held_out_errors(result, dataset: Dataset, indices, fold: int = 0) -> list[He
         joints = np.stack([c.joints for c in caps])          # calibrated kinematics: from the joint readings
     elif getattr(result, "kinematics", None) is not None:    # or through readings recovered from the tool poses
         joints = recovered_readings(result, np.stack([c.tool_pose for c in caps]))
-        bad = [] if joints is None else np.flatnonzero(~np.all(np.isfinite(joints), axis=1))
-        if len(bad):
-            branch = result.extra["robot_errors"]["joints_from_tool_poses"]["branch"]
-            raise InputError(f"no joint readings on the training solve's branch ({branch}) give this tool pose",
-                             file=dataset.source, capture=idx[int(bad[0])], field="tool_pose")
+        miss = None if joints is None else unreached(result, joints)
+        if miss:
+            raise InputError(f"no joint readings on the training solve's branch ({miss[1]}) give this tool pose",
+                             file=dataset.source, capture=idx[miss[0]], field="tool_pose")
     pred = predict(result, np.stack([c.tool_pose for c in caps]), dataset.camera,
                    noise=None if getattr(result, "noise", None) is not None else dataset.noise, joints=joints)
     cam = pred.camera
