@@ -71,6 +71,7 @@ from rwhe.checks.conventions_fit import (
 )
 from rwhe.checks.conventions_readings import candidate_readings, raw_from_dataset, raw_from_document
 from rwhe.checks.conventions_report import CheckReport, Hypothesis, residual_ratio, short_number
+from rwhe.errors import InputError
 from rwhe.numeric import median
 from rwhe.problem import Dataset
 from rwhe.setups import Setup
@@ -159,6 +160,17 @@ def unit_slips(ds: Dataset) -> list[tuple[int, str, str]]:
                     f"is {unit}; {'divide' if k > 1 else 'multiply'} this capture's translation by 1000 (the "
                     "other captures agree with the file's unit)")))
     return sorted(out)
+
+
+def refuse_unit_slips(ds: Dataset, fields=("tool_pose", "board_pose")) -> None:
+    """InputError naming the first capture of :func:`unit_slips` in ``fields`` (and the others that slip):
+    one capture in mm inside an m file makes a singular solve, or a prediction metres away."""
+    slips = [sl for sl in unit_slips(ds) if sl[1] in fields]
+    if slips:
+        i, fld, msg = slips[0]
+        more = [ds.captures[j].name for j, _, _ in slips[1:]]
+        raise InputError(msg + (f" (so do captures {', '.join(more)})" if more else ""), file=ds.source, capture=i,
+                         field=fld)
 
 
 # --------------------------------------------------------------------------- plausibility
@@ -324,6 +336,6 @@ def calibrate_warnings(source: str | Path | dict | Dataset, dataset: Dataset | N
     return tuple(f"convention check: {w}" for w in rep.warnings[slips:])
 
 
-__all__ = ["Hypothesis", "CheckReport", "check_conventions", "calibrate_warnings", "unit_slips",
+__all__ = ["Hypothesis", "CheckReport", "check_conventions", "calibrate_warnings", "refuse_unit_slips", "unit_slips",
            "ALARM_RATIO", "CONSISTENT", "EXPLAINED_ROTATION_DEG", "SLIP_RATIO", "REACH_M", "DISTANCE_M", "BOARD_M",
            "CHI2_6_MEDIAN", "ITERATIONS", "PLAUSIBLE_SIGMA_RAD"]

@@ -123,11 +123,8 @@ def cmd_predict(args) -> int:
         raise InputError("a motion-pair result has no board pose: nothing to predict T_camera_board with",
                          file=args.result, field="formulation")
     dataset = robot_readings(read_dataset(args.dataset, robot_only=True), result)
-    from rwhe.checks.conventions import unit_slips
-    slips = [sl for sl in unit_slips(dataset) if sl[1] == "tool_pose"]
-    if slips:                                 # one reading in mm inside an m file: a prediction metres away
-        i, fld, msg = slips[0]
-        raise InputError(msg, file=dataset.source, capture=i, field=fld)
+    from rwhe.checks.conventions import refuse_unit_slips
+    refuse_unit_slips(dataset, ("tool_pose",))      # one reading in mm inside an m file: a prediction metres away
     doc = {**prediction_document(result, dataset), **names}
     write_atomic(args.out, json.dumps(doc, indent=1) + "\n")
     worst = max(float(np.sqrt(np.max(np.diag(np.asarray(c["covariance"])[3:, 3:])))) for c in doc["captures"])

@@ -37,13 +37,8 @@ def validate(dataset: Dataset, options) -> None:
             if bad.any():
                 raise InputError(f"corner id {int(c.corners.ids[bad][0])} is not on the board", file=src,
                                  capture=i, field="corners.ids")
-    from rwhe.checks.conventions import unit_slips
-    slips = unit_slips(dataset)
-    if slips:                                       # one capture in mm inside an m file: a singular solve
-        i, fld, msg = slips[0]
-        more = [dataset.captures[j].name for j, _, _ in slips[1:]]
-        raise InputError(msg + (f" (so do captures {', '.join(more)})" if more else ""), file=src, capture=i,
-                         field=fld)
+    from rwhe.checks.conventions import refuse_unit_slips
+    refuse_unit_slips(dataset)                      # one capture in mm inside an m file: a singular solve
     if options.refine_intrinsics and not dataset.has_corners:
         raise InputError("refine_intrinsics needs corners: pose-only captures carry no pixel information",
                          file=src, field="refine_intrinsics")
