@@ -343,6 +343,9 @@ def main():
     ap.add_argument("--shared", default=str(ROOT.parent / "shared" / "datasets"))
     ap.add_argument("--sets", nargs="*", default=[], help="label substrings of bench/holdout.py's cases")
     ap.add_argument("--synthetic", choices=("ur5e", "independent"), default=None)
+    ap.add_argument("--estimate-noise", action="store_true",
+                    help="--synthetic independent: solve with estimate_noise (auto then takes the field on positive "
+                         "evidence, rwhe.estimation.field_check.auto_bar)")
     ap.add_argument("--seeds", type=int, default=1)
     ap.add_argument("--opencv", action="store_true")
     ap.add_argument("--field-free", action="store_true", help="only the rows the field does not touch")
@@ -413,12 +416,13 @@ def main():
             ds = simulate(seed=100 + s)[0]
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                rec = solve(ds, robot_errors="auto").extra["robot_errors"]
+                rec = solve(ds, robot_errors="auto", estimate_noise=args.estimate_noise).extra["robot_errors"]
             picks.append(rec["model"])
             bf = rec.get("log_evidence_field", float("nan")) - rec["log_evidence_independent"]
             print(s, rec["model"], round(bf, 2),
                   flush=True)
-        print(f"auto picked independent in {picks.count('independent')} of {len(picks)} trials")
+        print(f"auto{' + estimate-noise' if args.estimate_noise else ''} picked independent in "
+              f"{picks.count('independent')} of {len(picks)} trials")
     from holdout import cases, load
     shared = Path(args.shared)
     for label, name, kw in cases(shared):

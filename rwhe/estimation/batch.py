@@ -46,6 +46,7 @@ from rwhe.estimation.auto_kinematics import (
     with_kinematics_unused,
 )
 from rwhe.estimation.closed_form import Initial, initialise, motion_advice
+from rwhe.estimation.field_check import lowered_bar_applies
 from rwhe.estimation.fit import (
     ABSURD_REPROJECTION_PX,
     LINEAR_COVARIANCE_DIRECTIONS,
@@ -169,5 +170,6 @@ def solve_as_given(dataset: Dataset, options: SolveOptions) -> Result:
         return check_fit(dataset, fit(problem))
     fits: dict = {}      # the plain fits the outlier test makes on the way (with_outlier_decision), reused
     return check_fit(dataset, with_outlier_decision(
-        problem, lambda: fits[None] if None in fits else fit(without_outlier_test(problem)), solve_as_given, fits))
+        problem, lambda: fits[None] if None in fits and not lowered_bar_applies(fits[None], options)
+        else fit(without_outlier_test(problem)), solve_as_given, fits))
 

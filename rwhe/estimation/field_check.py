@@ -36,6 +36,8 @@ docs/benchmarks.md).
 from __future__ import annotations
 
 import math
+from contextlib import contextmanager
+from contextvars import ContextVar
 from dataclasses import dataclass
 
 import numpy as np
@@ -202,5 +204,92 @@ def kept_independent_notes(ind: list, best_field, check: PredictiveCheck | None,
     return out
 
 
-__all__ = ["CHECK_FOLDS", "MIN_TRAINING", "REFUSE_T", "PredictiveCheck", "accepts_field", "held_out_squared_error",
-           "kept_independent_notes", "posterior_mean", "predictive_check", "reduced_system"]
+#: log Bayes factor above which ``auto`` takes the field (strong evidence; with ``estimate_noise`` where the
+#: independent model needs more noise than given, :data:`POSITIVE_LOG_BF`: :func:`auto_bar`); also
+#: :data:`rwhe.estimation.robot_field.AUTO_LOG_BF`
+AUTO_LOG_BF = 3.0
+#: the log Bayes factor of the field over the best independent model above which the evidence for a
+#: correlated robot error counts as positive (Kass and Raftery's scale: 2 log BF above 2), if not as strong
+#: as :data:`AUTO_LOG_BF`
+POSITIVE_LOG_BF = 1.0
+
+
+#: set while the outlier test names captures (:func:`strong_bar`): its fits choose by the strong bar alone
+_STRONG_BAR_ONLY: ContextVar[bool] = ContextVar("strong_bar_only", default=False)
+
+
+@contextmanager
+def strong_bar():
+    """Within it :func:`auto_bar` is the strong bar whatever the options: the outlier test's fits
+    (:func:`rwhe.estimation.outliers.name_outliers`).  A field taken on positive evidence there would have the
+    captures judged by the given noise (:func:`rwhe.estimation.outliers.correlated_errors_found`), too tight
+    where the independent model needs more: on synthetic data with a weak smooth error and the robot priors
+    half the noise, 4 of 20 good captures were dropped at 6-8 sigma.  The model is chosen with the lowered bar
+    on the captures the test keeps (:func:`lowered_bar_applies`)."""
+    token = _STRONG_BAR_ONLY.set(True)
+    try:
+        yield
+    finally:
+        _STRONG_BAR_ONLY.reset(token)
+
+
+def lowered_bar_applies(result, options) -> bool:
+    """Whether ``result``, solved with ``options`` under :func:`strong_bar`, would choose otherwise without it:
+    ``auto`` kept the independent model with ``estimate_noise``, its best scale above 1 and the field's log
+    Bayes factor between :data:`POSITIVE_LOG_BF` and the strong bar, no blocked check made."""
+    rec = result.extra.get("robot_errors") or {}
+    if not (options.estimate_noise and options.robot_errors == "auto" and rec.get("model") == "independent"
+            and "predictive_check" not in rec and "log_evidence_field" in rec):
+        return False
+    bf = rec["log_evidence_field"] - rec["log_evidence_independent"]
+    return rec.get("independent_scale", 1.0) > 1.0 and POSITIVE_LOG_BF < bf <= AUTO_LOG_BF
+
+
+def auto_bar(estimate_noise: bool, bar: float, independent_scale: float) -> float:
+    """The log Bayes factor above which ``auto`` takes the field: ``bar`` (strong evidence), or
+    :data:`POSITIVE_LOG_BF` with ``estimate_noise`` where the independent model fits only with its robot noise
+    above the given sigmas (``independent_scale``, the best independent model's scale on them, above 1).  The
+    user who asks for the noise to be estimated has given up the given sigmas, and the choice is then between
+    two models whose noise the data set: a correlated error, or independent noise inflated to cover it, which
+    lets each capture's correction absorb what X and Z must explain.  The blocked check must still confirm
+    the field; where it refuses one that only the lowered bar let through, the solve is the one below the bar
+    (the variance components estimated).  Where the given sigmas fit the independent model there is nothing to
+    inflate, and the strong bar keeps ``auto`` to the independent model on independent-noise data
+    (docs/benchmarks.md, "--estimate-noise on positive evidence").  The outlier test chooses by ``bar``
+    (:func:`strong_bar`)."""
+    lowered = estimate_noise and independent_scale > 1.0 and not _STRONG_BAR_ONLY.get()
+    return POSITIVE_LOG_BF if lowered else bar
+
+
+def leans(log_bf: float) -> bool:
+    """Whether a log Bayes factor of the field over the independent model is positive evidence for it."""
+    return log_bf > POSITIVE_LOG_BF
+
+
+def leans_correlated(field) -> str | None:
+    """The warning of an ``estimate_noise`` solve that estimates no variance component, or None: where ``auto``
+    kept the independent model with the given sigmas fitting it (``field``:
+    :class:`rwhe.estimation.robot_field.RobotErrorModel`; the best independent model's scale 1) and the
+    evidence favours a correlated robot error besides (:func:`leans`; where the blocked check refused a field
+    the evidence strongly favours, :attr:`~rwhe.estimation.robot_field.RobotErrorModel.refused`, its own
+    warning says the same).  The variance components under the independent model then have no noise to raise,
+    only the robot's sigma to trade against the correlated error: on ethz they took its rotation sigma from
+    0.1 towards 0 deg, and the unseen captures were predicted worse (docs/benchmarks.md, "--estimate-noise on
+    positive evidence").  Where the independent model needs more noise than given, the variance components
+    estimate it, as without the evidence (measured against the truth, that was the better X there)."""
+    if (field is None or field.model != "independent" or field.best_field is None or field.best_independent is None
+            or field.best_independent.scale > 1.0):
+        return None
+    bf = field.best_field.log_evidence - field.best_independent.log_evidence
+    if not leans(bf):
+        return None
+    return (f"robot errors: the noise is not re-estimated: the given sigmas fit independent noise and the evidence "
+            f"favours a correlated robot error besides (log Bayes factor {bf:.1f}, not enough for the field), which "
+            "variance-component estimation under the independent model would trade against the robot's sigmas; "
+            "the given sigmas are used")
+
+
+__all__ = ["AUTO_LOG_BF", "accepts_field", "auto_bar", "CHECK_FOLDS", "held_out_squared_error",
+           "kept_independent_notes", "leans", "leans_correlated", "lowered_bar_applies", "MIN_TRAINING",
+           "POSITIVE_LOG_BF", "posterior_mean", "predictive_check", "PredictiveCheck", "reduced_system", "REFUSE_T",
+           "strong_bar"]

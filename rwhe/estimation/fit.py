@@ -199,7 +199,13 @@ def solve_stochastic(pb: Problem, *, normal: list | None = None) -> Result:
     refused = field is not None and field.refused      # correlated errors the field cannot carry: no VCE
     if refused and options.estimate_noise:
         field.warnings.append(field.without_noise_estimate())
-    if options.estimate_noise and not correlated and not refused:
+    leaning = None
+    if options.estimate_noise and not refused:     # the given sigmas fit, a field favoured besides: no VCE either
+        from rwhe.estimation.field_check import leans_correlated
+        leaning = leans_correlated(field)
+    if leaning:
+        field.warnings.append(leaning)
+    if options.estimate_noise and not correlated and not refused and not leaning:
         graph, values, history, noise, sigmas, rounds = estimate_noise(pb, graph, groups, values, history, noise,
                                                                        sigmas)
     X = values.atPose3(kx).matrix()

@@ -23,6 +23,7 @@ import numpy as np
 
 from rwhe.errors import DegenerateError
 from rwhe.estimation.deletion import robust_fit_needed
+from rwhe.estimation.field_check import lowered_bar_applies, strong_bar
 from rwhe.estimation.fit import capture_corner_residuals, check_fit, fit
 from rwhe.estimation.model import (
     Problem,
@@ -294,7 +295,8 @@ def with_outlier_decision(pb: Problem, plain, solve, fits: dict | None = None) -
 
 def _outlier_decision(pb: Problem, plain, solve, fits: dict | None = None) -> Result:
     dataset, options = pb.dataset, pb.options
-    named, too_many, shared = name_outliers(pb, solve, fits)
+    with strong_bar():                  # judged as without the lowered bar; the model then chosen with it
+        named, too_many, shared = name_outliers(pb, solve, fits)
     kept = shared_warning(dataset, shared)
     if too_many is not None:
         result = plain()
@@ -308,7 +310,7 @@ def _outlier_decision(pb: Problem, plain, solve, fits: dict | None = None) -> Re
         if len(keep) < 3:
             raise DegenerateError(f"{len(named)} of {len(names)} captures are outliers: too few remain")
         result = (fits or {}).get(tuple(keep))
-        if result is None:
+        if result is None or lowered_bar_applies(result, options):
             sub = dataset.replace(captures=tuple(dataset.captures[i] for i in keep))
             result = solve(sub, options=replace(options, outliers=None))
         dropped = tuple(Outlier(names[i], f"dropped: {why}", dropped=True, codes=tuple(why.code.split("+")))

@@ -55,7 +55,14 @@ from rwhe.estimation.field_basis import (  # noqa: F401 - FEATURES, SEED re-expo
     remainder_variances,
     workspace,
 )
-from rwhe.estimation.field_check import PredictiveCheck, accepts_field, posterior_mean, predictive_check
+from rwhe.estimation.field_check import (  # noqa: F401 - AUTO_LOG_BF re-exported
+    AUTO_LOG_BF,
+    PredictiveCheck,
+    accepts_field,
+    auto_bar,
+    posterior_mean,
+    predictive_check,
+)
 from rwhe.estimation.field_check import kept_independent_notes as _kept_notes
 from rwhe.estimation.field_evidence import (  # noqa: F401 - Linearised, linearise, log_evidence(s) re-exported
     Choice,
@@ -96,8 +103,6 @@ GRID_LENGTH = (0.5, 1.0, 2.0, 4.0)
 GRID_LEVER = (0.0, 1.0)
 #: scales of the board sigmas tried for pose-only data (no PnP residual to measure them); never below 1
 GRID_BOARD = (1.0, 3.0)
-#: log Bayes factor above which ``auto`` takes the field
-AUTO_LOG_BF = 3.0
 #: how the field's hyperparameters are chosen (rwhe.estimation.field_select.SELECTIONS): "evidence" (the mode of
 #: the marginal likelihood), "cv" (the blocked CV predictive log density), "tiebreak" (that density among the
 #: models within TIE_WINDOW log-units of the evidence's mode)
@@ -332,8 +337,9 @@ def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorM
                              centred=False if gauge_held else None)
     unchanged = RobotErrorModel("independent", graph, values, noise, robot_sigmas, None, ind[0],
                                 pixel_estimated=pixel, best_field=fld[0])
-    notes = lambda: _kept_notes(ind, fld[0], unchanged.check, n, AUTO_LOG_BF, options.estimate_noise)  # noqa: E731
-    if options.robot_errors == "auto" and not fld[0].log_evidence > ind[0].log_evidence + AUTO_LOG_BF:
+    bar = auto_bar(options.estimate_noise, AUTO_LOG_BF, ind[0].scale)
+    notes = lambda: _kept_notes(ind, fld[0], unchanged.check, n, bar, options.estimate_noise)  # noqa: E731
+    if options.robot_errors == "auto" and not fld[0].log_evidence > ind[0].log_evidence + bar:
         unchanged.warnings = notes()
         return unchanged
     cv = None
@@ -347,6 +353,8 @@ def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorM
         # the check compares the field with what auto returns otherwise: the given sigmas (scale 1, board 1)
         unchanged.check = predictive_check(lin, B, Choice(1.0, 0.0, 0.0, 0.0, 1.0, math.nan), c, phi)
         if not accepts_field(unchanged.check):
+            if not fld[0].log_evidence > ind[0].log_evidence + AUTO_LOG_BF:   # below the strong bar (auto_bar):
+                unchanged.check, bar = None, AUTO_LOG_BF                      # as if the check were not made
             unchanged.warnings = notes()
             return unchanged
     import scipy.linalg  # noqa: F401 - the field is taken: its start, solve, covariance use scipy's LAPACK
@@ -478,23 +486,6 @@ def predict_field(record: dict, setup, X, Z, tool_poses, robot_sigmas: np.ndarra
     return Ts, 0.5 * (P + np.swapaxes(P, 1, 2))
 
 
-__all__ = [
-    "AUTO_LOG_BF",
-    "FEATURES",
-    "Choice",
-    "FieldBasis",
-    "basis_from_dict",
-    "field_prediction",
-    "RobotErrorModel",
-    "add_robot_error_model",
-    "evidence_grid",
-    "linearise",
-    "log_evidence",
-    "make_basis",
-    "pnp_pixel_sigma",
-    "predict_field",
-    "remainder_covariance",
-    "separable",
-    "weights_key",
-    "workspace",
-]
+__all__ = ["AUTO_LOG_BF", "FEATURES", "Choice", "FieldBasis", "basis_from_dict", "field_prediction",
+           "RobotErrorModel", "add_robot_error_model", "evidence_grid", "linearise", "log_evidence", "make_basis",
+           "pnp_pixel_sigma", "predict_field", "remainder_covariance", "separable", "weights_key", "workspace"]
