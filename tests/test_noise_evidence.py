@@ -27,7 +27,7 @@ from rwhe.estimation.folds import make_folds
 from rwhe.estimation.robot_field import AUTO_LOG_BF
 from support.shared_data import dataset_path, needs
 
-LEANING = "robot errors: the noise is not re-estimated: the given sigmas fit independent noise"
+LEANING = "robot errors: the noise is not re-estimated: the evidence needs no more independent noise"
 
 
 def _training(ds, fold: int):
@@ -70,14 +70,54 @@ def test_the_outlier_test_chooses_by_the_strong_bar():
 
 
 def test_estimate_noise_takes_a_weak_field_where_the_independent_model_would_inflate_its_noise():
-    """The independent model fits at 2x the given sigmas, the field's log Bayes factor is 1.2. Without the
-    noise estimated auto keeps the given sigmas' independent model; with it, the field."""
-    ds = _weak_field(6)
-    plain = _solve(ds)
+    """Seed 3: the independent model fits at 3x the given sigmas, the field's log Bayes factor is 1.2 (on all 20
+    captures, none an outlier). Without the noise estimated auto keeps the given sigmas' independent model; with
+    it, the field, and the record and the report say which bar it cleared."""
+    from rwhe.cli.report import _robot_errors_line
+
+    ds = _weak_field(3)
+    plain = _solve(ds, outliers=None)
     rec = plain.extra["robot_errors"]
-    assert rec["model"] == "independent" and rec["independent_scale"] == 2.0
+    assert rec["model"] == "independent" and rec["independent_scale"] == 3.0 and "field_bar" not in rec
     assert POSITIVE_LOG_BF < _log_bf(plain) < AUTO_LOG_BF
-    assert _solve(ds, estimate_noise=True).extra["robot_errors"]["model"] == "correlated"
+    assert _solve(ds).extra["robot_errors"]["model"] == "independent"
+    est = _solve(ds, estimate_noise=True)
+    assert est.outliers == () and est.extra["robot_errors"]["model"] == "correlated"
+    assert est.extra["robot_errors"]["field_bar"] == POSITIVE_LOG_BF
+    assert "(auto takes the field above +1, with the noise estimated where independent noise would have to " \
+           "grow)" in _robot_errors_line(est.extra["robot_errors"])
+
+
+def test_a_field_the_check_refuses_on_positive_evidence_leaves_the_noise_estimated():
+    """Seed 32: log Bayes factor 1.3 over independent noise 3x the given sigmas, but the blocked check finds the
+    field predicting worse beyond the training poses (t +1.9): the independent model is kept and, unlike a field
+    refused on strong evidence, its variance components are estimated; the record keeps the check apart
+    (``predictive_check_positive``), so the outlier test does not read it as correlated errors found."""
+    from rwhe.estimation.outliers import correlated_errors_found
+
+    est = _solve(_weak_field(32), estimate_noise=True)
+    rec = est.extra["robot_errors"]
+    assert rec["model"] == "independent" and rec["field_bar"] == POSITIVE_LOG_BF
+    assert rec["predictive_check_positive"]["t"] > 1.0 and "predictive_check" not in rec
+    assert est.noise_estimated["rounds"] > 0 and not correlated_errors_found(est)
+    assert [w for w in est.warnings if w.startswith("robot errors: the evidence favours a correlated robot error "
+                                                    "(log Bayes factor 1.3, above the 1 at which auto takes")]
+
+
+def test_above_the_strong_bar_with_too_few_captures_for_the_check_the_noise_is_estimated():
+    """7 captures (too few for the blocked check), a strong field (log BF 3.5) and robot priors 3x the noise:
+    auto keeps the independent model (a warning says the check cannot be made) and the variance components
+    estimate the noise as before: the no-estimate rule is for evidence below the strong bar only."""
+    ds, truth = simulate(seed=5, n_captures=7)
+    ds = with_error_field(ds, truth, np.random.default_rng(5), scale=0.004, tilt_deg=0.1)
+    n = ds.noise
+    ds = ds.replace(noise=replace(n, robot_rotation_rad=3 * n.robot_rotation_rad,
+                                  robot_translation_m=3 * n.robot_translation_m))
+    est = _solve(ds, outliers=None, estimate_noise=True)
+    assert est.extra["robot_errors"]["model"] == "independent" and _log_bf(est) > AUTO_LOG_BF
+    assert est.noise_estimated["rounds"] > 0
+    assert not any(w.startswith(LEANING) for w in est.warnings)
+    assert any("the blocked check that must confirm it cannot be made" in w for w in est.warnings)
 
 
 def test_a_field_taken_on_positive_evidence_leaves_the_outlier_test_as_it_was():

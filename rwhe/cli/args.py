@@ -224,7 +224,9 @@ SOLVE_ARGS = {
     "refine_intrinsics": dict(help="estimate fx fy cx cy k1 k2 p1 p2 k3 too"),
     "robust": dict(choices=["huber", "cauchy"], help="robust loss on each corner"),
     "robust_threshold": dict(metavar="SIGMAS", help="with --robust: the loss's threshold in sigmas (default 3)"),
-    "estimate_noise": dict(help="estimate the robot, pixel and board-pose sigmas from the residuals (stochastic)"),
+    "estimate_noise": dict(help="estimate the robot, pixel and board-pose sigmas from the residuals (stochastic); "
+                                "under the default --robot-errors auto it may take the robot-error field instead of "
+                                "inflating the robot noise, or estimate nothing (a warning says why)"),
     "noise_rounds": dict(metavar="N", help="with --estimate-noise: at most this many re-solves (default 6)"),
     "fix": dict(metavar="NAME[=VALUE]", type=fix_arg(),
                 help="hold a pose component, at a value with its unit (T_tool_camera.tz=0.12m, =120mm, "

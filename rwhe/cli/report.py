@@ -89,8 +89,11 @@ def _robot_errors_line(rec: dict) -> str:
                  f"x{rec.get('scale', float('nan')):.3g}; of the given robot sigmas)")
     li, lf = rec.get("log_evidence_independent"), rec.get("log_evidence_field")
     if li is not None and lf is not None:
-        line += f"; log evidence field - independent {lf - li:+.1f} (auto takes the field above +{AUTO_LOG_BF:g})"
-    chk = rec.get("predictive_check")
+        bar = rec.get("field_bar", AUTO_LOG_BF)
+        line += (f"; log evidence field - independent {lf - li:+.1f} (auto takes the field above +{bar:g}"
+                 + (", with the noise estimated where independent noise would have to grow" if bar != AUTO_LOG_BF
+                    else "") + ")")
+    chk = rec.get("predictive_check") or rec.get("predictive_check_positive")
     if chk is not None:
         from rwhe.estimation.field_check import REFUSE_T
         line += (f"; blocked check on the training captures: field / independent held-out RMS {chk['ratio']:.2f}, "

@@ -239,7 +239,7 @@ def lowered_bar_applies(result, options) -> bool:
     Bayes factor between :data:`POSITIVE_LOG_BF` and the strong bar, no blocked check made."""
     rec = result.extra.get("robot_errors") or {}
     if not (options.estimate_noise and options.robot_errors == "auto" and rec.get("model") == "independent"
-            and "predictive_check" not in rec and "log_evidence_field" in rec):
+            and "predictive_check" not in rec and "log_evidence_field" in rec and "field_bar" not in rec):
         return False
     bf = rec["log_evidence_field"] - rec["log_evidence_independent"]
     return rec.get("independent_scale", 1.0) > 1.0 and POSITIVE_LOG_BF < bf <= AUTO_LOG_BF
@@ -259,6 +259,18 @@ def auto_bar(estimate_noise: bool, bar: float, independent_scale: float) -> floa
     (:func:`strong_bar`)."""
     lowered = estimate_noise and independent_scale > 1.0 and not _STRONG_BAR_ONLY.get()
     return POSITIVE_LOG_BF if lowered else bar
+
+
+def refused_on_positive_evidence(check: PredictiveCheck | None, best_field, best_independent) -> list[str]:
+    """The warning where the blocked check refused a field that only :func:`auto_bar`'s lowered bar let through
+    (``check`` that check, None where there is none); the independent model's noise is then estimated."""
+    if check is None:
+        return []
+    return [f"robot errors: the evidence favours a correlated robot error (log Bayes factor "
+            f"{best_field.log_evidence - best_independent.log_evidence:.1f}, above the {POSITIVE_LOG_BF:g} at which "
+            f"auto takes the field with --estimate-noise where independent noise would have to grow) but the field "
+            f"does not predict beyond the training poses (blocked check t = {check.t:+.1f}): the independent model "
+            "is kept, its noise estimated"]
 
 
 def leans(log_bf: float) -> bool:
@@ -281,15 +293,15 @@ def leans_correlated(field) -> str | None:
             or field.best_independent.scale > 1.0):
         return None
     bf = field.best_field.log_evidence - field.best_independent.log_evidence
-    if not leans(bf):
+    if not leans(bf) or bf > AUTO_LOG_BF:       # above it: too few captures for the check (kept_independent_notes)
         return None
-    return (f"robot errors: the noise is not re-estimated: the given sigmas fit independent noise and the evidence "
-            f"favours a correlated robot error besides (log Bayes factor {bf:.1f}, not enough for the field), which "
-            "variance-component estimation under the independent model would trade against the robot's sigmas; "
-            "the given sigmas are used")
+    return (f"robot errors: the noise is not re-estimated: the evidence needs no more independent noise than the "
+            f"given sigmas and favours a correlated robot error besides (log Bayes factor {bf:.1f}, not enough for "
+            "the field), which variance-component estimation under the independent model would trade against the "
+            "robot's sigmas; the given sigmas are used (if they are too large, the covariance is conservative)")
 
 
 __all__ = ["AUTO_LOG_BF", "accepts_field", "auto_bar", "CHECK_FOLDS", "held_out_squared_error",
            "kept_independent_notes", "leans", "leans_correlated", "lowered_bar_applies", "MIN_TRAINING",
-           "POSITIVE_LOG_BF", "posterior_mean", "predictive_check", "PredictiveCheck", "reduced_system", "REFUSE_T",
-           "strong_bar"]
+           "POSITIVE_LOG_BF", "posterior_mean", "predictive_check", "PredictiveCheck", "reduced_system",
+           "refused_on_positive_evidence", "REFUSE_T", "strong_bar"]

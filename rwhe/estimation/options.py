@@ -69,8 +69,11 @@ class SolveOptions:
     hyperparameters and the noise (:mod:`rwhe.estimation.robot_field`; refused by name
     where it is not available).  With the
     field, the field model's estimate is the noise estimate; where ``auto`` refuses a field
-    the evidence favours, ``estimate_noise`` leaves the noise as given (with a warning): the
-    variance components would inflate the independent noise to cover the correlated error.
+    the evidence strongly favours, ``estimate_noise`` leaves the noise as given (with a warning): the
+    variance components would inflate the independent noise to cover the correlated error.  With
+    ``estimate_noise``, ``auto`` takes the field on positive evidence where the independent model
+    needs more noise than given, and estimates no noise where it needs none and a field is favoured
+    besides (:func:`rwhe.estimation.field_check.auto_bar`, ``leans_correlated``).
 
     ``calibrate_kinematics``: None (default: every capture's tool pose is its reading);
     "offsets" or "geometric" calibrate the robot's kinematics from the captures' joint

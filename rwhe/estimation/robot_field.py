@@ -22,13 +22,13 @@ marginal likelihood (evidence) of the graph linearised at the independent model'
 :data:`INDEPENDENT_SCALES`), exact for the robot factors' W part and accurate for mm-sized pose changes.
 The pixel sigma needs no robot: each capture's own PnP residual, pooled with ``2N - 6`` degrees of freedom
 per capture (item 2); pose-only sets get a scale of the board sigmas on the grid.  ``auto`` takes the field
-where its best evidence beats the independent model's best by more than :data:`AUTO_LOG_BF` (a Bayes factor
-of e^3, about 20) and a spatially blocked predictive check on the training captures does not find the field
-worse beyond the training poses than the independent model (:mod:`rwhe.estimation.field_check`), and
-otherwise returns the independent model untouched; the field's solve starts from the linearised model's
-mean.  Where the models within 2 log-units of the best put the field's share of the robot's error both below
-0.3 and above 0.7, the data cannot separate field and independent noise: a warning says so (the independent
-noise is not inflated to cover it).
+where its best evidence beats the independent model's best by more than :data:`AUTO_LOG_BF` (e^3, about 20;
+with ``estimate_noise`` e^1 where independent noise must grow: field_check.auto_bar) and a spatially blocked
+predictive check on the training captures does not find the field worse beyond the training poses than the
+independent model (:mod:`rwhe.estimation.field_check`), else returns the independent model untouched; the
+field's solve starts from the linearised model's mean.  Where the models within 2 log-units of the best put
+the field's share of the robot's error both below 0.3 and above 0.7, the data cannot separate field and
+independent noise: a warning says so (the independent noise is not inflated to cover it).
 
 Prediction at a new reading: ``T = B Exp(Phi(x) W_hat)``, covariance with the
 joint covariance of (X, Z, W), the independent noise and the process's variance at ``x``
@@ -62,6 +62,7 @@ from rwhe.estimation.field_check import (  # noqa: F401 - AUTO_LOG_BF re-exporte
     auto_bar,
     posterior_mean,
     predictive_check,
+    refused_on_positive_evidence,
 )
 from rwhe.estimation.field_check import kept_independent_notes as _kept_notes
 from rwhe.estimation.field_evidence import (  # noqa: F401 - Linearised, linearise, log_evidence(s) re-exported
@@ -202,6 +203,8 @@ class RobotErrorModel:
     observation_scales: np.ndarray | None = None  # (n,) each observation's sigma in the field graph over the given one
     options_robust: bool = False                 # the observations under a robust loss
     information: object = None                   # the field graph's dense information (field_information)
+    bar: float = AUTO_LOG_BF                     # the log Bayes factor the field had to beat (field_check.auto_bar)
+    check_positive: PredictiveCheck | None = None  # the check that refused a field only the lowered bar let through
 
     @property
     def refused(self) -> bool:
@@ -273,6 +276,10 @@ class RobotErrorModel:
             out["log_evidence_field_mode"] = self.best_field.log_evidence
         if self.check is not None:
             out["predictive_check"] = self.check.to_dict()
+        if self.bar != AUTO_LOG_BF:
+            out["field_bar"] = self.bar
+        if self.check_positive is not None:
+            out["predictive_check_positive"] = self.check_positive.to_dict()
         if self.model == "correlated":
             out["basis"] = self.basis.to_dict()
             out["field_sigmas"] = self.field_sigmas.tolist()
@@ -337,7 +344,7 @@ def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorM
                              centred=False if gauge_held else None)
     unchanged = RobotErrorModel("independent", graph, values, noise, robot_sigmas, None, ind[0],
                                 pixel_estimated=pixel, best_field=fld[0])
-    bar = auto_bar(options.estimate_noise, AUTO_LOG_BF, ind[0].scale)
+    unchanged.bar = bar = auto_bar(options.estimate_noise, AUTO_LOG_BF, ind[0].scale)
     notes = lambda: _kept_notes(ind, fld[0], unchanged.check, n, bar, options.estimate_noise)  # noqa: E731
     if options.robot_errors == "auto" and not fld[0].log_evidence > ind[0].log_evidence + bar:
         unchanged.warnings = notes()
@@ -354,8 +361,8 @@ def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorM
         unchanged.check = predictive_check(lin, B, Choice(1.0, 0.0, 0.0, 0.0, 1.0, math.nan), c, phi)
         if not accepts_field(unchanged.check):
             if not fld[0].log_evidence > ind[0].log_evidence + AUTO_LOG_BF:   # below the strong bar (auto_bar):
-                unchanged.check, bar = None, AUTO_LOG_BF                      # as if the check were not made
-            unchanged.warnings = notes()
+                unchanged.check_positive, unchanged.check, bar = unchanged.check, None, AUTO_LOG_BF  # not refused
+            unchanged.warnings = notes() + refused_on_positive_evidence(unchanged.check_positive, fld[0], ind[0])
             return unchanged
     import scipy.linalg  # noqa: F401 - the field is taken: its start, solve, covariance use scipy's LAPACK
 
@@ -396,7 +403,7 @@ def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorM
     return RobotErrorModel("correlated", g2, v2, new_noise, sig, c, ind[0], basis, field_sig, pixel, warnings,
                            fld[0], unchanged.check, cv_log_density=cv, observation_scales=scales,
                            options_robust=options.robust is not None,
-                           information=FieldInformation(n, phi, sig, field_sig, kw))
+                           information=FieldInformation(n, phi, sig, field_sig, kw), bar=bar)
 
 
 def _linear_start(lin, values, keys, dims, c: Choice, feats, robot_sigmas: np.ndarray, e=None):
