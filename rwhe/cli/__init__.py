@@ -150,6 +150,29 @@ def main(argv: list[str] | None = None) -> int:
         undo_stderr()
 
 
+def run() -> None:
+    """The process's entry point (the ``rwhe`` script, ``python -m rwhe.cli``): :func:`main`'s status as the
+    exit status.  After a Ctrl-C the process ends by ``os._exit(130)`` once the exit functions have run and the
+    streams are flushed: CPython keeps one process-wide flag of an unhandled KeyboardInterrupt, which an
+    interrupt landing in code an extension evaluates can set although :func:`main` handled it, and then exits by
+    re-raising SIGINT (a parent saw the status -2, not 130, in 3 of 30 interrupted studies under strace:
+    SIGINT reset to its default, then ``kill(self, SIGINT)``).  A shell reports both as 130; a program that
+    runs rwhe now always gets 130."""
+    code = main()
+    if code == EXIT_INTERRUPTED:
+        import atexit
+        import os
+        atexit._run_exitfuncs()
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):
+                pass
+        os._exit(code)
+    else:
+        sys.exit(code)
+
+
 def _interrupted(printer) -> int:
     from rwhe import progress
     _end(printer)
@@ -176,4 +199,4 @@ def _end(printer) -> None:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    run()

@@ -1,7 +1,6 @@
 """``python -m rwhe.cli``: the command line."""
 
-import sys
 
-from rwhe.cli import main
+from rwhe.cli import run
 
-sys.exit(main())
+run()
