@@ -282,7 +282,7 @@ def table(r: dict) -> str:
     ev = r["auto_on_all"]
     bf = ev.get("log_evidence_field", float("nan")) - ev.get("log_evidence_independent", float("nan"))
     took = [sum(p == "correlated" for p in r["auto_picks"].get(k, ())) for k in ("random", "blocked")]
-    check = ev.get("predictive_check")
+    check = ev.get("predictive_check") or ev.get("predictive_check_positive")
     check = "" if check is None else (f", training-capture blocked check field / independent "
                                       f"{check['ratio']:.2f}")
     bk = ev.get("log_bayes_factor_kinematics")

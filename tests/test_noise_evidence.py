@@ -84,8 +84,8 @@ def test_estimate_noise_takes_a_weak_field_where_the_independent_model_would_inf
     est = _solve(ds, estimate_noise=True)
     assert est.outliers == () and est.extra["robot_errors"]["model"] == "correlated"
     assert est.extra["robot_errors"]["field_bar"] == POSITIVE_LOG_BF
-    assert "(auto takes the field above +1, with the noise estimated where independent noise would have to " \
-           "grow)" in _robot_errors_line(est.extra["robot_errors"])
+    assert "(auto takes the field above +1 here: --estimate-noise, and independent noise would have to grow)" \
+        in _robot_errors_line(est.extra["robot_errors"])
 
 
 def test_a_field_the_check_refuses_on_positive_evidence_leaves_the_noise_estimated():
@@ -127,6 +127,27 @@ def test_a_field_taken_on_positive_evidence_leaves_the_outlier_test_as_it_was():
     strong bar (field_check.strong_bar), names none, and the model is then chosen on all 20: the field."""
     est = _solve(_weak_field(24), estimate_noise=True)
     assert est.outliers == () and est.extra["robot_errors"]["model"] == "correlated"
+
+
+def test_the_bar_recorded_is_the_one_that_decided():
+    """7 captures (too few for the blocked check), log BF 1.2 over independent noise above the given sigmas: the
+    field clears the lowered bar but no check can confirm it, so the strong bar decides and the record says 3
+    (no ``field_bar``), as the report then does; ``robot_errors="correlated"`` records no bar either."""
+    from rwhe.cli.report import _robot_errors_line
+
+    ds, truth = simulate(seed=1, n_captures=7)
+    ds = with_error_field(ds, truth, np.random.default_rng(1), scale=0.002, tilt_deg=0.05)
+    n = ds.noise
+    ds = ds.replace(noise=replace(n, robot_rotation_rad=n.robot_rotation_rad / 2,
+                                  robot_translation_m=n.robot_translation_m / 2))
+    est = _solve(ds, outliers=None, estimate_noise=True)
+    rec = est.extra["robot_errors"]
+    assert rec["model"] == "independent" and rec["independent_scale"] > 1.0
+    assert POSITIVE_LOG_BF < _log_bf(est) < AUTO_LOG_BF
+    assert "field_bar" not in rec and "predictive_check_positive" not in rec
+    assert "(auto takes the field above +3)" in _robot_errors_line(rec)
+    forced = _solve(ds, outliers=None, estimate_noise=True, robot_errors="correlated")
+    assert forced.extra["robot_errors"]["model"] == "correlated" and "field_bar" not in forced.extra["robot_errors"]
 
 
 @pytest.mark.slow

@@ -153,11 +153,12 @@ def main(argv: list[str] | None = None) -> int:
 def run() -> None:
     """The process's entry point (the ``rwhe`` script, ``python -m rwhe.cli``): :func:`main`'s status as the
     exit status.  After a Ctrl-C the process ends by ``os._exit(130)`` once the exit functions have run and the
-    streams are flushed: CPython keeps one process-wide flag of an unhandled KeyboardInterrupt, which an
-    interrupt landing in code an extension evaluates can set although :func:`main` handled it, and then exits by
-    re-raising SIGINT (a parent saw the status -2, not 130, in 3 of 30 interrupted studies under strace:
-    SIGINT reset to its default, then ``kill(self, SIGINT)``).  A shell reports both as 130; a program that
-    runs rwhe now always gets 130."""
+    streams are flushed.  CPython keeps one process-wide flag of an unhandled KeyboardInterrupt, which the
+    interrupt sets when it lands in code run by a string ``exec``/``eval`` (the standard library's too:
+    dataclasses make their methods so) although :func:`main` handles it, and under ``python -m`` it then exits by
+    re-raising SIGINT: a parent saw -2, not 130, in 3 of 30 interrupted studies under strace (SIGINT reset to its
+    default, then ``kill(self, SIGINT)``).  The installed script's path does not read the flag; a shell reports
+    both as 130.  With ``run`` both paths give 130 (40 of 40)."""
     code = main()
     if code == EXIT_INTERRUPTED:
         import atexit

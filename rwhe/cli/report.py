@@ -91,7 +91,7 @@ def _robot_errors_line(rec: dict) -> str:
     if li is not None and lf is not None:
         bar = rec.get("field_bar", AUTO_LOG_BF)
         line += (f"; log evidence field - independent {lf - li:+.1f} (auto takes the field above +{bar:g}"
-                 + (", with the noise estimated where independent noise would have to grow" if bar != AUTO_LOG_BF
+                 + (" here: --estimate-noise, and independent noise would have to grow" if bar != AUTO_LOG_BF
                     else "") + ")")
     chk = rec.get("predictive_check") or rec.get("predictive_check_positive")
     if chk is not None:

@@ -73,7 +73,7 @@ class SolveOptions:
     variance components would inflate the independent noise to cover the correlated error.  With
     ``estimate_noise``, ``auto`` takes the field on positive evidence where the independent model
     needs more noise than given, and estimates no noise where it needs none and a field is favoured
-    besides (:func:`rwhe.estimation.field_check.auto_bar`, ``leans_correlated``).
+    besides below the strong bar (:func:`rwhe.estimation.field_check.auto_bar`, ``leans_correlated``).
 
     ``calibrate_kinematics``: None (default: every capture's tool pose is its reading);
     "offsets" or "geometric" calibrate the robot's kinematics from the captures' joint

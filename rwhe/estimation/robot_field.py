@@ -344,7 +344,8 @@ def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorM
                              centred=False if gauge_held else None)
     unchanged = RobotErrorModel("independent", graph, values, noise, robot_sigmas, None, ind[0],
                                 pixel_estimated=pixel, best_field=fld[0])
-    unchanged.bar = bar = auto_bar(options.estimate_noise, AUTO_LOG_BF, ind[0].scale)
+    auto = options.robot_errors == "auto"
+    unchanged.bar = bar = auto_bar(options.estimate_noise, AUTO_LOG_BF, ind[0].scale) if auto else AUTO_LOG_BF
     notes = lambda: _kept_notes(ind, fld[0], unchanged.check, n, bar, options.estimate_noise)  # noqa: E731
     if options.robot_errors == "auto" and not fld[0].log_evidence > ind[0].log_evidence + bar:
         unchanged.warnings = notes()
@@ -362,6 +363,7 @@ def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorM
         if not accepts_field(unchanged.check):
             if not fld[0].log_evidence > ind[0].log_evidence + AUTO_LOG_BF:   # below the strong bar (auto_bar):
                 unchanged.check_positive, unchanged.check, bar = unchanged.check, None, AUTO_LOG_BF  # not refused
+                unchanged.bar = AUTO_LOG_BF if unchanged.check_positive is None else unchanged.bar  # no check made
             unchanged.warnings = notes() + refused_on_positive_evidence(unchanged.check_positive, fld[0], ind[0])
             return unchanged
     import scipy.linalg  # noqa: F401 - the field is taken: its start, solve, covariance use scipy's LAPACK
