@@ -234,12 +234,13 @@ def strong_bar():
 
 
 def lowered_bar_applies(result, options) -> bool:
-    """Whether ``result``, solved with ``options`` under :func:`strong_bar`, would choose otherwise without it:
-    ``auto`` kept the independent model with ``estimate_noise``, its best scale above 1 and the field's log
-    Bayes factor between :data:`POSITIVE_LOG_BF` and the strong bar, no blocked check made."""
+    """Whether ``result``, solved with ``options`` under :func:`strong_bar` (the outlier test's fits, which the
+    decision may reuse), would choose otherwise without it: ``auto`` kept the independent model with
+    ``estimate_noise``, its best scale above 1 and the field's log Bayes factor between :data:`POSITIVE_LOG_BF`
+    and the strong bar, no blocked check made."""
     rec = result.extra.get("robot_errors") or {}
     if not (options.estimate_noise and options.robot_errors == "auto" and rec.get("model") == "independent"
-            and "predictive_check" not in rec and "log_evidence_field" in rec and "field_bar" not in rec):
+            and "predictive_check" not in rec and "log_evidence_field" in rec):
         return False
     bf = rec["log_evidence_field"] - rec["log_evidence_independent"]
     return rec.get("independent_scale", 1.0) > 1.0 and POSITIVE_LOG_BF < bf <= AUTO_LOG_BF
@@ -273,16 +274,13 @@ def refused_on_positive_evidence(check: PredictiveCheck | None, best_field, best
             "is kept, its noise estimated"]
 
 
-def leans(log_bf: float) -> bool:
-    """Whether a log Bayes factor of the field over the independent model is positive evidence for it."""
-    return log_bf > POSITIVE_LOG_BF
-
-
 def leans_correlated(field) -> str | None:
     """The warning of an ``estimate_noise`` solve that estimates no variance component, or None: where ``auto``
     kept the independent model with the given sigmas fitting it (``field``:
     :class:`rwhe.estimation.robot_field.RobotErrorModel`; the best independent model's scale 1) and the
-    evidence favours a correlated robot error besides (:func:`leans`; where the blocked check refused a field
+    evidence favours a correlated robot error besides, below the strong bar (log Bayes factor between
+    :data:`POSITIVE_LOG_BF` and :data:`AUTO_LOG_BF`; above it, too few captures for the check made auto keep the
+    independent model, and kept_independent_notes says so; where the blocked check refused a field
     the evidence strongly favours, :attr:`~rwhe.estimation.robot_field.RobotErrorModel.refused`, its own
     warning says the same).  The variance components under the independent model then have no noise to raise,
     only the robot's sigma to trade against the correlated error: on ethz they took its rotation sigma from
@@ -293,7 +291,7 @@ def leans_correlated(field) -> str | None:
             or field.best_independent.scale > 1.0):
         return None
     bf = field.best_field.log_evidence - field.best_independent.log_evidence
-    if not leans(bf) or bf > AUTO_LOG_BF:       # above it: too few captures for the check (kept_independent_notes)
+    if not POSITIVE_LOG_BF < bf <= AUTO_LOG_BF:
         return None
     return (f"robot errors: the noise is not re-estimated: the evidence needs no more independent noise than the "
             f"given sigmas and favours a correlated robot error besides (log Bayes factor {bf:.1f}, not enough for "
@@ -302,6 +300,6 @@ def leans_correlated(field) -> str | None:
 
 
 __all__ = ["AUTO_LOG_BF", "accepts_field", "auto_bar", "CHECK_FOLDS", "held_out_squared_error",
-           "kept_independent_notes", "leans", "leans_correlated", "lowered_bar_applies", "MIN_TRAINING",
+           "kept_independent_notes", "leans_correlated", "lowered_bar_applies", "MIN_TRAINING",
            "POSITIVE_LOG_BF", "posterior_mean", "predictive_check", "PredictiveCheck", "reduced_system",
            "refused_on_positive_evidence", "REFUSE_T", "strong_bar"]

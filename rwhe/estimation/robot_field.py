@@ -347,7 +347,7 @@ def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorM
     auto = options.robot_errors == "auto"
     unchanged.bar = bar = auto_bar(options.estimate_noise, AUTO_LOG_BF, ind[0].scale) if auto else AUTO_LOG_BF
     notes = lambda: _kept_notes(ind, fld[0], unchanged.check, n, bar, options.estimate_noise)  # noqa: E731
-    if options.robot_errors == "auto" and not fld[0].log_evidence > ind[0].log_evidence + bar:
+    if auto and not fld[0].log_evidence > ind[0].log_evidence + bar:
         unchanged.warnings = notes()
         return unchanged
     cv = None
@@ -357,13 +357,13 @@ def add_robot_error_model(graph, values, pb, noise, robot_sigmas) -> RobotErrorM
         c, cv = select(fld, lin, B, {key: f.phi for key, (_, f) in made.items()}, SELECTION)   # the grid's features
     basis, chosen = made[(c.length, c.lever)]                       # the grid's basis of that choice
     phi = chosen.phi
-    if options.robot_errors == "auto":
+    if auto:
         # the check compares the field with what auto returns otherwise: the given sigmas (scale 1, board 1)
         unchanged.check = predictive_check(lin, B, Choice(1.0, 0.0, 0.0, 0.0, 1.0, math.nan), c, phi)
         if not accepts_field(unchanged.check):
-            if not fld[0].log_evidence > ind[0].log_evidence + AUTO_LOG_BF:   # below the strong bar (auto_bar):
+            if not fld[0].log_evidence > ind[0].log_evidence + AUTO_LOG_BF:   # only the lowered bar let it through:
+                unchanged.bar = bar if unchanged.check is not None else AUTO_LOG_BF  # no check: the strong bar decides
                 unchanged.check_positive, unchanged.check, bar = unchanged.check, None, AUTO_LOG_BF  # not refused
-                unchanged.bar = AUTO_LOG_BF if unchanged.check_positive is None else unchanged.bar  # no check made
             unchanged.warnings = notes() + refused_on_positive_evidence(unchanged.check_positive, fld[0], ind[0])
             return unchanged
     import scipy.linalg  # noqa: F401 - the field is taken: its start, solve, covariance use scipy's LAPACK
